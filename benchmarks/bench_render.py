@@ -3,7 +3,8 @@ resolution and samples for Blender's built-in Sky Texture (Multiple Scattering),
 sky and our OSL sky, in one run, as ratios to the built-in; plus the cost of Cycles'
 automatic world importance map against our fixed one, and of slicing the 4D table at the
 camera altitude: an observer exactly on an r slice of the table (the ground, 0 m) needs 2
-lookups per 4D table instead of 4 (2 m), which is what a pre-sliced 2D table would save.
+lookups per 4D table instead of 4 (2 m); the sky view (:mod:`mie_core.sky_view`) slices
+the sky at the camera's altitude and needs one lookup per image for the shot's sun.
 
     python benchmarks/bench_render.py [--resolution 320x180] [--samples 16] [--repeats 3]
 
@@ -42,7 +43,8 @@ def main():
     from render_helpers import render_exr
     from shader_nodes import build_world
     from shader_nodes.osl import build_osl_world
-    from shader_nodes.world import _ensure_oslquery
+    from shader_nodes.sky_view import build_sky_view_world
+    from shader_nodes.world import _ensure_oslquery, set_sun_direction
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Blender {bpy.app.version_string}, "
           f"Cycles CPU, {width}x{height}, {args.samples} spp, best of {args.repeats}")
@@ -88,7 +90,16 @@ def main():
         "Mie Sky nodes, observer on a table slice (0 m: 2 lookups per 4D table)":
             (lambda: build_world(bundle, altitude=0.0, sun_direction=sun), False),
         "Mie Sky OSL": (lambda: build_osl_world(bundle, altitude=2.0, sun_direction=sun), True),
+        "Mie Sky View (sky pre-sliced at 2 m; sun at its anchor: 1 lookup per image)":
+            (lambda: build_sky_view_world(bundle, altitude=2.0, sun_direction=sun), False),
+        "Mie Sky View, sun moved 0.5° off its anchor (2 lookups per image)":
+            (lambda: moved(build_sky_view_world(bundle, altitude=2.0, sun_direction=sun)), False),
     }
+
+    def moved(world):
+        set_sun_direction(world, sun_direction(20.5, 180.0))
+        return world
+
     _ensure_oslquery()
     results = {}
     for name, (builder, osl) in variants.items():

@@ -273,7 +273,7 @@ def _store(world, req: SkyRequest) -> None:
         s.suppress_updates = False
 
 
-VARIANTS = ("nodes", "osl")
+VARIANTS = ("nodes", "osl", "sky_view")
 
 
 def _call_build_world(scene, bundle, world, altitude, direction, req=None):
@@ -285,6 +285,10 @@ def _call_build_world(scene, bundle, world, altitude, direction, req=None):
         scene.render.engine = "CYCLES"  # OSL: Cycles on the CPU (or OptiX) only; the
         scene.cycles.shading_system = True  # Script node compiles only in such a scene
         world = build_osl_world(bundle, world, altitude, direction, req.ground)
+    elif req.variant == "sky_view":
+        from shader_nodes.sky_view import build_sky_view_world
+
+        world = build_sky_view_world(bundle, world, altitude, direction, req.ground)
     else:
         world = build_world(bundle, world, altitude, direction, req.ground)
     if req.aerial_perspective:
@@ -317,6 +321,10 @@ def _build(scene, world, req: SkyRequest, progress=None):
             if img.filepath and not img.packed_file and \
                     Path(bpy.path.abspath(img.filepath)).resolve().parent == root:
                 img.reload()
+    if req.variant == "sky_view":  # an observer above the atmosphere fails before any change
+        from mie_core.sky_view import plan_layout
+
+        plan_layout(bundle, req.observer_altitude(), req.ground, float(d[2]))
     _store(world, req)
     _call_build_world(scene, bundle, world, req.observer_altitude(), d, req)
     scene.world = world
@@ -460,8 +468,9 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
     is added. ``lut_storage``: "CACHE", "BLEND_DIR" or "PACKED" (see :func:`make_portable`).
     ``sun_lamp`` adds (or updates) the scene's "Mie Sky Sun Lamp", whose direction, colour
     and strength come from the model; the world holds the sky without the sun's disc.
-    ``variant``: "nodes" (built-in nodes, default) or "osl" (a Script node; Cycles CPU or
-    OptiX). ``ground``: "lit" (rays below the horizon see the planet, lit by sun and sky) or
+    ``variant``: "nodes" (built-in nodes, default), "osl" (a Script node; Cycles CPU or
+    OptiX) or "sky_view" (built-in nodes on the sky pre-sliced at the observer's altitude,
+    :mod:`shader_nodes.sky_view`: the fastest; observers inside the atmosphere). ``ground``: "lit" (rays below the horizon see the planet, lit by sun and sky) or
     "transparent" (only the haze in front of it, for scenes with their own terrain).
     ``aerial_perspective`` puts the haze between the camera and every material of the scene
     (:func:`shader_nodes.aerial.apply_to_materials`) and adds its AOVs. ``overrides``: the
@@ -617,7 +626,14 @@ def make_portable(world, mode: str = "PACKED") -> list:
         elif not (target / "metadata.json").is_file():
             raise MieSkyError(f"the bundle {target} is not in the cache: bake first")
         for img in images:
-            file = target / Path(bpy.path.abspath(img.filepath)).name
+            source = Path(bpy.path.abspath(img.filepath))
+            file = target / source.name
+            if mode == "BLEND_DIR" and not file.is_file() and source.is_file() \
+                    and source.parent.resolve() == bundle.resolve():
+                # made after the bundle was copied (a sky view of a new altitude or sun)
+                tmp = file.parent / f".{file.name}.tmp-{uuid.uuid4().hex[:8]}"
+                shutil.copy2(source, tmp)
+                os.replace(tmp, file)
             if not file.is_file():
                 continue  # not one of ours
             if img.packed_file:

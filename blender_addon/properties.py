@@ -265,7 +265,10 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
         items=[("NODES", "Nodes", "Built-in nodes: Cycles CPU and GPU, EEVEE, renders without "
                 "the add-on (default)", 0),
                ("OSL", "OSL", "An OSL script: Cycles on the CPU or OptiX only; its table files "
-                "must stay where they are (they cannot be packed)", 1)],
+                "must stay where they are (they cannot be packed)", 1),
+               ("SKY_VIEW", "Sky View (fast)", "Built-in nodes on the sky pre-sliced at the "
+                "camera's altitude: about half the render time of Nodes, within 1 % of it; "
+                "for observers inside the atmosphere (re-bakes when the altitude changes)", 2)],
         default="NODES", update=_mark_stale)
     ground: EnumProperty(
         name="Ground", description="What rays below the horizon see",

@@ -122,26 +122,39 @@ def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "li
     hits = geo.ray_hits_ground(shape, r, mu, ops)
     color = _inscatter(model, ops, r, mu, mu_s, nu, hits)
     if ground == "lit" and model.ground_albedo > 0:
-        # The ground point seen along the ray, its sun cosine and the light it reflects.
-        d = geo.distance_to_bottom(shape, r, mu, ops)
-        mu_s_g = ops.clamp(ops.div(r * mu_s + d * nu, R0), -1.0, 1.0)
-        mu_g = ops.clamp(ops.div(r * mu + d, R0), -1.0, 1.0)
-        # Transmittance observer → ground from the reversed rays (Bruneton's GetTransmittance).
-        t_view = ops.cmin(ops.cdiv(transmittance_to_top(ops, shape, R0, -1.0 * mu_g),
-                                   transmittance_to_top(ops, shape, r, -1.0 * mu)), 1.0)
-        sun = ops.cscale(ops.cmul(ops.constant_color(model.sun_rgb),
-                                  transmittance_to_top(ops, shape, R0, mu_s_g)),
-                         ops.maximum(mu_s_g, 0.0))
-        from mie_core.multiple_scattering import irradiance_uv
-
-        u, v = irradiance_uv(shape, R0, mu_s_g, ops)
-        light = ops.cadd(sun, ops.texture("irradiance", u, v))
-        ground_color = ops.cadd(color, ops.cscale(ops.cmul(t_view, light),
-                                                  model.ground_albedo / np.pi))
+        ground_color = ops.cadd(color, ground_light(model, ops, r, mu, mu_s, nu))
         # Only rays that hit the planet need the ground's light; the node back end makes this
         # a Mix Shader, whose unused branch Cycles does not evaluate.
         color = ops.branch(hits, color, ground_color)
     return ops.cscale(color, visible) if not isinstance(visible, float) else color
+
+
+def ground_light(model: SkyModel, ops, r, mu, mu_s, nu):
+    """Light reflected by the Lambertian ground where the rays (r, μ) hit it, as it reaches
+    the observer: (sun + sky irradiance at the ground point) × albedo/π × the transmittance
+    observer → ground (Bruneton's GetSkyRadiance… ground shading in his demo)."""
+    from mie_core.multiple_scattering import irradiance_uv
+
+    shape = model.shape
+    R0 = shape.bottom_radius
+    d = geo.distance_to_bottom(shape, r, mu, ops)
+    mu_s_g = ops.clamp(ops.div(r * mu_s + d * nu, R0), -1.0, 1.0)
+    mu_g = ops.clamp(ops.div(r * mu + d, R0), -1.0, 1.0)
+    # Transmittance observer → ground from the reversed rays (Bruneton's GetTransmittance).
+    t_view = ops.cmin(ops.cdiv(transmittance_to_top(ops, shape, R0, -1.0 * mu_g),
+                               transmittance_to_top(ops, shape, r, -1.0 * mu)), 1.0)
+    sun = ops.cscale(ops.cmul(ops.constant_color(model.sun_rgb),
+                              transmittance_to_top(ops, shape, R0, mu_s_g)),
+                     ops.maximum(mu_s_g, 0.0))
+    u, v = irradiance_uv(shape, R0, mu_s_g, ops)
+    light = ops.cadd(sun, ops.texture("irradiance", u, v))
+    return ops.cscale(ops.cmul(t_view, light), model.ground_albedo / np.pi)
+
+
+def particle_phase(ops, phase: str, samples: int, theta):
+    """A particle constituent's RGB phase function [1/sr] at scattering angle ``theta``
+    [rad], from its 1 × ``samples`` table over [0, π] (full angular resolution)."""
+    return ops.texture(phase, geo.tex_coord(theta / np.pi, samples), 0.5)
 
 
 def _inscatter(model: SkyModel, ops, r, mu, mu_s, nu, hits):
@@ -152,7 +165,7 @@ def _inscatter(model: SkyModel, ops, r, mu, mu_s, nu, hits):
     if model.particles:
         theta = ops.arccos(nu)
         for single, phase, samples in model.particles:
-            p = ops.texture(phase, geo.tex_coord(theta / np.pi, samples), 0.5)
+            p = particle_phase(ops, phase, samples, theta)
             color = ops.cadd(color, ops.cmul(lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits), p))
     return color
 

@@ -206,12 +206,28 @@ def scattering_uvwz(shape: TableShape, r, mu, mu_s, nu, hits_ground, ops=NUMPY):
     sharp at the horizon (Bruneton 2017, "Precomputation", scattering texture mapping).
     """
     n_r, n_mu, n_mu_s, _ = shape.scattering
-    R0, R1 = shape.bottom_radius, shape.top_radius
-    H = shape.horizon_length
+    R0 = shape.bottom_radius
     rho = ops.sqrt(r * r - R0 * R0)
     rho_lo, rho_hi = shape.rho_bounds
     u_r = tex_coord(ops.clamp((rho - rho_lo) / (rho_hi - rho_lo), 0.0, 1.0), n_r)
+    u_mu = view_mu_coord(shape, r, mu, hits_ground, n_mu, ops)
+    u_mu_s = tex_coord(mu_s_unit(shape, mu_s, ops), n_mu_s)
+    u_nu = (nu + 1.0) * 0.5
+    return u_nu, u_mu_s, u_mu, u_r
 
+
+def view_mu_coord(shape: TableShape, r, mu, hits_ground, n_mu: int, ops=NUMPY):
+    """Texture coordinate over μ of a table with ``n_mu`` texels (half of them for rays that
+    hit the ground, the lower half), for rays (r, μ) inside the atmosphere.
+
+    The coordinate is the distance to the ray's end rescaled between its extremes (Bruneton
+    2017, GetScatteringTextureUvwzFromRMuMuSNu): dense near the horizon, where the sky
+    changes fastest, and each half maps onto its own texel centres, so the filter never
+    blends a ground ray with a sky ray.
+    """
+    R0, R1 = shape.bottom_radius, shape.top_radius
+    H = shape.horizon_length
+    rho = ops.sqrt(r * r - R0 * R0)
     r_mu = r * mu
     disc = r_mu * r_mu - r * r + R0 * R0
     # Ray to the ground: distance d in [r − R0, ρ].
@@ -224,19 +240,50 @@ def scattering_uvwz(shape: TableShape, r, mu, mu_s, nu, hits_ground, ops=NUMPY):
     d_min_s = R1 - r
     x_s = ops.div(d_sky - d_min_s, rho + H - d_min_s)
     u_mu_sky = 0.5 + 0.5 * tex_coord(x_s, n_mu / 2)
-    u_mu = ops.select(hits_ground, u_mu_ground, u_mu_sky)
+    return ops.select(hits_ground, u_mu_ground, u_mu_sky)
 
-    # Sun: distance to the top from the ground along μ_s, rescaled so that μ_s,min maps
-    # to 0 (the current reference mapping, without a horizon clamp).
+
+def mu_from_view_coord(shape: TableShape, r, u_mu, n_mu: int):
+    """Inverse of :func:`view_mu_coord` (numpy): (μ, hits_ground) at coordinates ``u_mu``
+    for observers at radius ``r`` [m] (broadcast together)."""
+    R0, R1, H = shape.bottom_radius, shape.top_radius, shape.horizon_length
+    r, u_mu = np.broadcast_arrays(np.asarray(r, float), np.asarray(u_mu, float))
+    rho = np.sqrt(np.maximum(r * r - R0 * R0, 0.0))
+    ground = u_mu < 0.5
+    # Ground half: d from r − R0 to ρ.
+    d_min, d_max = r - R0, rho
+    d = d_min + (d_max - d_min) * unit_range(np.abs(1.0 - 2.0 * u_mu), n_mu / 2)
+    mu_g = np.where(d == 0.0, -1.0, NUMPY.div(-(rho * rho + d * d), 2.0 * r * d))
+    # Sky half: d from R1 − r to ρ + H.
+    d_min, d_max = R1 - r, rho + H
+    d = d_min + (d_max - d_min) * unit_range(np.abs(2.0 * u_mu - 1.0), n_mu / 2)
+    mu_s = np.where(d == 0.0, 1.0, NUMPY.div(H * H - rho * rho - d * d, 2.0 * r * d))
+    return np.clip(np.where(ground, mu_g, mu_s), -1.0, 1.0), ground
+
+
+def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
+    """The sun-zenith cosine μ_s mapped to [0, 1]: the distance to the top from the ground
+    along μ_s, rescaled so that μ_s,min maps to 0 (Bruneton's reference mapping since 2020,
+    without a horizon clamp)."""
+    R0, R1 = shape.bottom_radius, shape.top_radius
     d = distance_to_top(shape, R0, mu_s, ops)
-    d_min, d_max = R1 - R0, H
+    d_min, d_max = R1 - R0, shape.horizon_length
     a = (d - d_min) / (d_max - d_min)
     D = float(distance_to_top(shape, R0, shape.mu_s_min))
     A = (D - d_min) / (d_max - d_min)
-    u_mu_s = tex_coord(ops.div(ops.maximum(1.0 - a / A, 0.0), 1.0 + a), n_mu_s)
+    return ops.div(ops.maximum(1.0 - a / A, 0.0), 1.0 + a)
 
-    u_nu = (nu + 1.0) * 0.5
-    return u_nu, u_mu_s, u_mu, u_r
+
+def mu_s_from_unit(shape: TableShape, x):
+    """Inverse of :func:`mu_s_unit` (numpy) for x in [0, 1]."""
+    R0, R1, H = shape.bottom_radius, shape.top_radius, shape.horizon_length
+    x = np.asarray(x, float)
+    d_min, d_max = R1 - R0, H
+    D = float(distance_to_top(shape, R0, shape.mu_s_min))
+    A = (D - d_min) / (d_max - d_min)
+    a = (A - x * A) / (1.0 + x * A)
+    d = d_min + np.minimum(a, A) * (d_max - d_min)
+    return np.clip(np.where(d == 0.0, 1.0, (H * H - d * d) / (2.0 * R0 * d)), -1.0, 1.0)
 
 
 def rayleigh_phase(nu, ops=NUMPY):

@@ -125,7 +125,7 @@ def scattering_coordinates(shape: TableShape):
     """(r, μ, μ_s, ν, hits_ground) at every texel centre of the 4D tables, each of shape
     (n_r, n_μ, n_μs, n_ν) (Bruneton's GetRMuMuSNuFromScatteringTextureFragCoord)."""
     n_r, n_mu, n_mu_s, n_nu = shape.scattering
-    R0, R1, H = shape.bottom_radius, shape.top_radius, shape.horizon_length
+    R0 = shape.bottom_radius
     u_r = (np.arange(n_r) + 0.5) / n_r
     u_mu = (np.arange(n_mu) + 0.5) / n_mu
     u_mu_s = (np.arange(n_mu_s) + 0.5) / n_mu_s
@@ -133,29 +133,13 @@ def scattering_coordinates(shape: TableShape):
 
     rho_lo, rho_hi = shape.rho_bounds
     rho = rho_lo + (rho_hi - rho_lo) * geo.unit_range(u_r, n_r)
-    r = np.sqrt(rho * rho + R0 * R0)[:, None]
-    rho = rho[:, None]
-    ground = u_mu < 0.5
-    # Ground half: d from r − R0 to ρ.
-    d_min, d_max = r - R0, rho
-    d = d_min + (d_max - d_min) * geo.unit_range(np.abs(1.0 - 2.0 * u_mu), n_mu / 2)
-    mu_g = np.where(d == 0.0, -1.0, NUMPY.div(-(rho * rho + d * d), 2.0 * r * d))
-    # Sky half: d from R1 − r to ρ + H.
-    d_min, d_max = R1 - r, rho + H
-    d = d_min + (d_max - d_min) * geo.unit_range(np.abs(2.0 * u_mu - 1.0), n_mu / 2)
-    mu_s_ = np.where(d == 0.0, 1.0, NUMPY.div(H * H - rho * rho - d * d, 2.0 * r * d))
-    mu = np.clip(np.where(ground, mu_g, mu_s_), -1.0, 1.0)  # (n_r, n_mu)
-
-    x_mu_s = geo.unit_range(u_mu_s, n_mu_s)
-    d_min, d_max = R1 - R0, H
-    D = float(geo.distance_to_top(shape, R0, shape.mu_s_min))
-    A = (D - d_min) / (d_max - d_min)
-    a = (A - x_mu_s * A) / (1.0 + x_mu_s * A)
-    d = d_min + np.minimum(a, A) * (d_max - d_min)
-    mu_s = np.clip(np.where(d == 0.0, 1.0, (H * H - d * d) / (2.0 * R0 * d)), -1.0, 1.0)
+    r = np.sqrt(rho * rho + R0 * R0)
+    mu, ground = geo.mu_from_view_coord(shape, r[:, None], u_mu[None, :], n_mu)  # (n_r, n_μ)
+    ground = ground[0]
+    mu_s = geo.mu_s_from_unit(shape, geo.unit_range(u_mu_s, n_mu_s))
     nu = np.clip(u_nu * 2.0 - 1.0, -1.0, 1.0)
 
-    r4 = np.broadcast_to(r[:, :, None, None], (n_r, n_mu, n_mu_s, n_nu))
+    r4 = np.broadcast_to(r[:, None, None, None], (n_r, n_mu, n_mu_s, n_nu))
     mu4 = np.broadcast_to(mu[:, :, None, None], r4.shape)
     mu_s4 = np.broadcast_to(mu_s[None, None, :, None], r4.shape)
     # ν is limited by μ and μ_s: cos(θ_v + θ_s) ≤ ν ≤ cos(θ_v − θ_s).

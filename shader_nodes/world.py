@@ -55,10 +55,14 @@ def _ensure_oslquery() -> None:
 def _image(bundle: Bundle, name: str):
     """Load a bundle image as a Blender image that returns the stored floats exactly."""
     info = bundle.metadata["images"][name]
-    path = Path(bundle.path) / info["file"]
-    label = f"MieSky {info['sha256'][:12]} {name}"
+    return load_table_image(Path(bundle.path) / info["file"], f"MieSky {info['sha256'][:12]} {name}")
+
+
+def load_table_image(path: Path, label: str):
+    """Load a table (EXR) as a Blender image named ``label`` that returns the stored floats
+    exactly (Non-Color, no alpha); an image of that name on another file is reloaded."""
     img = bpy.data.images.get(label)
-    if img is None or Path(bpy.path.abspath(img.filepath)).resolve() != path.resolve():
+    if img is None or Path(bpy.path.abspath(img.filepath)).resolve() != Path(path).resolve():
         img = bpy.data.images.load(str(path), check_existing=False)
         img.name = label
     img.colorspace_settings.name = "Non-Color"

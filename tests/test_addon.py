@@ -322,7 +322,7 @@ def test_panel_draws_in_every_mode(bpy_module, addon):
     assert "world.mie_sky_bake" in drawn[("MANUAL", "earth", "SOL")]
 
 
-@pytest.mark.parametrize("variant", ["nodes", "osl"])
+@pytest.mark.parametrize("variant", ["nodes", "osl", "sky_view"])
 def test_setup_sky_variants_ground_and_aerial_perspective(bpy_module, addon, variant):
     """The API builds either shader variant, the chosen ground mode and, on request, the
     aerial perspective in every material (with its AOVs)."""
@@ -355,6 +355,13 @@ def test_setup_sky_variants_ground_and_aerial_perspective(bpy_module, addon, var
     assert z == pytest.approx(math.sin(math.radians(45.0)), abs=1e-6)
     with pytest.raises(Exception, match="sky variant 'glsl'"):
         api.setup_sky(scene, "earth-rayleigh", "preview", variant="glsl")
+    if variant == "sky_view":  # from space: a clear error, and the world is left as it was
+        before = [n.name for n in world.node_tree.nodes]
+        with pytest.raises(Exception, match="the sky view needs an observer inside"):
+            api.setup_sky(scene, "earth-rayleigh", "preview", altitude_m=500_000.0,
+                          variant="sky_view")
+        assert [n.name for n in world.node_tree.nodes] == before
+        assert world.mie_sky.altitude == 0.0
 
 
 def test_artist_knobs_rebake_only_what_they_change(bpy_module, addon, cache_dir):

@@ -40,21 +40,27 @@ def panorama(bpy_module, tmp_path_factory):
     return scene, dirs
 
 
-@pytest.mark.parametrize("variant", ["nodes", "osl"])
+@pytest.mark.parametrize("variant", ["nodes", "osl", "sky_view", "sky_view_moved"])
 @pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
 @pytest.mark.parametrize("elevation", [60.0, 10.0, 1.0, -4.0])
 def test_sky_matches_evaluator(bpy_module, panorama, bundles, tmp_path, preset, elevation, variant):
+    """Every variant within 2 % of the evaluator; "sky_view_moved" is the sky view with the
+    sun moved 0.4° after the world was built (as in an animation: two tiles blended)."""
     from blender_addon.api import sun_direction
     from mie_core.evaluate import sky_rgb
-    from shader_nodes import build_world
+    from shader_nodes import build_world, set_sun_direction
     from shader_nodes.osl import build_osl_world
+    from shader_nodes.sky_view import build_sky_view_world
 
     scene, dirs = panorama
     bundle = bundles[preset]
     sun = sun_direction(elevation, 30.0)
-    build = build_osl_world if variant == "osl" else build_world
+    build = {"osl": build_osl_world, "nodes": build_world}.get(variant, build_sky_view_world)
     scene.cycles.shading_system = variant == "osl"
     scene.world = build(bundle, altitude=ALTITUDE, sun_direction=sun, ground="lit")
+    if variant == "sky_view_moved":
+        sun = sun_direction(elevation - 0.4, 30.0)
+        set_sun_direction(scene.world, sun)
     rendered = render_exr(bpy_module, scene, tmp_path / "sky.exr")
     expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit")
     keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))

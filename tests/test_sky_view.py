@@ -1,0 +1,152 @@
+"""The sky view (issue 5's fast world): the sky pre-sliced at one altitude.
+
+Reference: the numpy evaluator (mie_core.evaluate.sky_rgb), which reads the 4D tables the
+sky view is resampled from; the sky view may differ from it only by its resampling. The
+render test (Cycles vs this numpy reference) is in test_render_sky.py.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from mie_core import sky_view as sv
+from mie_core.errors import MieSkyError
+from mie_core.evaluate import direction_from_angles, sky_rgb
+from mie_core.geometry import NUMPY
+
+ALTITUDE = 200.0
+
+
+@pytest.fixture(scope="module")
+def bundles(tmp_path_factory):
+    from mie_core.bake import bake
+    from mie_core.bundle import load_bundle
+    from mie_core.settings import resolve_settings
+    from mie_core.spec import load_preset
+
+    root = tmp_path_factory.mktemp("sky_view_bundles")
+    return {name: load_bundle(bake(load_preset(name), resolve_settings("preview"), root / name))
+            for name in ("earth-clear", "mars-dust")}
+
+
+def _sphere(n=6000, seed=3):
+    rng = np.random.default_rng(seed)
+    z = rng.uniform(-1.0, 1.0, n)
+    a = rng.uniform(0.0, 2.0 * np.pi, n)
+    s = np.sqrt(1.0 - z * z)
+    return np.stack([s * np.sin(a), s * np.cos(a), z], -1)
+
+
+def _sun(elevation_deg, azimuth_deg=30.0):
+    return direction_from_angles(math.radians(90.0 - elevation_deg), math.radians(azimuth_deg))
+
+
+@pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
+@pytest.mark.parametrize("elevation", [60.0, 10.0, 1.0, -4.0])
+def test_sky_view_matches_the_tables(bundles, preset, elevation):
+    """At the anchor sun and at a sun moved off it (an animation: two tiles blended), every
+    direction away from the horizon (±6°) and the sun (10°) is within 2 % of the evaluator,
+    and the whole sphere's 99th percentile within 1 %."""
+    bundle = bundles[preset]
+    sun = _sun(elevation)
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", sun[2])
+    images = sv.compute_sky_view(bundle, layout)
+    dirs = _sphere()
+    for s in (sun, _sun(elevation - 0.37), _sun(elevation + 2.9)):
+        got = sv.sky_view_rgb(bundle, layout, images, dirs, s)
+        ref = sky_rgb(bundle, dirs, s, ALTITUDE, ground="lit")
+        assert np.all(np.isfinite(got)) and got.min() >= 0
+        rel = np.abs(got - ref) / np.maximum(ref, 1e-12)
+        keep = (np.abs(dirs[:, 2]) > math.sin(math.radians(6))) & (dirs @ s < math.cos(math.radians(10)))
+        assert rel[keep].max() < 0.02, (preset, elevation, s, rel[keep].max())
+        assert np.percentile(rel, 99) < 0.01
+
+
+def test_transparent_ground_and_the_ground_observer(bundles):
+    """Transparent ground: rays below the horizon carry the haze only (darker than the lit
+    ground, still as the evaluator says); an observer on the ground (0 m) works too."""
+    bundle = bundles["earth-clear"]
+    sun = _sun(25.0)
+    dirs = _sphere(3000)
+    for altitude, ground in ((ALTITUDE, "transparent"), (0.0, "lit")):
+        layout = sv.plan_layout(bundle, altitude, ground, sun[2])
+        got = sv.sky_view_rgb(bundle, layout, sv.compute_sky_view(bundle, layout), dirs, sun)
+        ref = sky_rgb(bundle, dirs, sun, altitude, ground=ground)
+        keep = (np.abs(dirs[:, 2]) > math.sin(math.radians(6))) & (dirs @ sun < math.cos(math.radians(10)))
+        rel = np.abs(got - ref)[keep] / np.maximum(ref[keep], 1e-12)
+        assert rel.max() < 0.02, (altitude, ground, rel.max())
+
+
+def test_tiles_sit_on_the_table_texels_and_the_anchor(bundles):
+    """One tile per μ_s texel of the bundle plus the anchor; at the anchor the blend factor
+    is exactly 0 (so Cycles folds the second lookup away), and a sun on a texel needs no
+    extra tile."""
+    from mie_core import geometry as geo
+    from mie_core.evaluate import bundle_shape
+
+    bundle = bundles["mars-dust"]
+    shape = bundle_shape(bundle)
+    n = shape.scattering[2]
+    mu_s = math.sin(math.radians(12.3))
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", mu_s)
+    assert layout.n_tiles == n + 1
+    tiles = layout.tile_mu_s()
+    assert np.all(np.diff(tiles) > 0) and np.isclose(tiles, mu_s).sum() == 1
+    i, f = sv.tile_blend(layout, NUMPY, np.array(mu_s))
+    assert float(f) == 0.0 and np.isclose(tiles[int(i)], mu_s)
+    # within the snap distance in single precision, still exactly on the anchor
+    i32, f32 = sv.tile_blend(layout, NUMPY, np.array(np.float32(mu_s), float))
+    assert float(f32) == 0.0 and int(i32) == int(i)
+    # a sun between the anchor and the next texel blends those two tiles
+    k = int(i)
+    between = 0.5 * (tiles[k] + tiles[k + 1])
+    i2, f2 = sv.tile_blend(layout, NUMPY, np.array(between))
+    assert int(i2) == k and 0.0 < float(f2) < 1.0
+    on_texel = float(geo.mu_s_from_unit(shape, 7 / (n - 1)))
+    assert sv.plan_layout(bundle, ALTITUDE, "lit", on_texel).n_tiles == n
+
+
+def test_bad_input_is_named(bundles):
+    bundle = bundles["earth-clear"]
+    with pytest.raises(MieSkyError, match="observer altitude 200000 m: the sky view needs"):
+        sv.plan_layout(bundle, 200_000.0)
+    with pytest.raises(MieSkyError, match="ground mode 'wet'"):
+        sv.plan_layout(bundle, 0.0, "wet")
+    with pytest.raises(MieSkyError, match="n_view = 63"):
+        sv.plan_layout(bundle, 0.0, n_view=63)
+    with pytest.raises(MieSkyError, match="sun_mu_s = 2"):
+        sv.plan_layout(bundle, 0.0, sun_mu_s=2.0)
+    with pytest.raises(MieSkyError, match="n_azimuth = 1"):
+        sv.plan_layout(bundle, 0.0, n_azimuth=1)
+
+
+def test_files_are_reused_verified_and_cleaned(bundles, tmp_path):
+    """Written once into the bundle folder and reused; a damaged file is recomputed; only
+    the most recently used sky views are kept."""
+    import shutil
+
+    from mie_core.bundle import load_bundle
+
+    shutil.copytree(bundles["earth-clear"].path, tmp_path / "b")
+    bundle = load_bundle(tmp_path / "b")
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", 0.5)
+    paths = sv.ensure_sky_view(bundle, layout)
+    stamp = {n: p.stat().st_mtime_ns for n, p in paths.items()}
+    assert sv.ensure_sky_view(bundle, layout) == paths
+    assert {n: p.stat().st_mtime_ns for n, p in paths.items()} == stamp
+    images = sv.load_sky_view(paths)
+    assert np.array_equal(images[sv.BASE], sv.compute_sky_view(bundle, layout)[sv.BASE])
+    damaged = paths[sv.BASE]
+    damaged.write_bytes(damaged.read_bytes()[:100])
+    sv.ensure_sky_view(bundle, layout)
+    assert np.array_equal(sv.load_sky_view(paths)[sv.BASE], images[sv.BASE])
+    for k in range(sv.KEEP + 2):
+        sv.ensure_sky_view(bundle, sv.plan_layout(bundle, ALTITUDE, "lit", 0.1 + 0.07 * k,
+                                                  n_azimuth=8, n_view=8))
+    assert len(list((tmp_path / "b").glob("skyview-*.json"))) == sv.KEEP
+    assert not any(p.name.startswith(".") for p in (tmp_path / "b").iterdir())  # no temp files
+    assert os.path.isfile(tmp_path / "b" / "metadata.json")
+    load_bundle(tmp_path / "b")  # the bundle itself still verifies
