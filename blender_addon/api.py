@@ -324,7 +324,7 @@ def _build(scene, world, req: SkyRequest, progress=None):
     if req.variant == "sky_view":  # an observer above the atmosphere fails before any change
         from mie_core.sky_view import plan_layout
 
-        plan_layout(bundle, req.observer_altitude(), req.ground, float(d[2]))
+        plan_layout(bundle, req.observer_altitude(), req.ground, d)
     _store(world, req)
     _call_build_world(scene, bundle, world, req.observer_altitude(), d, req)
     scene.world = world

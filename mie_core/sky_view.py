@@ -6,8 +6,11 @@ assumption of Blender's own Sky Texture) needs much less: at a fixed observer ra
 sky is a function of the view direction and the sun's zenith cosine only. This module
 resamples the bundle's tables, through the numpy evaluator, onto
 
-- the azimuth Δφ ∈ [0, π] of the view ray from the sun's vertical plane (the sky is
-  symmetric about it), linear;
+- the cosine ν of the angle between the view ray and the sun, linear over [−1, 1] as in
+  Bruneton's tables (values beyond what a ray at that μ, μ_s can have are the tables' own,
+  or the analytic continuation of the ground's light, and only ever blended in at the
+  edge of the possible range); at a fixed ν the light is linear between the tables' μ_s
+  texels, so blending two tiles reproduces the tables' interpolation over μ_s;
 - the view-zenith angle θ, measured from the horizon's angle θ_h at r and square-rooted
   (Hillaire 2020's sky-view mapping: dense at the horizon, where the sky changes fastest,
   yet a third of the texels for the upper sky, which Bruneton's distance mapping squeezes
@@ -28,6 +31,16 @@ own interpolation over μ_s, plus one tile exactly at the shot's sun (the anchor
 factor depends on the sun alone, so Cycles folds it to a constant; at the anchor it is
 exactly 0 and the blend with the next tile disappears from the compiled shader: each image
 then costs one lookup. A moving sun (an animation) blends two tiles.
+
+For the anchor sun itself (a still, or any frame whose sun is where the world was built)
+there is a second, cheaper set of images, the *anchor images*: the same light at that sun
+over all directions in world axes, laid out for the Image Texture node's own Sphere
+projection (Cycles' map_to_sphere: u = ½ − atan2(x, y)/2π, v = 1 − acos(z/|q|)/π) of the
+vector q = (x, ±y, k (z − μ_h)). Shifting z by the horizon's cosine μ_h puts the horizon on
+the image's middle row boundary, and the stretch k makes the rows k times denser there
+(and coarser at the zenith, where the sky is smooth). The renderer then does one Vector
+Math node and one lookup per image; the world picks the anchor images or the tiles by a
+factor that depends on the sun alone, which Cycles folds, so only one of them is compiled.
 
 Run-time formulas (:func:`sky_view_radiance`) are written once for numpy and shader nodes,
 as in :mod:`mie_core.evaluate`; radiance in Blender RGB units.
@@ -53,6 +66,19 @@ from mie_core.geometry import NumpyOps, TableShape
 
 #: Image of everything but the particles' single scattering (phase functions applied).
 BASE = "skyview_base"
+#: Prefix of the anchor images (:func:`anchor_uv`).
+ANCHOR = "anchor_"
+#: Prefix of the phase images: a particle phase function over rows of the scattering angle
+#: γ, v = 1 − γ/π, which the Sphere projection of the view vector turned to put the sun at
+#: the pole (one Mapping node) looks up (:func:`phases`).
+PHASE = "phase_"
+#: Rows of a phase image per sample of the bundle's phase table (the table's own linear
+#: interpolation, resampled finely enough to keep its full angular resolution).
+PHASE_OVERSAMPLING = 4
+#: Stretch k of the anchor images' zenith axis at the horizon.
+STRETCH = 4.0
+#: A sun this close (|Δs|, unit vectors) to the anchor uses the anchor images.
+AT_ANCHOR = 1e-5
 #: Tiles within this fraction of a tile of the sun snap onto it (see :func:`tile_blend`).
 SNAP = 1e-3
 #: Sky-view files kept per bundle folder (older anchors are deleted first).
@@ -67,44 +93,81 @@ class SkyViewLayout:
 
     altitude : float
         Observer altitude [m] above the ground (at most the top of the atmosphere).
-    n_azimuth, n_view : int
-        Texels over Δφ and over μ (half of them for rays that hit the ground) per tile.
+    n_nu, n_view : int
+        Texels over ν and over μ (half of them for rays that hit the ground) per tile.
     n_tiles : int
         Tiles over μ_s, stacked bottom to top: one per μ_s texel of the bundle, plus the
         anchor's.
+    steps : int
+        Tiles per μ_s texel interval of the bundle (the tiles' grid: ``steps`` · (n_μs − 1)
+        + 1 points).
     anchor : float
-        Fractional μ_s texel index of the anchor tile's sun; −1 when the anchor sun is on a
-        texel (no extra tile).
+        Fractional grid index of the anchor tile's sun; −1 when the anchor sun is on the
+        grid (no extra tile).
     particles : tuple
         (sky-view image, bundle phase image, phase samples) per particle constituent.
     ground : str
         One of :data:`mie_core.evaluate.GROUND_MODES`.
+    anchor_sun : tuple
+        Unit direction (x east, y north, z up) of the sun the anchor images are made for.
+    anchor_size : (int, int)
+        (width, height) of the anchor images (height even: the horizon on a row boundary).
+    flip_y : float
+        ±1: the sign of y in the anchor mapping, chosen so that the image's seam (q along
+        −y) lies on the side away from the sun.
     """
 
     shape: TableShape
     altitude: float
-    n_azimuth: int
+    n_nu: int
     n_view: int
     n_tiles: int
+    steps: int
     anchor: float
     particles: tuple
     ground: str
+    anchor_sun: tuple = (0.0, 0.0, 1.0)
+    anchor_size: tuple = (256, 512)
+    flip_y: float = 1.0
 
     @property
     def radius(self) -> float:
         return observer_radius(self.shape, self.altitude)
 
     def image_names(self) -> list[str]:
-        """Sky-view images, then the bundle's phase tables the lookup also reads."""
-        return [BASE] + [p[0] for p in self.particles] + [p[1] for p in self.particles]
+        """The images :func:`ensure_sky_view` writes: tiles, anchor images, phase images."""
+        tiles = [BASE] + [p[0] for p in self.particles]
+        return tiles + [ANCHOR + n for n in tiles] + [PHASE + p[1] for p in self.particles]
+
+    @property
+    def horizon_mu(self) -> float:
+        """Cosine μ_h of the horizon's zenith angle at the observer."""
+        return math.cos(horizon_zenith(self.shape, self.radius))
+
+    def anchor_vector(self) -> tuple:
+        """(scale, offset) of the Vector Math Multiply Add that turns a unit view vector
+        into the Sphere projection's input (q + 1)/2, q = (x, ±y, k (z − μ_h))."""
+        k = STRETCH
+        return ((0.5, 0.5 * self.flip_y, 0.5 * k), (0.5, 0.5, 0.5 - 0.5 * k * self.horizon_mu))
+
+    @property
+    def tile_grid(self) -> tuple[int, int]:
+        """(columns, rows) of tiles in the image, about square (GPU textures are limited
+        to 16384 texels a side; a column of 64 tiles would reach it)."""
+        columns = max(1, math.ceil(math.sqrt(self.n_tiles * self.n_view / self.n_nu)))
+        return columns, math.ceil(self.n_tiles / columns)
+
+    @property
+    def grid_size(self) -> int:
+        """Points of the tiles' regular grid over the μ_s coordinate."""
+        return self.steps * (self.shape.scattering[2] - 1) + 1
 
     def tile_mu_s(self) -> np.ndarray:
         """μ_s of every tile, bottom to top."""
-        n = self.shape.scattering[2]
-        t = np.arange(n, dtype=float)
+        t = np.arange(self.grid_size, dtype=float)
         if self.anchor >= 0:
             t = np.insert(t, math.floor(self.anchor) + 1, self.anchor)
-        return geo.mu_s_from_unit(self.shape, t / (n - 1))
+        return geo.mu_s_from_unit(self.shape, t / (self.grid_size - 1))
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -119,14 +182,16 @@ class SkyViewLayout:
                            tuple(s["irradiance"]),
                            tuple(s["rho_range"]) if s.get("rho_range") else None)
         particles = tuple(tuple(p) for p in d["particles"])
-        return cls(shape, float(d["altitude"]), int(d["n_azimuth"]), int(d["n_view"]),
-                   int(d["n_tiles"]), float(d["anchor"]), particles, d["ground"])
+        return cls(shape, float(d["altitude"]), int(d["n_nu"]), int(d["n_view"]),
+                   int(d["n_tiles"]), int(d["steps"]), float(d["anchor"]), particles, d["ground"],
+                   tuple(d["anchor_sun"]), tuple(d["anchor_size"]), float(d["flip_y"]))
 
 
-def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit", sun_mu_s: float = 1.0,
-                n_azimuth: int = 128, n_view: int | None = None) -> SkyViewLayout:
+def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
+                sun_direction=(0.0, 0.0, 1.0), n_nu: int = 128, n_view: int | None = None,
+                anchor_size=(256, 512), tiles_per_texel: int = 2) -> SkyViewLayout:
     """The layout of a sky view of ``bundle`` for an observer at ``altitude`` [m], anchored
-    at a sun of zenith cosine ``sun_mu_s``.
+    at the sun ``sun_direction`` (unit vector, x east, y north, z up).
 
     ``n_view`` defaults to twice the bundle's μ resolution (the bundle's texels are laid
     out for a whole range of altitudes; at one altitude and with the upper sky given more
@@ -143,35 +208,46 @@ def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit", sun_mu_s: 
         raise MieSkyError(f"observer altitude {altitude:g} m: the sky view needs an observer "
                           f"inside the atmosphere (0 to {top:g} m); use the 'nodes' sky")
     n_view = int(n_view or 2 * shape.scattering[1])
-    for name, value, lo in (("n_azimuth", n_azimuth, 2), ("n_view", n_view, 4)):
+    for name, value, lo in (("n_nu", n_nu, 2), ("n_view", n_view, 4),
+                            ("tiles_per_texel", tiles_per_texel, 1)):
         if int(value) != value or value < lo:
             raise MieSkyError(f"{name} = {value!r}: allowed an integer >= {lo}")
     if n_view % 2:
         raise MieSkyError(f"n_view = {n_view}: allowed an even number (half for ground rays)")
-    if not np.isfinite(sun_mu_s) or abs(sun_mu_s) > 1:
-        raise MieSkyError(f"sun_mu_s = {sun_mu_s!r}: allowed a cosine in [-1, 1]")
-    n = shape.scattering[2]
-    anchor = float(geo.mu_s_unit(shape, np.array(sun_mu_s))) * (n - 1)
+    sun = np.asarray(sun_direction, float)
+    if sun.shape != (3,) or not np.all(np.isfinite(sun)) or abs(np.linalg.norm(sun) - 1) > 1e-6:
+        raise MieSkyError(f"sun direction {tuple(np.ravel(sun_direction))!r}: allowed a unit "
+                          "vector (x, y, z)")
+    width, height = (int(v) for v in anchor_size)
+    if width < 4 or height < 4 or height % 2:
+        raise MieSkyError(f"anchor_size = {tuple(anchor_size)!r}: allowed (width, height) "
+                          ">= 4 with an even height")
+    sun_mu_s = float(sun[2])
+    grid = int(tiles_per_texel) * (shape.scattering[2] - 1) + 1
+    anchor = float(geo.mu_s_unit(shape, np.array(sun_mu_s))) * (grid - 1)
     if min(anchor - math.floor(anchor), math.ceil(anchor) - anchor) < SNAP:
-        anchor = -1.0  # the sun is on a texel: no extra tile needed
+        anchor = -1.0  # the sun is on the grid: no extra tile needed
     m = bundle.metadata
     particles = tuple((f"skyview_{p['single']}", p["phase"], bundle.image(p["phase"]).shape[1])
                       for p in m.get("particles", []))
-    return SkyViewLayout(shape, float(altitude), int(n_azimuth), n_view, n + (anchor >= 0),
-                         anchor, particles, ground)
+    return SkyViewLayout(shape, float(altitude), int(n_nu), n_view, grid + (anchor >= 0),
+                         int(tiles_per_texel), anchor, particles, ground, tuple(float(c) for c in sun),
+                         (width, height), 1.0 if sun[1] >= 0 else -1.0)
 
 
 def tile_blend(layout: SkyViewLayout, ops, mu_s):
     """(tile index i, blend factor f towards tile i + 1) for a sun of zenith cosine μ_s.
 
-    Tiles lie at the bundle's μ_s texels, plus one at the anchor between texels j and j + 1
-    (j = ⌊a⌋ for the anchor's fractional texel index a). The bundle's tables are linear in
-    the μ_s coordinate between texels, so blending the two tiles around the sun reproduces
-    them, and a sun at the anchor (or within :data:`SNAP` of it: the renderer computes the
-    coordinate in single precision) has f exactly 0.
+    Tiles lie on a regular grid over the μ_s coordinate, ``steps`` per texel of the
+    bundle, plus one at the anchor between grid points j and j + 1 (j = ⌊a⌋ for the
+    anchor's fractional grid index a). The bundle's tables are linear in the μ_s coordinate
+    between texels, so blending the two tiles around the sun reproduces them (the finer
+    grid serves the lit ground, whose light is computed per ray, not interpolated, and
+    changes fast at twilight); a sun at the anchor (or within :data:`SNAP` of it: the
+    renderer computes the coordinate in single precision) has f exactly 0.
     """
-    n = layout.shape.scattering[2]
-    t = ops.clamp(geo.mu_s_unit(layout.shape, mu_s, ops) * (n - 1), 0.0, n - 1.0)
+    last = layout.grid_size - 1.0
+    t = ops.clamp(geo.mu_s_unit(layout.shape, mu_s, ops) * last, 0.0, last)
     a = layout.anchor
     if a >= 0:
         j = math.floor(a)
@@ -215,60 +291,124 @@ def view_mu(layout: SkyViewLayout, v):
 
 
 def view_coords(layout: SkyViewLayout, ops, mu, mu_s, nu):
-    """(u over Δφ, v within a tile) of view rays (μ, μ_s, ν) at the layout's observer."""
+    """(u over ν, v within a tile) of view rays (μ, μ_s, ν) at the layout's observer."""
     shape, r = layout.shape, layout.radius
     hits = geo.ray_hits_ground(shape, r, mu, ops)
     v = view_coord(layout, ops, mu, hits)
-    # cos Δφ = (ν − μ μ_s) / (sin θ sin θ_s); 0/0 at the zenith or a sun at the zenith,
-    # where every azimuth is the same ray (safe division gives Δφ = π/2).
-    sines = ops.sqrt((1.0 - mu * mu) * (1.0 - mu_s * mu_s))
-    cos_phi = ops.clamp(ops.div(nu - mu * mu_s, sines), -1.0, 1.0)
-    u = geo.tex_coord(ops.arccos(cos_phi) / np.pi, layout.n_azimuth)
-    return u, v
+    return geo.tex_coord((nu + 1.0) * 0.5, layout.n_nu), v
 
 
-def sky_view_radiance(layout: SkyViewLayout, ops, mu, mu_s, nu):
-    """Sky radiance (Blender RGB) along view rays (μ, μ_s, ν) from the sky-view images:
-    base + Σ particle single scattering × phase(θ), each a blend of two μ_s tiles."""
+def phases(layout: SkyViewLayout, ops, nu) -> list:
+    """Each particle constituent's RGB phase function at the rays' scattering angle, from
+    its phase image (rows v = 1 − γ/π; the node world reaches the same row through a
+    Mapping node and the Sphere projection)."""
+    if not layout.particles:
+        return []
+    v = 1.0 - ops.arccos(nu) / np.pi
+    return [ops.texture(PHASE + phase, 0.5, v) for _, phase, _ in layout.particles]
+
+
+def sky_view_radiance(layout: SkyViewLayout, ops, mu, mu_s, nu, phase_colors=None):
+    """Sky radiance (Blender RGB) along view rays (μ, μ_s, ν) from the sky-view tiles:
+    base + Σ particle single scattering × phase(θ), each a blend of two μ_s tiles.
+    ``phase_colors``: :func:`phases` of the rays, if already computed."""
     u, v = view_coords(layout, ops, mu, mu_s, nu)
     i, f = tile_blend(layout, ops, mu_s)
-    k = layout.n_tiles
-    v0 = (i + v) / k
+    columns, rows = layout.tile_grid
+    corners = []
+    for tile in (i, i + 1.0):  # the tile's image coordinates depend on the sun alone
+        row = ops.floor(tile / columns)
+        corners.append((u / columns + (tile - row * columns) / columns, v / rows + row / rows))
+    (u0, v0), (u1, v1) = corners
 
     def tiles(name):
-        return ops.cblend(ops.texture(name, u, v0), ops.texture(name, u, v0 + 1.0 / k), f)
+        return ops.cblend(ops.texture(name, u0, v0), ops.texture(name, u1, v1), f)
 
     color = tiles(BASE)
-    if layout.particles:
-        theta = ops.arccos(nu)
-        for image, phase, samples in layout.particles:
-            color = ops.cadd(color, ops.cmul(tiles(image), particle_phase(ops, phase, samples, theta)))
+    if phase_colors is None:
+        phase_colors = phases(layout, ops, nu)
+    for (image, _, _), p in zip(layout.particles, phase_colors):
+        color = ops.cadd(color, ops.cmul(tiles(image), p))
     return color
+
+
+def anchor_uv(layout: SkyViewLayout, view_dirs):
+    """(u, v) of unit view vectors in the anchor images: what the Image Texture node's
+    Sphere projection computes from :meth:`SkyViewLayout.anchor_vector` (numpy)."""
+    v = np.asarray(view_dirs, float)
+    q = np.stack([v[..., 0], layout.flip_y * v[..., 1],
+                  STRETCH * (v[..., 2] - layout.horizon_mu)], -1)
+    u = 0.5 - np.arctan2(q[..., 0], q[..., 1]) / (2.0 * np.pi)
+    w = 1.0 - np.arccos(np.clip(q[..., 2] / np.linalg.norm(q, axis=-1), -1.0, 1.0)) / np.pi
+    return u, w
+
+
+def anchor_directions(layout: SkyViewLayout) -> np.ndarray:
+    """Unit view vectors (height, width, 3) at the texel centres of the anchor images
+    (inverse of :func:`anchor_uv`)."""
+    width, height = layout.anchor_size
+    u = (np.arange(width) + 0.5) / width
+    w = (np.arange(height) + 0.5) / height
+    phi = (0.5 - u[None, :]) * 2.0 * np.pi
+    theta = (1.0 - w[:, None]) * np.pi
+    q = np.stack(np.broadcast_arrays(np.sin(theta) * np.sin(phi), np.sin(theta) * np.cos(phi),
+                                     np.cos(theta)), -1)
+    # The view vector is (λq_x, ±λq_y, λq_z/k + μ_h) for the λ > 0 that makes it unit.
+    k, mu_h = STRETCH, layout.horizon_mu
+    qa = q[..., 0] ** 2 + q[..., 1] ** 2 + (q[..., 2] / k) ** 2
+    qb = 2.0 * q[..., 2] * mu_h / k
+    lam = (-qb + np.sqrt(qb * qb - 4.0 * qa * (mu_h * mu_h - 1.0))) / (2.0 * qa)
+    d = np.stack([lam * q[..., 0], layout.flip_y * lam * q[..., 1], lam * q[..., 2] / k + mu_h], -1)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)  # unit already, up to rounding
+
+
+def _light(model, ops, layout, mu, mu_s, nu, hits) -> dict:
+    """The sky-view images' content at rays (μ, μ_s, ν) from the layout's observer."""
+    shape, r = layout.shape, layout.radius
+    base = ops.cscale(lookup_4d(ops, shape, "scattering", r, mu, mu_s, nu, hits),
+                      geo.rayleigh_phase(nu))
+    if layout.ground == "lit" and model.ground_albedo > 0:
+        base = base + hits[..., None] * ground_light(model, ops, r, mu, mu_s, nu)
+    out = {BASE: base}
+    for (image, _, _), (single, _, _) in zip(layout.particles, model.particles):
+        out[image] = lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits)
+    return out
 
 
 def compute_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, np.ndarray]:
     """The sky-view images of ``layout`` from the bundle's tables (numpy evaluator at every
-    texel centre): name → (n_tiles · n_view, n_azimuth, 3) float32, row 0 at the bottom."""
+    texel centre): tiles, name → (rows · n_view, columns · n_nu, 3) (tile k at row
+    ⌊k / columns⌋, column k mod columns of :attr:`SkyViewLayout.tile_grid`), anchor images,
+    ``ANCHOR + name`` → (height, width, 3); float32, row 0 at the bottom."""
     model = SkyModel.from_bundle(bundle)
-    shape, r = layout.shape, layout.radius
     ops = NumpyOps({n: bundle.image(n) for n in model.table_names()})
-    phi = np.pi * geo.unit_range((np.arange(layout.n_azimuth) + 0.5) / layout.n_azimuth,
-                                 layout.n_azimuth)
+    nu = 2.0 * geo.unit_range((np.arange(layout.n_nu) + 0.5) / layout.n_nu, layout.n_nu) - 1.0
     mu, hits = view_mu(layout, (np.arange(layout.n_view) + 0.5) / layout.n_view)
-    mu, phi = np.meshgrid(mu, phi, indexing="ij")  # (n_view, n_azimuth)
+    mu, nu = np.meshgrid(mu, nu, indexing="ij")  # (n_view, n_nu)
     hits = np.broadcast_to(hits[:, None], mu.shape).astype(float)
-    out = {name: [] for name in [BASE] + [p[0] for p in layout.particles]}
+    tiles = []
     for mu_s in layout.tile_mu_s():
-        nu = np.clip(mu * mu_s + np.sqrt((1 - mu * mu) * (1 - mu_s * mu_s)) * np.cos(phi), -1, 1)
-        mu_s_ = np.full_like(mu, mu_s)
-        base = ops.cscale(lookup_4d(ops, shape, "scattering", r, mu, mu_s_, nu, hits),
-                          geo.rayleigh_phase(nu))
-        if layout.ground == "lit" and model.ground_albedo > 0:
-            base = base + hits[..., None] * ground_light(model, ops, r, mu, mu_s_, nu)
-        out[BASE].append(base)
-        for (image, _, _), (single, _, _) in zip(layout.particles, model.particles):
-            out[image].append(lookup_4d(ops, shape, single, r, mu, mu_s_, nu, hits))
-    return {name: np.concatenate(tiles).astype(np.float32) for name, tiles in out.items()}
+        tiles.append(_light(model, ops, layout, mu, np.full_like(mu, mu_s), nu, hits))
+    columns, rows = layout.tile_grid
+    out = {}
+    for name in tiles[0]:
+        image = np.zeros((rows * layout.n_view, columns * layout.n_nu, 3))
+        for k, t in enumerate(tiles):
+            r, c = divmod(k, columns)
+            image[r * layout.n_view:(r + 1) * layout.n_view, c * layout.n_nu:(c + 1) * layout.n_nu] = t[name]
+        out[name] = image
+    d = anchor_directions(layout)
+    sun = np.asarray(layout.anchor_sun)
+    mu = d[..., 2]
+    hits = geo.ray_hits_ground(layout.shape, layout.radius, mu)
+    anchor = _light(model, ops, layout, mu, np.full_like(mu, sun[2]), np.clip(d @ sun, -1, 1), hits)
+    out.update({ANCHOR + name: image for name, image in anchor.items()})
+    for _, phase, samples in layout.particles:
+        rows = PHASE_OVERSAMPLING * samples
+        gamma = np.pi * (1.0 - (np.arange(rows) + 0.5) / rows)
+        p = particle_phase(NumpyOps({phase: bundle.image(phase)}), phase, samples, gamma)
+        out[PHASE + phase] = np.repeat(p[:, None, :], 2, axis=1)
+    return {name: image.astype(np.float32) for name, image in out.items()}
 
 
 def _key(bundle: Bundle, layout: SkyViewLayout) -> str:
@@ -286,7 +426,7 @@ def ensure_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, Path]:
     folder = Path(bundle.path)
     key = _key(bundle, layout)
     meta_path = folder / f"skyview-{key}.json"
-    names = [BASE] + [p[0] for p in layout.particles]
+    names = layout.image_names()
     paths = {n: folder / f"skyview-{key}-{n}.exr" for n in names}
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
@@ -337,12 +477,19 @@ def load_sky_view(paths: dict[str, Path]) -> dict[str, np.ndarray]:
 
 def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs, sun_dir):
     """Numpy reference of the sky-view world: radiance (..., 3) along ``view_dirs`` (unit
-    vectors, x east, y north, z up) for a sun along ``sun_dir``."""
+    vectors, x east, y north, z up) for a sun along ``sun_dir``: the anchor images for the
+    anchor sun, the tiles for any other."""
+    from mie_core.texture import sample_bilinear
+
     v = np.asarray(view_dirs, float)
     s = np.asarray(sun_dir, float)
-    textures = dict(images)
-    for _, phase, _ in layout.particles:
-        textures[phase] = bundle.image(phase)
-    ops = NumpyOps(textures)
-    mu = v[..., 2]
-    return sky_view_radiance(layout, ops, mu, float(s[2]), np.clip(v @ s, -1.0, 1.0))
+    ops = NumpyOps(images)
+    nu = np.clip(v @ s, -1.0, 1.0)
+    phase_colors = phases(layout, ops, nu)
+    if np.linalg.norm(s - np.asarray(layout.anchor_sun)) >= AT_ANCHOR:
+        return sky_view_radiance(layout, ops, v[..., 2], float(s[2]), nu, phase_colors)
+    u, w = anchor_uv(layout, v)
+    color = sample_bilinear(images[ANCHOR + BASE], u, w)
+    for (image, _, _), p in zip(layout.particles, phase_colors):
+        color = color + sample_bilinear(images[ANCHOR + image], u, w) * p
+    return color

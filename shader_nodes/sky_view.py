@@ -3,10 +3,12 @@
 :func:`build_sky_view_world` builds the same world interface as
 :func:`shader_nodes.world.build_world` (Texture Coordinate → node group → Background, the
 sun in the Combine XYZ node "Mie Sky Sun", the ``mie_sky`` AOV, the fixed importance map),
-but its group reads the sky-view images: one lookup per image for the shot's sun, and a
-short chain of maths per ray, against four lookups per 4D table and the full
-parametrisation of the 4D sky. Everything that depends on the sun alone (the tile and the
-blend factor) is constant per frame, and Cycles folds it before rendering.
+but its group reads the sky-view images. For the sun it was built for, the anchor images:
+one Vector Math node and one lookup per image (plus the phase function per particle
+constituent); for any other sun (an animation), the tiles, two lookups per image and a
+short chain of maths. Which of the two runs depends on the sun alone, as do the tile and
+its blend factor: constant per frame, so Cycles folds them before rendering and compiles
+one sky.
 
 The group's body is :func:`mie_core.sky_view.sky_view_radiance` run with
 :class:`~shader_nodes.node_math.NodeOps`, the function the numpy reference runs.
@@ -16,9 +18,10 @@ from __future__ import annotations
 import bpy
 
 from mie_core.bundle import Bundle
-from mie_core.sky_view import SkyViewLayout, ensure_sky_view, plan_layout, sky_view_radiance
-from shader_nodes.node_math import NodeOps
-from shader_nodes.world import SKY_GROUP_PREFIX, _image, load_table_image, ray_cosines, wire_world
+from mie_core.sky_view import (ANCHOR, AT_ANCHOR, BASE, PHASE, SkyViewLayout, ensure_sky_view,
+                               plan_layout, sky_view_radiance)
+from shader_nodes.node_math import Color, NodeOps, Value
+from shader_nodes.world import SKY_GROUP_PREFIX, group_name, load_table_image, ray_cosines, wire_world
 
 #: Custom property of the group naming the variant, so the add-on knows what it built.
 VARIANT = "sky_view"
@@ -26,8 +29,10 @@ VARIANT = "sky_view"
 
 def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, name: str | None = None):
     """Build (or rebuild) the sky-view node group of ``layout`` whose images lie at
-    ``paths`` (from :func:`mie_core.sky_view.ensure_sky_view`). Inputs *Direction* and
-    *Sun Direction* (world axes), output *Color* (Blender RGB radiance, no sun disc)."""
+    ``paths`` (from :func:`mie_core.sky_view.ensure_sky_view`). Inputs *Direction* (a unit
+    vector, as the world's Generated coordinates are: not normalised again, one node less
+    per ray) and *Sun Direction* (world axes), output *Color* (Blender RGB radiance, no sun
+    disc)."""
     name = name or f"{SKY_GROUP_PREFIX} View ({bundle.metadata['preset']})"
     group = bpy.data.node_groups.get(name)
     if group is None:
@@ -43,34 +48,86 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     group["mie_sky_bundle"] = str(bundle.path)
 
     images = {n: load_table_image(p, f"MieSky {p.stem}") for n, p in paths.items()}
-    for _, phase, _ in layout.particles:
-        images[phase] = _image(bundle, phase)
     ops = NodeOps(group, images)
     g_in = group.nodes.new("NodeGroupInput")
     g_in.location = (-600, 0)
     g_out = group.nodes.new("NodeGroupOutput")
     g_out.location = (1200, 0)
-    mu, mu_s, nu = ray_cosines(ops, g_in.outputs["Direction"], g_in.outputs["Sun Direction"])
-    color = sky_view_radiance(layout, ops, mu, mu_s, nu)
+    view, sun, mu, mu_s, nu = ray_cosines(ops, g_in.outputs["Direction"],
+                                          g_in.outputs["Sun Direction"], vectors=True,
+                                          unit_view=True)
+    phase_colors = _phases(ops, layout, images, view, sun)
+    tiles = sky_view_radiance(layout, ops, mu, mu_s, nu, phase_colors)
+
+    # The anchor images: one Vector Math node, then the Image Texture's Sphere projection.
+    q = ops.node("ShaderNodeVectorMath", operation="MULTIPLY_ADD")
+    group.links.new(view, q.inputs[0])
+    scale, offset = layout.anchor_vector()
+    q.inputs[1].default_value, q.inputs[2].default_value = scale, offset
+
+    def anchor_lookup(name):
+        tex = ops.node("ShaderNodeTexImage", image=images[ANCHOR + name], interpolation="Linear",
+                       extension="EXTEND", projection="SPHERE")
+        group.links.new(q.outputs["Vector"], tex.inputs["Vector"])
+        return Color(ops, tex.outputs["Color"])
+
+    anchor = anchor_lookup(BASE)
+    for (image, _, _), p in zip(layout.particles, phase_colors):
+        anchor = ops.cadd(anchor, ops.cmul(anchor_lookup(image), p))
+    # 1 for the anchor's sun: depends on the sun alone, so Cycles folds the Mix and compiles
+    # only one of the two skies.
+    distance = ops.node("ShaderNodeVectorMath", operation="DISTANCE")
+    group.links.new(sun, distance.inputs[0])
+    distance.inputs[1].default_value = layout.anchor_sun
+    at_anchor = ops.less(Value(ops, distance.outputs["Value"]), AT_ANCHOR)
+    color = ops.cblend(tiles, anchor, at_anchor)
     group.links.new(color.socket, g_out.inputs["Color"])
     return group
+
+
+def _phases(ops: NodeOps, layout: SkyViewLayout, images: dict, view, sun) -> list:
+    """The particles' phase functions as :func:`mie_core.sky_view.phases` defines them: a
+    Mapping node turns the view so that the sun is at the pole (rotation x by
+    atan2(s_y, s_z), then y by atan2(−s_x, √(s_y² + s_z²)); from the sun node, so folded)
+    and the Sphere projection reads the row of the scattering angle."""
+    if not layout.particles:
+        return []
+    sep = ops.node("ShaderNodeSeparateXYZ")
+    ops.tree.links.new(sun, sep.inputs[0])
+    sx, sy, sz = (Value(ops, sep.outputs[c]) for c in "XYZ")
+    angles = ops.node("ShaderNodeCombineXYZ")
+    ops._link(ops.math("ARCTAN2", sy, sz), angles.inputs[0])
+    ops._link(ops.math("ARCTAN2", -1.0 * sx, ops.sqrt(sy * sy + sz * sz)), angles.inputs[1])
+    mapping = ops.node("ShaderNodeMapping", vector_type="POINT")
+    ops.tree.links.new(view, mapping.inputs["Vector"])
+    ops.tree.links.new(angles.outputs[0], mapping.inputs["Rotation"])
+    mapping.inputs["Location"].default_value = (0.5, 0.5, 0.5)
+    mapping.inputs["Scale"].default_value = (0.5, 0.5, 0.5)
+    out = []
+    for _, phase, _ in layout.particles:
+        tex = ops.node("ShaderNodeTexImage", image=images[PHASE + phase], interpolation="Linear",
+                       extension="EXTEND", projection="SPHERE")
+        ops.tree.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
+        out.append(Color(ops, tex.outputs["Color"]))
+    return out
 
 
 def build_sky_view_world(bundle: Bundle, world=None, altitude: float = 0.0,
                          sun_direction=(0.0, 0.0, 1.0), ground: str = "lit", **resolution):
     """Build the sky-view world for an observer at ``altitude`` [m], anchored at
     ``sun_direction`` (unit vector, x east, y north, z up; the sun may move afterwards, at
-    the cost of a second lookup per image). ``resolution``: ``n_azimuth``, ``n_view`` of
+    the cost of a second lookup per image). ``resolution``: ``n_nu``, ``n_view`` of
     :func:`mie_core.sky_view.plan_layout`. Returns the world.
 
     Raises :class:`mie_core.errors.MieSkyError` for an observer above the atmosphere.
     """
-    layout = plan_layout(bundle, altitude, ground, float(sun_direction[2]), **resolution)
+    layout = plan_layout(bundle, altitude, ground, sun_direction, **resolution)
     paths = ensure_sky_view(bundle, layout)
     world = world or bpy.data.worlds.new("Mie Sky")
     if bpy.app.version < (5, 0, 0):  # always on (and deprecated) from 5.0
         world.use_nodes = True
     world.node_tree.nodes.clear()
     group_node = world.node_tree.nodes.new("ShaderNodeGroup")
-    group_node.node_tree = build_sky_view_group(bundle, layout, paths)
+    group_node.node_tree = build_sky_view_group(bundle, layout, paths,
+                                                group_name(bundle, world, " View"))
     return wire_world(world, group_node, "Direction", "Sun Direction", sun_direction)

@@ -70,24 +70,31 @@ def load_table_image(path: Path, label: str):
     return img
 
 
-def ray_cosines(ops: NodeOps, view_socket, sun_socket):
+def ray_cosines(ops: NodeOps, view_socket, sun_socket, vectors: bool = False,
+                unit_view: bool = False):
     """(μ, μ_s, ν) as node values from a view-direction and a sun-direction socket (world
-    axes, z up; both normalised here): the cosines the run-time formulas take."""
+    axes, z up; both normalised here): the cosines the run-time formulas take. With
+    ``vectors``, (view, sun, μ, μ_s, ν), the first two the normalised vector sockets.
+    ``unit_view`` trusts the view socket to be a unit vector already (the world's Generated
+    coordinates are: measured |d| = 1 ± 1e-7) and saves a node per ray."""
     tree = ops.tree
 
-    def normalised(socket):
-        norm = ops.node("ShaderNodeVectorMath", operation="NORMALIZE")
-        tree.links.new(socket, norm.inputs[0])
+    def normalised(socket, trusted=False):
+        if not trusted:
+            norm = ops.node("ShaderNodeVectorMath", operation="NORMALIZE")
+            tree.links.new(socket, norm.inputs[0])
+            socket = norm.outputs["Vector"]
         sep = ops.node("ShaderNodeSeparateXYZ")
-        tree.links.new(norm.outputs["Vector"], sep.inputs[0])
-        return norm.outputs["Vector"], Value(ops, sep.outputs["Z"])
+        tree.links.new(socket, sep.inputs[0])
+        return socket, Value(ops, sep.outputs["Z"])
 
-    view, mu = normalised(view_socket)
+    view, mu = normalised(view_socket, unit_view)
     sun, mu_s = normalised(sun_socket)
     dot = ops.node("ShaderNodeVectorMath", operation="DOT_PRODUCT")
     tree.links.new(view, dot.inputs[0])
     tree.links.new(sun, dot.inputs[1])
-    return mu, mu_s, ops.clamp(Value(ops, dot.outputs["Value"]), -1.0, 1.0)
+    nu = ops.clamp(Value(ops, dot.outputs["Value"]), -1.0, 1.0)
+    return (view, sun, mu, mu_s, nu) if vectors else (mu, mu_s, nu)
 
 
 def build_sky_group(bundle: Bundle, altitude: float = 0.0, ground: str = "lit",
@@ -141,6 +148,12 @@ def build_sky_group(bundle: Bundle, altitude: float = 0.0, ground: str = "lit",
     return group
 
 
+def group_name(bundle: Bundle, world, kind: str = "") -> str:
+    """The name of a world's sky group: one group per world, so that rebuilding the sky of
+    one world (another altitude or sun) never changes another world's."""
+    return f"{SKY_GROUP_PREFIX}{kind} ({bundle.metadata['preset']}) · {world.name}"
+
+
 def build_world(bundle: Bundle, world=None, altitude: float = 0.0, sun_direction=(0.0, 0.0, 1.0),
                 ground: str = "lit"):
     """Build the world node tree: view direction → Mie Sky group → Background.
@@ -154,7 +167,7 @@ def build_world(bundle: Bundle, world=None, altitude: float = 0.0, sun_direction
         world.use_nodes = True
     world.node_tree.nodes.clear()
     group_node = world.node_tree.nodes.new("ShaderNodeGroup")
-    group_node.node_tree = build_sky_group(bundle, altitude, ground)
+    group_node.node_tree = build_sky_group(bundle, altitude, ground, group_name(bundle, world))
     return wire_world(world, group_node, "Direction", "Sun Direction", sun_direction)
 
 

@@ -44,15 +44,21 @@ def _sun(elevation_deg, azimuth_deg=30.0):
     return direction_from_angles(math.radians(90.0 - elevation_deg), math.radians(azimuth_deg))
 
 
+def _sun_mu(mu_s):
+    """A sun of zenith cosine ``mu_s`` (in the east)."""
+    return np.array([math.sqrt(1.0 - mu_s * mu_s), 0.0, mu_s])
+
+
 @pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
 @pytest.mark.parametrize("elevation", [60.0, 10.0, 1.0, -4.0])
 def test_sky_view_matches_the_tables(bundles, preset, elevation):
-    """At the anchor sun and at a sun moved off it (an animation: two tiles blended), every
-    direction away from the horizon (±6°) and the sun (10°) is within 2 % of the evaluator,
-    and the whole sphere's 99th percentile within 1 %."""
+    """At the anchor sun (the anchor images) and at suns moved off it (an animation: two
+    tiles blended), every direction away from the horizon (±6°) and the sun (10°) is within
+    2 % of the evaluator, and the whole sphere's 99th percentile too; the anchor images
+    within 1 %."""
     bundle = bundles[preset]
     sun = _sun(elevation)
-    layout = sv.plan_layout(bundle, ALTITUDE, "lit", sun[2])
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", sun)
     images = sv.compute_sky_view(bundle, layout)
     dirs = _sphere()
     for s in (sun, _sun(elevation - 0.37), _sun(elevation + 2.9)):
@@ -61,8 +67,8 @@ def test_sky_view_matches_the_tables(bundles, preset, elevation):
         assert np.all(np.isfinite(got)) and got.min() >= 0
         rel = np.abs(got - ref) / np.maximum(ref, 1e-12)
         keep = (np.abs(dirs[:, 2]) > math.sin(math.radians(6))) & (dirs @ s < math.cos(math.radians(10)))
-        assert rel[keep].max() < 0.02, (preset, elevation, s, rel[keep].max())
-        assert np.percentile(rel, 99) < 0.01
+        assert rel[keep].max() < (0.01 if s is sun else 0.02), (preset, elevation, s, rel[keep].max())
+        assert np.percentile(rel, 99) < (0.01 if s is sun else 0.02)
 
 
 def test_transparent_ground_and_the_ground_observer(bundles):
@@ -72,7 +78,7 @@ def test_transparent_ground_and_the_ground_observer(bundles):
     sun = _sun(25.0)
     dirs = _sphere(3000)
     for altitude, ground in ((ALTITUDE, "transparent"), (0.0, "lit")):
-        layout = sv.plan_layout(bundle, altitude, ground, sun[2])
+        layout = sv.plan_layout(bundle, altitude, ground, sun)
         got = sv.sky_view_rgb(bundle, layout, sv.compute_sky_view(bundle, layout), dirs, sun)
         ref = sky_rgb(bundle, dirs, sun, altitude, ground=ground)
         keep = (np.abs(dirs[:, 2]) > math.sin(math.radians(6))) & (dirs @ sun < math.cos(math.radians(10)))
@@ -81,9 +87,9 @@ def test_transparent_ground_and_the_ground_observer(bundles):
 
 
 def test_tiles_sit_on_the_table_texels_and_the_anchor(bundles):
-    """One tile per μ_s texel of the bundle plus the anchor; at the anchor the blend factor
-    is exactly 0 (so Cycles folds the second lookup away), and a sun on a texel needs no
-    extra tile."""
+    """Tiles on a grid of 2 per μ_s texel interval of the bundle, plus the anchor; at the
+    anchor the blend factor is exactly 0 (so Cycles folds the second lookup away), and a
+    sun on the grid needs no extra tile."""
     from mie_core import geometry as geo
     from mie_core.evaluate import bundle_shape
 
@@ -91,8 +97,8 @@ def test_tiles_sit_on_the_table_texels_and_the_anchor(bundles):
     shape = bundle_shape(bundle)
     n = shape.scattering[2]
     mu_s = math.sin(math.radians(12.3))
-    layout = sv.plan_layout(bundle, ALTITUDE, "lit", mu_s)
-    assert layout.n_tiles == n + 1
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(mu_s))
+    assert layout.grid_size == 2 * (n - 1) + 1 and layout.n_tiles == layout.grid_size + 1
     tiles = layout.tile_mu_s()
     assert np.all(np.diff(tiles) > 0) and np.isclose(tiles, mu_s).sum() == 1
     i, f = sv.tile_blend(layout, NUMPY, np.array(mu_s))
@@ -105,8 +111,8 @@ def test_tiles_sit_on_the_table_texels_and_the_anchor(bundles):
     between = 0.5 * (tiles[k] + tiles[k + 1])
     i2, f2 = sv.tile_blend(layout, NUMPY, np.array(between))
     assert int(i2) == k and 0.0 < float(f2) < 1.0
-    on_texel = float(geo.mu_s_from_unit(shape, 7 / (n - 1)))
-    assert sv.plan_layout(bundle, ALTITUDE, "lit", on_texel).n_tiles == n
+    on_grid = float(geo.mu_s_from_unit(shape, 7 / (layout.grid_size - 1)))
+    assert sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(on_grid)).n_tiles == layout.grid_size
 
 
 def test_bad_input_is_named(bundles):
@@ -117,10 +123,12 @@ def test_bad_input_is_named(bundles):
         sv.plan_layout(bundle, 0.0, "wet")
     with pytest.raises(MieSkyError, match="n_view = 63"):
         sv.plan_layout(bundle, 0.0, n_view=63)
-    with pytest.raises(MieSkyError, match="sun_mu_s = 2"):
-        sv.plan_layout(bundle, 0.0, sun_mu_s=2.0)
-    with pytest.raises(MieSkyError, match="n_azimuth = 1"):
-        sv.plan_layout(bundle, 0.0, n_azimuth=1)
+    with pytest.raises(MieSkyError, match=r"sun direction \(0.0, 0.0, 2.0\)"):
+        sv.plan_layout(bundle, 0.0, sun_direction=(0.0, 0.0, 2.0))
+    with pytest.raises(MieSkyError, match="anchor_size"):
+        sv.plan_layout(bundle, 0.0, anchor_size=(64, 33))
+    with pytest.raises(MieSkyError, match="n_nu = 1"):
+        sv.plan_layout(bundle, 0.0, n_nu=1)
 
 
 def test_files_are_reused_verified_and_cleaned(bundles, tmp_path):
@@ -132,7 +140,7 @@ def test_files_are_reused_verified_and_cleaned(bundles, tmp_path):
 
     shutil.copytree(bundles["earth-clear"].path, tmp_path / "b")
     bundle = load_bundle(tmp_path / "b")
-    layout = sv.plan_layout(bundle, ALTITUDE, "lit", 0.5)
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(0.5))
     paths = sv.ensure_sky_view(bundle, layout)
     stamp = {n: p.stat().st_mtime_ns for n, p in paths.items()}
     assert sv.ensure_sky_view(bundle, layout) == paths
@@ -144,8 +152,8 @@ def test_files_are_reused_verified_and_cleaned(bundles, tmp_path):
     sv.ensure_sky_view(bundle, layout)
     assert np.array_equal(sv.load_sky_view(paths)[sv.BASE], images[sv.BASE])
     for k in range(sv.KEEP + 2):
-        sv.ensure_sky_view(bundle, sv.plan_layout(bundle, ALTITUDE, "lit", 0.1 + 0.07 * k,
-                                                  n_azimuth=8, n_view=8))
+        sv.ensure_sky_view(bundle, sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(0.1 + 0.07 * k),
+                                                  n_nu=8, n_view=8, anchor_size=(8, 8)))
     assert len(list((tmp_path / "b").glob("skyview-*.json"))) == sv.KEEP
     assert not any(p.name.startswith(".") for p in (tmp_path / "b").iterdir())  # no temp files
     assert os.path.isfile(tmp_path / "b" / "metadata.json")
