@@ -36,6 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Blender view transform (default Standard, which shows the sky's "
                         "colours as computed; AgX and Filmic work too)")
     r.add_argument("--look", default="None", help="view transform look (default None)")
+    r.add_argument("--shader", default="sky_view", choices=["sky_view", "nodes", "osl"],
+                   help="world shader (default sky_view: the sky pre-sliced at the observer's "
+                        "altitude; nodes: the full 4D tables, any altitude; osl: Cycles CPU)")
     r.add_argument("--output", "-o", default="mie_sky.png", help="output .png or .exr")
     return p
 
@@ -73,7 +76,7 @@ def main(argv=None) -> int:
                   flush=True)
 
         world = api.setup_sky(scene, args.preset, args.tier, args.sun_elevation,
-                              args.sun_azimuth, args.altitude, progress)
+                              args.sun_azimuth, args.altitude, progress, variant=args.shader)
         print(file=sys.stderr)
         api.add_panorama_camera(scene, latitude_min_deg=-args.below_horizon)
         api.configure_cycles(scene, width, height, args.samples)

@@ -158,7 +158,7 @@ class SkyRequest:
     use_site_elevation: bool = True
     lut_storage: str = "CACHE"
     sun_lamp: bool = True
-    variant: str = "nodes"
+    variant: str = "sky_view"
     ground: str = "lit"
     aerial_perspective: bool = False
     overrides: dict = dataclasses.field(default_factory=dict)
@@ -455,7 +455,7 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
               latitude_deg=None, longitude_deg=None, elevation_m=None, body=None, sol=None,
               ltst_hours=None, mission=None, msd=None, north_offset_deg: float = 0.0,
               use_site_elevation: bool = True, lut_storage: str = "CACHE",
-              sun_lamp: bool = True, variant: str = "nodes", ground: str = "lit",
+              sun_lamp: bool = True, variant: str = "sky_view", ground: str = "lit",
               aerial_perspective: bool = False, overrides: dict | None = None,
               scene_needs: bool = True, use_camera_height: bool = False):
     """Bake (or reuse) ``preset`` and make it the scene's world. Returns the world.
@@ -468,9 +468,10 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
     is added. ``lut_storage``: "CACHE", "BLEND_DIR" or "PACKED" (see :func:`make_portable`).
     ``sun_lamp`` adds (or updates) the scene's "Mie Sky Sun Lamp", whose direction, colour
     and strength come from the model; the world holds the sky without the sun's disc.
-    ``variant``: "nodes" (built-in nodes, default), "osl" (a Script node; Cycles CPU or
-    OptiX) or "sky_view" (built-in nodes on the sky pre-sliced at the observer's altitude,
-    :mod:`shader_nodes.sky_view`: the fastest; observers inside the atmosphere). ``ground``: "lit" (rays below the horizon see the planet, lit by sun and sky) or
+    ``variant``: "sky_view" (default: built-in nodes on the sky pre-sliced at the observer's
+    altitude, :mod:`shader_nodes.sky_view`, the fastest; observers inside the atmosphere),
+    "nodes" (built-in nodes on the 4D tables: any altitude, from the ground to space) or
+    "osl" (a Script node; Cycles CPU or OptiX). ``ground``: "lit" (rays below the horizon see the planet, lit by sun and sky) or
     "transparent" (only the haze in front of it, for scenes with their own terrain).
     ``aerial_perspective`` puts the haze between the camera and every material of the scene
     (:func:`shader_nodes.aerial.apply_to_materials`) and adds its AOVs. ``overrides``: the

@@ -2,7 +2,8 @@
 
 - frame change: keyframed place/time moves the sun (no re-bake);
 - render start: a Mie Sky world whose tables are stale or missing is baked first
-  (preference "Bake Before Render");
+  (preference "Bake Before Render"); a still whose sun has moved since its sky view was
+  built gets it rebuilt for the new sun (the fast one-lookup sky; no re-bake);
 - save: packed tables stay packed after a re-bake, and the plain sun keyframes are
   refreshed when the timing keys changed (preference "Sun Keyframes on Save"), so the saved
   .blend animates without the add-on.
@@ -69,6 +70,20 @@ def _bundle_ok(path: str) -> bool:
     return _VERIFIED[key]
 
 
+def _sky_view_ok(file) -> bool:
+    """Whether a sky-view image matches its recorded hash (cached per size and mtime)."""
+    from mie_core.sky_view import verify_sky_view_file
+
+    try:
+        st = file.stat()
+    except OSError:
+        return False
+    key = (str(file), st.st_size, st.st_mtime_ns)
+    if key not in _VERIFIED:
+        _VERIFIED[key] = verify_sky_view_file(file)
+    return _VERIFIED[key]
+
+
 def needs_bake(world) -> bool:
     """Whether a Mie Sky world's sky is stale, missing, or built on missing/corrupt tables."""
     from pathlib import Path
@@ -104,7 +119,38 @@ def needs_bake(world) -> bool:
             return True
         if not _bundle_ok(str(file.parent)):
             return True
+        if file.name.startswith("skyview-") and not _sky_view_ok(file):
+            return True
     return False
+
+
+def needs_reanchor(world) -> bool:
+    """Whether a sky-view world would render faster rebuilt: its sun has moved away from
+    the sun its anchor images were made for and does not move during the shot (no
+    keyframes), so one rebuild (a second or two, no re-bake) brings the one-lookup sky
+    back (:mod:`mie_core.sky_view`)."""
+    import numpy as np
+
+    from mie_core.sky_view import AT_ANCHOR
+
+    tree = world.node_tree
+    group = next((n.node_tree for n in tree.nodes if n.type == "GROUP" and n.node_tree is not None
+                  and "mie_sky_anchor" in n.node_tree), None) if tree is not None else None
+    sun = tree.nodes.get(animation.SUN_NODE) if tree is not None else None
+    if group is None or sun is None or animation.is_sun_animated(world) \
+            or any(fc.data_path.startswith(f'nodes["{animation.SUN_NODE}"]')
+                   for fc in animation.fcurves(tree)):
+        return False
+    current = np.array([sun.inputs[i].default_value for i in range(3)])
+    if float(np.linalg.norm(current - np.array(group["mie_sky_anchor"]))) < AT_ANCHOR:
+        return False
+    from .api import request_from_world
+
+    try:  # rebuild only when the panel's sun is the one shown (not one set by a script)
+        panel = request_from_world(world).sun()[0]
+    except MieSkyError:
+        return False
+    return float(np.linalg.norm(current - np.asarray(panel))) < 1e-4
 
 
 def _mie_worlds():
@@ -130,12 +176,16 @@ def mie_sky_render_pre(scene, *args):
     world = scene.world
     if world is None or getattr(world, "mie_sky", None) is None:
         return
-    if not preference("bake_before_render") or not needs_bake(world):
+    if not preference("bake_before_render"):
+        return
+    stale = needs_bake(world)
+    if not stale and not needs_reanchor(world):
         return
     from .api import bake_world
 
-    print(f"Mie Sky: the sky of world {world.name!r} is stale or missing: baking before "
-          "the render")
+    print(f"Mie Sky: the sky of world {world.name!r} is "
+          + ("stale or missing: baking before the render" if stale else
+             "built for another sun: rebuilding its sky view for this one (no re-bake)"))
     try:
         bake_world(scene, world)
     except MieSkyError as exc:  # render the last good sky, and say why

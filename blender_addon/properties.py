@@ -262,14 +262,15 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
                                  "for this scene, and about how long that saved")
     sky_variant: EnumProperty(
         name="Shader", description="How the world looks the tables up",
-        items=[("NODES", "Nodes", "Built-in nodes: Cycles CPU and GPU, EEVEE, renders without "
-                "the add-on (default)", 0),
+        items=[("SKY_VIEW", "Sky View", "Built-in nodes on the sky pre-sliced at the camera's "
+                "altitude (default): the fastest, within 1 % of the full tables; Cycles CPU and "
+                "GPU, EEVEE, renders without the add-on; observers inside the atmosphere", 2),
+               ("NODES", "Nodes", "Built-in nodes on the full 4D tables: any observer altitude, "
+                "from the ground to space; Cycles CPU and GPU, EEVEE, renders without the "
+                "add-on", 0),
                ("OSL", "OSL", "An OSL script: Cycles on the CPU or OptiX only; its table files "
-                "must stay where they are (they cannot be packed)", 1),
-               ("SKY_VIEW", "Sky View (fast)", "Built-in nodes on the sky pre-sliced at the "
-                "camera's altitude: about half the render time of Nodes, within 1 % of it; "
-                "for observers inside the atmosphere (re-bakes when the altitude changes)", 2)],
-        default="NODES", update=_mark_stale)
+                "must stay where they are (they cannot be packed)", 1)],
+        default="SKY_VIEW", update=_mark_stale)
     ground: EnumProperty(
         name="Ground", description="What rays below the horizon see",
         items=[("LIT", "Lit", "The planet's surface, lit by sun and sky with the preset's "

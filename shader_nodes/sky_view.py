@@ -19,7 +19,7 @@ import bpy
 
 from mie_core.bundle import Bundle
 from mie_core.sky_view import (ANCHOR, AT_ANCHOR, BASE, PHASE, SkyViewLayout, ensure_sky_view,
-                               plan_layout, sky_view_radiance)
+                               plan_layout, sky_view_hashes, sky_view_radiance)
 from shader_nodes.node_math import Color, NodeOps, Value
 from shader_nodes.world import SKY_GROUP_PREFIX, group_name, load_table_image, ray_cosines, wire_world
 
@@ -46,8 +46,10 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     group["mie_sky_altitude"] = float(layout.altitude)
     group["mie_sky_ground"] = layout.ground
     group["mie_sky_bundle"] = str(bundle.path)
+    group["mie_sky_anchor"] = list(layout.anchor_sun)
 
-    images = {n: load_table_image(p, f"MieSky {p.stem}") for n, p in paths.items()}
+    sha = sky_view_hashes(paths)
+    images = {n: load_table_image(p, f"MieSky {p.stem}", sha[n]) for n, p in paths.items()}
     ops = NodeOps(group, images)
     g_in = group.nodes.new("NodeGroupInput")
     g_in.location = (-600, 0)

@@ -58,13 +58,20 @@ def _image(bundle: Bundle, name: str):
     return load_table_image(Path(bundle.path) / info["file"], f"MieSky {info['sha256'][:12]} {name}")
 
 
-def load_table_image(path: Path, label: str):
+def load_table_image(path: Path, label: str, sha256: str | None = None):
     """Load a table (EXR) as a Blender image named ``label`` that returns the stored floats
-    exactly (Non-Color, no alpha); an image of that name on another file is reloaded."""
+    exactly (Non-Color, no alpha); an image of that name on another file is replaced, and
+    one whose file was rewritten since (``sha256`` differs from the one it was loaded
+    with) is reloaded."""
     img = bpy.data.images.get(label)
     if img is None or Path(bpy.path.abspath(img.filepath)).resolve() != Path(path).resolve():
         img = bpy.data.images.load(str(path), check_existing=False)
         img.name = label
+    elif sha256 is not None and img.get("mie_sky_sha256") not in (None, sha256) \
+            and not img.packed_file:
+        img.reload()
+    if sha256 is not None:
+        img["mie_sky_sha256"] = sha256
     img.colorspace_settings.name = "Non-Color"
     img.alpha_mode = "NONE"
     return img

@@ -67,7 +67,7 @@ def test_truncated_cache_file_is_rebaked_and_reloaded(bpy_module, addon, own_cac
     from mie_core.errors import BundleError
 
     scene = bpy.context.scene
-    world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)
+    world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0, variant="nodes")
     path = Path(world.mie_sky.bundle)
     scattering = path / "scattering.exr"
     good = scattering.read_bytes()
@@ -79,14 +79,27 @@ def test_truncated_cache_file_is_rebaked_and_reloaded(bpy_module, addon, own_cac
     with pytest.raises(BundleError, match="corrupt or truncated"):
         verify_bundle(path)
     assert needs_bake(world)
-    api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)
+    api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0, variant="nodes")
     verify_bundle(path)
     assert scattering.read_bytes() == good  # the bake is deterministic
     np.testing.assert_array_equal(np.array(img.pixels[:]), good_pixels)
 
     (path / "metadata.json").write_text("{ not json")
-    world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)
+    world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0, variant="nodes")
     verify_bundle(path)
+
+    # The sky view's own files (the default world): a truncated one is noticed and rewritten,
+    # and the image in Blender shows the good pixels again.
+    world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)
+    img = next(i for i in api.world_images(world) if Path(i.filepath).name.startswith("skyview-"))
+    file = Path(bpy.path.abspath(img.filepath))
+    good, good_pixels = file.read_bytes(), np.array(img.pixels[:])
+    assert not needs_bake(world)
+    file.write_bytes(good[:100])
+    assert needs_bake(world)
+    api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)
+    assert file.read_bytes() == good and not needs_bake(world)
+    np.testing.assert_array_equal(np.array(img.pixels[:]), good_pixels)
 
 
 def _tiny_camera(bpy, scene):
