@@ -190,3 +190,36 @@ def test_failed_bake_keeps_the_last_good_sky(bpy_module, addon, own_cache, monke
         bpy.ops.world.mie_sky_bake()
     assert sorted(n.name for n in world.node_tree.nodes) == nodes
     assert world.mie_sky.bundle == bundle and world.mie_sky.stale
+
+
+def test_still_with_a_moved_sun_gets_its_sky_view_rebuilt(bpy_module, addon, own_cache, tmp_path):
+    """The sky view is fastest for the sun it was built for: a still whose sun was moved
+    afterwards is rebuilt for the new sun before rendering (no re-bake); an animated sun,
+    or a sun set by a script behind the panel's back, is left alone."""
+    bpy = bpy_module
+    from blender_addon import api
+    from blender_addon.handlers import needs_reanchor
+
+    scene = bpy.context.scene
+    world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)
+    bundle = world.mie_sky.bundle
+
+    def anchor():
+        group = next(n.node_tree for n in world.node_tree.nodes if n.type == "GROUP")
+        return np.array(group["mie_sky_anchor"])
+
+    assert not needs_reanchor(world)
+    api.set_sun(world, 25.0, 40.0)
+    assert needs_reanchor(world)
+    _tiny_camera(bpy, scene)
+    api.render_still(scene, tmp_path / "a.png")
+    assert not needs_reanchor(world) and world.mie_sky.bundle == bundle
+    assert np.allclose(anchor(), api.sun_direction(25.0, 40.0), atol=1e-6)
+
+    from shader_nodes import set_sun_direction
+
+    set_sun_direction(world, api.sun_direction(5.0, 40.0))  # not the panel's sun
+    assert not needs_reanchor(world)
+    api.set_sun(world, 30.0, 40.0)
+    world.mie_sky.keyframe_insert("sun_elevation", frame=1)  # an animated sun: tiles it is
+    assert not needs_reanchor(world)
