@@ -122,16 +122,19 @@ def test_sun_lamp_carries_transmitted_sunlight(bpy_module, bundles, tmp_path, pr
     assert np.allclose(img[16, 16], disc, rtol=0.02), (img[16, 16], disc)
 
 
-def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path):
-    """Smoke test: the node world compiles and renders in EEVEE in background mode (a
+@pytest.mark.parametrize("variant", ["nodes", "sky_view"])
+def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
+    """Smoke test: the node worlds compile and render in EEVEE in background mode (a
     shader that fails to compile renders magenta, a missing texture black)."""
     from shader_nodes import build_world
+    from shader_nodes.sky_view import build_sky_view_world
 
     bpy = bpy_module
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
-    scene.world = build_world(bundles["earth-clear"], altitude=10.0,
-                              sun_direction=(0.0, 0.5, math.sqrt(0.75)))
+    build = build_sky_view_world if variant == "sky_view" else build_world
+    scene.world = build(bundles["earth-clear"], altitude=10.0,
+                        sun_direction=(0.0, 0.5, math.sqrt(0.75)))
     cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
     scene.collection.objects.link(cam)
     scene.camera = cam

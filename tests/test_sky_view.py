@@ -158,3 +158,25 @@ def test_files_are_reused_verified_and_cleaned(bundles, tmp_path):
     assert not any(p.name.startswith(".") for p in (tmp_path / "b").iterdir())  # no temp files
     assert os.path.isfile(tmp_path / "b" / "metadata.json")
     load_bundle(tmp_path / "b")  # the bundle itself still verifies
+
+
+@pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
+def test_hard_cases_stay_finite(bundles, preset):
+    """The observer at the top of the atmosphere, the sun at the zenith, at the horizon and
+    at the nadir, view rays exactly at the horizon and the poles: finite and non-negative."""
+    from mie_core.evaluate import bundle_shape
+
+    bundle = bundles[preset]
+    shape = bundle_shape(bundle)
+    top = shape.top_radius - shape.bottom_radius
+    dirs = np.concatenate([_sphere(500), [[0, 0, 1.0], [0, 0, -1.0], [1.0, 0, 0], [0, 1.0, 0]]])
+    for altitude in (0.0, top):
+        for sun in ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (0.0, 0.0, -1.0), tuple(_sun(-9.99))):
+            layout = sv.plan_layout(bundle, altitude, "lit", sun, n_nu=16, n_view=16,
+                                    anchor_size=(16, 16))
+            images = sv.compute_sky_view(bundle, layout)
+            assert all(np.all(np.isfinite(i)) and i.min() >= 0 for i in images.values())
+            horizon = np.array([[math.sqrt(1 - layout.horizon_mu ** 2), 0.0, layout.horizon_mu]])
+            for s in (np.asarray(sun), _sun(45.0)):
+                got = sv.sky_view_rgb(bundle, layout, images, np.concatenate([dirs, horizon]), s)
+                assert np.all(np.isfinite(got)) and got.min() >= 0, (altitude, sun, s)
