@@ -55,8 +55,16 @@ _MODULES = (properties, handlers, operators, ui)
 def register():
     for module in _MODULES:
         module.register()
+    from mie_core.spec import set_user_presets_dir
+
+    from .api import user_presets_dir
+
+    set_user_presets_dir(user_presets_dir())  # the user's own presets join the list
 
 
 def unregister():
+    from mie_core.spec import set_user_presets_dir
+
+    set_user_presets_dir(None)
     for module in reversed(_MODULES):
         module.unregister()

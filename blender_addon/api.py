@@ -62,6 +62,40 @@ def cache_dir() -> Path:
         return Path(bpy.utils.user_resource("DATAFILES", path="mie_sky/bundles", create=True))
 
 
+def user_presets_dir() -> Path:
+    """Folder of the user's own presets: ``$MIE_SKY_USER_PRESETS`` if set, else the
+    extension's user directory (Blender 4.2+), else Blender's user data folder."""
+    env = os.environ.get("MIE_SKY_USER_PRESETS")
+    if env:
+        return Path(env)
+    try:
+        return Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path="presets", create=True))
+    except (ValueError, AttributeError):  # not installed as an extension
+        return Path(bpy.utils.user_resource("DATAFILES", path="mie_sky/presets", create=True))
+
+
+def save_preset(world, name: str, description: str = "", overwrite: bool = False) -> Path:
+    """Save the world's preset with its knobs (aerosol/dust amount, ground albedo, hematite
+    fraction, fog height) as the user preset ``name`` (a small TOML data file in
+    :func:`user_presets_dir`, see :func:`mie_core.spec.save_user_preset`), and switch the
+    world to it with the knobs back at the preset's values (they are in the preset now).
+    Returns the file. Raises :class:`MieSkyError` naming a bad name or an existing preset."""
+    from mie_core.spec import save_user_preset, set_user_presets_dir
+
+    s = getattr(world, "mie_sky", None)
+    if s is None:
+        raise MieSkyError("the Mie Sky add-on is not registered")
+    set_user_presets_dir(user_presets_dir())
+    path = save_user_preset(name, s.preset, overrides_of(s), description, overwrite)
+    from .properties import forget_preset_items
+
+    forget_preset_items()
+    s.preset = name
+    s.particle_amount = 1.0
+    s.use_ground_albedo = s.use_inclusion_fraction = s.use_layer_top = False
+    return path
+
+
 def bundle_path(preset: str, tier: str, settings=None, overrides=None) -> Path:
     """Where the bundle of ``preset`` at ``tier`` (with the artist's ``overrides``, see
     :func:`mie_core.spec.apply_overrides`) lives in the cache, named by the hash of its

@@ -6,12 +6,13 @@
 - ``bpy.ops.world.mie_sky_bake_sun_animation``: write the sun's path over the frame range as
   plain keyframes (so a .blend animates without the add-on);
 - ``bpy.ops.world.mie_sky_clear_sun_animation``: remove those keyframes;
-- ``bpy.ops.world.mie_sky_make_portable``: pack the tables or copy them next to the .blend.
+- ``bpy.ops.world.mie_sky_make_portable``: pack the tables or copy them next to the .blend;
+- ``bpy.ops.world.mie_sky_save_preset``: save the preset with its knobs as a user preset.
 """
 import threading
 
 import bpy
-from bpy.props import EnumProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from mie_core.errors import MieSkyError
 
@@ -203,8 +204,39 @@ class WORLD_OT_mie_sky_make_portable(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class WORLD_OT_mie_sky_save_preset(bpy.types.Operator):
+    """Save this preset with its knobs (amounts, albedo, hematite, fog height) as your own
+    preset: a small TOML data file in the add-on's user folder, listed with the others"""
+
+    bl_idname = "world.mie_sky_save_preset"
+    bl_label = "Save as Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: StringProperty(name="Name", description="Lower-case letters, digits, '-' and '_', "
+                         "starting with a letter", default="my-sky")
+    description: StringProperty(name="Description", description="Shown as the preset's "
+                                "tooltip (empty: the base preset's, marked custom)")
+    overwrite: BoolProperty(name="Overwrite", description="Replace a user preset of this name",
+                            default=False)
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def execute(self, context):
+        from .api import save_preset
+
+        try:
+            path = save_preset(_world(context), self.name, self.description, self.overwrite)
+        except MieSkyError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Mie Sky: saved preset {self.name!r} to {path}")
+        return {"FINISHED"}
+
+
 CLASSES = (WORLD_OT_mie_sky_bake, WORLD_OT_mie_sky_bake_sun_animation,
-           WORLD_OT_mie_sky_clear_sun_animation, WORLD_OT_mie_sky_make_portable)
+           WORLD_OT_mie_sky_clear_sun_animation, WORLD_OT_mie_sky_make_portable,
+           WORLD_OT_mie_sky_save_preset)
 
 
 register, unregister = bpy.utils.register_classes_factory(CLASSES)

@@ -28,13 +28,18 @@ SUN_PROPERTIES = ("sun_elevation", "sun_azimuth", "north_offset", "latitude", "l
 _PRESET_CACHE: dict = {}
 
 
+def forget_preset_items() -> None:
+    """Drop the cached preset descriptions (a user preset was saved or changed)."""
+    _PRESET_CACHE.clear()
+
+
 def _preset_items(self, context):
+    from mie_core.spec import preset_path
+
     items = []
     for i, name in enumerate(list_presets()):
         try:
-            from mie_core import PRESETS_DIR
-
-            path = PRESETS_DIR / f"{name}.toml"
+            path = preset_path(name)
             key = (name, os.stat(path).st_mtime_ns)
             if key not in _PRESET_CACHE:
                 spec = load_preset(name)

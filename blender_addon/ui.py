@@ -22,7 +22,9 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         s = context.world.mie_sky
 
         col = layout.column()
-        col.prop(s, "preset")
+        row = col.row(align=True)
+        row.prop(s, "preset")
+        row.operator("world.mie_sky_save_preset", text="", icon="ADD")
         col.prop(s, "tier")
         col.prop(s, "particle_amount")
         for use, value in (("use_ground_albedo", "ground_albedo"),

@@ -101,13 +101,106 @@ class AtmosphereSpec:
         return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), default=list)
 
 
+#: Folder of the user's own presets when ``$MIE_SKY_USER_PRESETS`` is not set (the add-on
+#: points it at its user directory; :func:`set_user_presets_dir`).
+_USER_PRESETS_DIR: Path | None = None
+#: Allowed user preset names: what a file name and a Blender enum identifier can both hold.
+_USER_NAME = "lower-case letters, digits, '-' and '_', starting with a letter (at most 40)"
+
+
+def set_user_presets_dir(path: str | Path | None) -> None:
+    """Where :func:`save_user_preset` writes and :func:`load_preset` also looks (None: only
+    ``$MIE_SKY_USER_PRESETS``, if set)."""
+    global _USER_PRESETS_DIR
+    _USER_PRESETS_DIR = Path(path) if path is not None else None
+
+
+def user_presets_dir() -> Path | None:
+    """The user's preset folder: ``$MIE_SKY_USER_PRESETS``, else the one set by
+    :func:`set_user_presets_dir`, else None."""
+    import os
+
+    env = os.environ.get("MIE_SKY_USER_PRESETS")
+    return Path(env) if env else _USER_PRESETS_DIR
+
+
 def list_presets() -> list[str]:
-    """Names of the presets shipped in ``presets/`` (file stems of ``*.toml``)."""
-    return sorted(p.stem for p in PRESETS_DIR.glob("*.toml") if p.stem != "sites")
+    """Names of the presets shipped in ``presets/`` (file stems of ``*.toml``), then the
+    user's own (:func:`user_presets_dir`)."""
+    shipped = sorted(p.stem for p in PRESETS_DIR.glob("*.toml") if p.stem != "sites")
+    folder = user_presets_dir()
+    user = sorted(p.stem for p in folder.glob("*.toml") if p.stem not in shipped) \
+        if folder is not None and folder.is_dir() else []
+    return shipped + user
 
 
-def load_preset(name_or_path: str | Path = DEFAULT_PRESET) -> AtmosphereSpec:
-    """Load and validate a preset by name (``presets/NAME.toml``) or by file path.
+def preset_path(name: str) -> Path:
+    """The file of preset ``name``: shipped first, then the user's folder.
+
+    Raises :class:`PresetError` for an unknown name, listing the available ones."""
+    path = PRESETS_DIR / f"{name}.toml"
+    if path.is_file():
+        return path
+    folder = user_presets_dir()
+    if folder is not None and (folder / f"{name}.toml").is_file():
+        return folder / f"{name}.toml"
+    raise PresetError(f"unknown preset {str(name)!r}; available presets: "
+                      f"{', '.join(list_presets())} (or give a path to a .toml file)")
+
+
+def save_user_preset(name: str, base: str, overrides: dict | None = None,
+                     description: str = "", overwrite: bool = False) -> Path:
+    """Save a user preset: the preset ``base`` with the artist's knobs ``overrides`` (see
+    :func:`apply_overrides`), as a small TOML data file ``<user presets>/<name>.toml``::
+
+        name = "my-dusty-mars"
+        base = "mars-dust"
+        description = "..."
+        [overrides]
+        particle_amount = 2.5
+
+    Written atomically (temporary file, then renamed). Returns the path.
+
+    Raises :class:`PresetError` for a bad name (or one of a shipped preset), no user preset
+    folder, an existing file without ``overwrite``, or knobs the base does not accept.
+    """
+    import os
+    import re
+    import uuid
+
+    folder = user_presets_dir()
+    if folder is None:
+        raise PresetError("no folder for user presets: set $MIE_SKY_USER_PRESETS (the "
+                          "Blender add-on uses its user directory)")
+    if not isinstance(name, str) or not re.fullmatch(r"[a-z][a-z0-9_-]{0,39}", name):
+        raise PresetError(f"user preset name {name!r}: allowed {_USER_NAME}")
+    if (PRESETS_DIR / f"{name}.toml").is_file():
+        raise PresetError(f"user preset name {name!r} is a shipped preset's: choose another")
+    spec = apply_overrides(load_preset(base), overrides)  # validates base and knobs
+    path = folder / f"{name}.toml"
+    if path.exists() and not overwrite:
+        raise PresetError(f"user preset {name!r} exists ({path}); pass overwrite=True")
+    lines = [f"name = {json.dumps(name)}", f"base = {json.dumps(base)}",
+             f"description = {json.dumps(description or f'{spec.description or base} (custom)')}"]
+    if overrides:
+        lines.append("\n[overrides]")
+        lines += [f"{k} = {float(v)!r}" for k, v in sorted(overrides.items())]
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / f".{name}.toml.tmp-{uuid.uuid4().hex[:8]}"
+    try:
+        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+        load_preset(tmp, _suffix_ok=True)  # what was written loads back
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def load_preset(name_or_path: str | Path = DEFAULT_PRESET, _suffix_ok: bool = False,
+                _depth: int = 0) -> AtmosphereSpec:
+    """Load and validate a preset by name (``presets/NAME.toml``, then the user's presets)
+    or by file path. A user preset (``base`` plus ``[overrides]``, see
+    :func:`save_user_preset`) loads as its base with the knobs applied, under its own name.
 
     Raises
     ------
@@ -116,18 +209,41 @@ def load_preset(name_or_path: str | Path = DEFAULT_PRESET) -> AtmosphereSpec:
         out of range; the message names the file, the key and what is allowed.
     """
     path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = PRESETS_DIR / f"{name_or_path}.toml"
-        if not path.is_file():
-            raise PresetError(f"unknown preset {str(name_or_path)!r}; available presets: "
-                              f"{', '.join(list_presets())} (or give a path to a .toml file)")
+    if path.suffix != ".toml" and not _suffix_ok:
+        path = preset_path(str(name_or_path))
     if not path.is_file():
         raise PresetError(f"preset file {str(path)!r} does not exist")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise PresetError(f"{path}: not valid TOML: {exc}") from None
+    if "base" in data:
+        return _derived_spec(data, str(path), _depth)
     return parse_spec(data, str(path))
+
+
+def _derived_spec(data: dict, where: str, depth: int) -> AtmosphereSpec:
+    """A user preset: its base preset with ``[overrides]`` applied, renamed."""
+    import dataclasses
+
+    allowed = {"name": str, "base": str, "description": str, "overrides": dict}
+    _check_keys(data, allowed, ("name", "base"), where, "top level")
+    for key, typ in allowed.items():
+        if key in data and not isinstance(data[key], typ):
+            raise PresetError(f"{where}: {key!r} must be a {typ.__name__}, got {data[key]!r}")
+    if depth > 8:
+        raise PresetError(f"{where}: base presets nest deeper than 8 (a cycle?)")
+    try:
+        base = load_preset(data["base"], _depth=depth + 1)
+    except PresetError as exc:
+        raise PresetError(f"{where}: base = {data['base']!r}: {exc}") from None
+    try:
+        spec = apply_overrides(base, data.get("overrides"))
+    except PresetError as exc:
+        raise PresetError(f"{where}: {exc}") from None
+    return dataclasses.replace(spec, name=data["name"],
+                               description=data.get("description", spec.description),
+                               source=where)
 
 
 def parse_spec(data: dict, where: str = "<preset>") -> AtmosphereSpec:

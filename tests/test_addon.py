@@ -391,6 +391,36 @@ def test_artist_knobs_rebake_only_what_they_change(bpy_module, addon, cache_dir)
     assert scene.world.mie_sky.bundle == str(dusty.path)  # the last good sky stays
 
 
+def test_panel_knobs_save_as_a_user_preset(bpy_module, addon, cache_dir, tmp_path, monkeypatch):
+    """Save as Preset writes the preset with its knobs as a data file, lists it in the
+    panel's presets, switches the world to it with the knobs reset, and bakes the same
+    atmosphere the knobs gave (the same dust optics)."""
+    from blender_addon import api
+    from blender_addon.properties import _preset_items
+    from mie_core.bundle import load_bundle
+
+    monkeypatch.setenv("MIE_SKY_USER_PRESETS", str(tmp_path / "presets"))
+    bpy = bpy_module
+    scene = bpy.context.scene
+    world = api.setup_sky(scene, "mars-dust", "preview", 30.0, 0.0,
+                          overrides={"particle_amount": 3.0})
+    knobbed = load_bundle(world.mie_sky.bundle)
+    assert bpy.ops.world.mie_sky_save_preset(name="dusty-mars", description="Dusty") == {"FINISHED"}
+    assert (tmp_path / "presets" / "dusty-mars.toml").is_file()
+    items = {i[0]: i[2] for i in _preset_items(world.mie_sky, bpy.context)}
+    assert items["dusty-mars"].startswith("Dusty")
+    s = world.mie_sky
+    assert s.preset == "dusty-mars" and s.particle_amount == 1.0 and s.stale
+    assert bpy.ops.world.mie_sky_bake() == {"FINISHED"}
+    saved = load_bundle(s.bundle)
+    dust = lambda b: next(c for c in b.metadata["constituents"] if c["name"] == "dust")
+    assert np.allclose(dust(saved)["beta_sca"], dust(knobbed)["beta_sca"])
+    # a second save under the same name is refused unless asked to overwrite
+    with pytest.raises(RuntimeError, match="exists"):
+        bpy.ops.world.mie_sky_save_preset(name="dusty-mars")
+    assert bpy.ops.world.mie_sky_save_preset(name="dusty-mars", overwrite=True) == {"FINISHED"}
+
+
 def test_camera_height_adds_to_the_observer_altitude(bpy_module, addon, tmp_path):
     """With Add Camera Height the sky is built for the camera's z; moving the camera makes
     the next render re-bake for the new height."""

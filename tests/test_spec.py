@@ -66,3 +66,53 @@ def test_albedo_range_and_toml_syntax(tmp_path):
 def test_unknown_preset_lists_available():
     with pytest.raises(PresetError, match=r"unknown preset 'earth-rayleig'; available presets: .*earth-rayleigh"):
         load_preset("earth-rayleig")
+
+
+def test_user_presets_save_list_and_load(tmp_path, monkeypatch):
+    """A user preset is a base preset plus knobs in a small TOML file: it lists after the
+    shipped presets and loads as the base with the knobs applied (apply_overrides), under
+    its own name; user presets can build on user presets."""
+    import dataclasses
+
+    from mie_core.errors import PresetError
+    from mie_core.spec import apply_overrides, list_presets, load_preset, save_user_preset
+
+    monkeypatch.setenv("MIE_SKY_USER_PRESETS", str(tmp_path))
+    knobs = {"particle_amount": 2.5, "inclusion_fraction": 0.05}
+    path = save_user_preset("dusty-mars", "mars-dust", knobs)
+    assert path == tmp_path / "dusty-mars.toml" and list_presets()[-1] == "dusty-mars"
+    spec = load_preset("dusty-mars")
+    expected = apply_overrides(load_preset("mars-dust"), knobs)
+    assert dataclasses.replace(spec, name="mars-dust", description=expected.description) == expected
+    save_user_preset("dustier", "dusty-mars", {"particle_amount": 2.0})
+    amounts = [c.amount for c in load_preset("dustier").constituents]
+    assert amounts == [c.amount for c in apply_overrides(expected, {"particle_amount": 2.0}).constituents]
+
+    with pytest.raises(PresetError, match="exists"):
+        save_user_preset("dusty-mars", "mars-dust")
+    save_user_preset("dusty-mars", "mars-dust", {"ground_albedo": 0.1}, overwrite=True)
+    assert load_preset("dusty-mars").planet.ground_albedo == pytest.approx(0.1)
+    with pytest.raises(PresetError, match="allowed lower-case letters"):
+        save_user_preset("Dusty Mars!", "mars-dust")
+    with pytest.raises(PresetError, match="shipped preset"):
+        save_user_preset("earth-clear", "earth-haze")
+    with pytest.raises(PresetError, match="unknown knob 'amount'"):
+        save_user_preset("x", "mars-dust", {"amount": 2})
+    assert not (tmp_path / "x.toml").exists() and not list(tmp_path.glob(".*"))
+    (tmp_path / "broken.toml").write_text('name = "broken"\nbase = "mars-dust"\n'
+                                          '[overrides]\nparticle_amount = -1\n')
+    with pytest.raises(PresetError, match=r"broken.toml.*particle_amount"):
+        load_preset("broken")
+    (tmp_path / "loop.toml").write_text('name = "loop"\nbase = "loop"\n')
+    with pytest.raises(PresetError, match="nest deeper"):
+        load_preset("loop")
+
+
+def test_user_presets_need_a_folder(monkeypatch):
+    from mie_core.errors import PresetError
+    from mie_core.spec import save_user_preset, set_user_presets_dir
+
+    monkeypatch.delenv("MIE_SKY_USER_PRESETS", raising=False)
+    set_user_presets_dir(None)
+    with pytest.raises(PresetError, match="no folder for user presets"):
+        save_user_preset("mine", "earth-clear")
