@@ -55,3 +55,12 @@ def pixel_directions(bpy, scene, tmp_path: Path) -> np.ndarray:
     d = render_exr(bpy, scene, tmp_path / "directions.exr")
     scene.world = world
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def skip_osl_renders_on_old_bpy(bpy) -> None:
+    """bpy 4.2's Python module segfaults in Cycles' render call for an OSL world (measured
+    here with bpy 4.2.0; 5.0.1 renders it): skip OSL renders there rather than crash the run."""
+    import pytest
+
+    if bpy.app.version < (4, 4, 0):
+        pytest.skip(f"bpy {bpy.app.version_string}: Cycles segfaults rendering OSL in the module")
