@@ -16,18 +16,19 @@ resamples the bundle's tables, through the numpy evaluator, onto
   yet a third of the texels for the upper sky, which Bruneton's distance mapping squeezes
   into a few texels), rays that hit the ground and rays that do not in separate halves, so
   the filter never crosses the horizon;
-- tiles over the sun's μ_s unit coordinate (:func:`mie_core.geometry.mu_s_unit`), stacked
-  vertically in the image and blended by hand.
+- tiles over the sun's μ_s unit coordinate (:func:`mie_core.geometry.mu_s_unit`), laid out
+  about square in one image and blended by hand.
 
 Everything that varies smoothly with direction (molecular and multiple scattering with the
 Rayleigh phase function, and the lit ground) goes into one image, :data:`BASE`; each particle
 constituent's single scattering goes into its own image *without* its phase function, which
-is applied at render time from the bundle's 1 × T phase table: the aureole stays as sharp
-as the phase table, whatever the sky-view resolution (the reason Bruneton stores Rayleigh
-and Mie single scattering apart).
+is applied at render time from the bundle's phase table (resampled finely): the aureole
+stays as sharp as the phase table, whatever the sky-view resolution (the reason Bruneton
+stores Rayleigh and Mie single scattering apart).
 
-Tiles lie at the bundle's μ_s texels, so blending two of them reproduces the tables'
-own interpolation over μ_s, plus one tile exactly at the shot's sun (the anchor). The blend
+Tiles lie on the bundle's μ_s texels (and halfway between them), so blending two of them
+reproduces the tables' own interpolation over μ_s, plus one tile exactly at the shot's sun
+(the anchor). The blend
 factor depends on the sun alone, so Cycles folds it to a constant; at the anchor it is
 exactly 0 and the blend with the next tile disappears from the compiled shader: each image
 then costs one lookup. A moving sun (an animation) blends two tiles.
