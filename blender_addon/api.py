@@ -50,28 +50,27 @@ BLEND_DIR_NAME = "mie_sky_luts"
 
 # --- the cache -------------------------------------------------------------------------
 
+def _user_folder(env: str, sub: str) -> Path:
+    """``$env`` if set, else ``sub`` in the extension's user directory (Blender 4.2+), else
+    in Blender's user data folder."""
+    if os.environ.get(env):
+        return Path(os.environ[env])
+    try:
+        return Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path=sub, create=True))
+    except (ValueError, AttributeError):  # not installed as an extension
+        return Path(bpy.utils.user_resource("DATAFILES", path=f"mie_sky/{sub}", create=True))
+
+
 def cache_dir() -> Path:
     """Folder of cached LUT bundles: ``$MIE_SKY_CACHE`` if set, else the extension's user
     directory (Blender 4.2+), else Blender's user data folder."""
-    env = os.environ.get("MIE_SKY_CACHE")
-    if env:
-        return Path(env)
-    try:
-        return Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path="bundles", create=True))
-    except (ValueError, AttributeError):  # not installed as an extension
-        return Path(bpy.utils.user_resource("DATAFILES", path="mie_sky/bundles", create=True))
+    return _user_folder("MIE_SKY_CACHE", "bundles")
 
 
 def user_presets_dir() -> Path:
     """Folder of the user's own presets: ``$MIE_SKY_USER_PRESETS`` if set, else the
     extension's user directory (Blender 4.2+), else Blender's user data folder."""
-    env = os.environ.get("MIE_SKY_USER_PRESETS")
-    if env:
-        return Path(env)
-    try:
-        return Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path="presets", create=True))
-    except (ValueError, AttributeError):  # not installed as an extension
-        return Path(bpy.utils.user_resource("DATAFILES", path="mie_sky/presets", create=True))
+    return _user_folder("MIE_SKY_USER_PRESETS", "presets")
 
 
 def save_preset(world, name: str, description: str = "", overwrite: bool = False) -> Path:

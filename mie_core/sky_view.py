@@ -455,25 +455,24 @@ def ensure_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, Path]:
     return paths
 
 
+def _recorded_sha256(path: Path) -> str:
+    """The SHA-256 that ``skyview-<key>.json`` records for the image
+    ``skyview-<key>-<name>.exr``. Raises OSError, ValueError or KeyError."""
+    key, name = path.stem[len("skyview-"):].split("-", 1)
+    meta = json.loads((path.parent / f"skyview-{key}.json").read_text(encoding="utf-8"))
+    return meta["sha256"][name]
+
+
 def sky_view_hashes(paths: dict[str, Path]) -> dict[str, str]:
     """SHA-256 recorded for each sky-view image (from its ``skyview-<key>.json``)."""
-    out = {}
-    for name, path in paths.items():
-        key = path.name[len("skyview-"):].split("-", 1)[0]
-        meta = json.loads((path.parent / f"skyview-{key}.json").read_text(encoding="utf-8"))
-        out[name] = meta["sha256"][name]
-    return out
+    return {name: _recorded_sha256(Path(path)) for name, path in paths.items()}
 
 
 def verify_sky_view_file(path: Path) -> bool:
     """Whether a sky-view image file matches the SHA-256 its metadata records (False for a
     truncated, corrupt or orphaned file)."""
-    path = Path(path)
     try:
-        stem = path.stem[len("skyview-"):]
-        key, name = stem.split("-", 1)
-        meta = json.loads((path.parent / f"skyview-{key}.json").read_text(encoding="utf-8"))
-        return sha256_file(path) == meta["sha256"][name]
+        return sha256_file(Path(path)) == _recorded_sha256(Path(path))
     except (OSError, ValueError, KeyError):
         return False
 

@@ -21,7 +21,8 @@ from mie_core.bundle import Bundle
 from mie_core.sky_view import (ANCHOR, AT_ANCHOR, BASE, PHASE, SkyViewLayout, ensure_sky_view,
                                plan_layout, sky_view_hashes, sky_view_radiance)
 from shader_nodes.node_math import Color, NodeOps, Value
-from shader_nodes.world import SKY_GROUP_PREFIX, group_name, load_table_image, ray_cosines, wire_world
+from shader_nodes.world import (SKY_GROUP_PREFIX, empty_sky_group, group_name, load_table_image,
+                                ray_cosines, wire_world)
 
 #: Custom property of the group naming the variant, so the add-on knows what it built.
 VARIANT = "sky_view"
@@ -33,19 +34,9 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     vector, as the world's Generated coordinates are: not normalised again, one node less
     per ray) and *Sun Direction* (world axes), output *Color* (Blender RGB radiance, no sun
     disc)."""
-    name = name or f"{SKY_GROUP_PREFIX} View ({bundle.metadata['preset']})"
-    group = bpy.data.node_groups.get(name)
-    if group is None:
-        group = bpy.data.node_groups.new(name, "ShaderNodeTree")
-    group.nodes.clear()
-    group.interface.clear()
-    group.interface.new_socket("Direction", in_out="INPUT", socket_type="NodeSocketVector")
-    group.interface.new_socket("Sun Direction", in_out="INPUT", socket_type="NodeSocketVector")
-    group.interface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
+    group = empty_sky_group(name or f"{SKY_GROUP_PREFIX} View ({bundle.metadata['preset']})",
+                            bundle, layout.altitude, layout.ground)
     group["mie_sky_variant"] = VARIANT
-    group["mie_sky_altitude"] = float(layout.altitude)
-    group["mie_sky_ground"] = layout.ground
-    group["mie_sky_bundle"] = str(bundle.path)
     group["mie_sky_anchor"] = list(layout.anchor_sun)
 
     sha = sky_view_hashes(paths)

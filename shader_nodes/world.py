@@ -104,13 +104,10 @@ def ray_cosines(ops: NodeOps, view_socket, sun_socket, vectors: bool = False,
     return (view, sun, mu, mu_s, nu) if vectors else (mu, mu_s, nu)
 
 
-def build_sky_group(bundle: Bundle, altitude: float = 0.0, ground: str = "lit",
-                    name: str | None = None):
-    """Build (or rebuild) the sky node group for ``bundle``, an observer ``altitude`` [m] and
-    a ground mode (:data:`mie_core.evaluate.GROUND_MODES`). Returns the node group."""
-    model = SkyModel.from_bundle(bundle)
-    r = observer_radius(model.shape, altitude)
-    name = name or f"{SKY_GROUP_PREFIX} ({bundle.metadata['preset']})"
+def empty_sky_group(name: str, bundle: Bundle, altitude: float, ground: str):
+    """The node group ``name``, created or emptied, with the sky groups' interface (inputs
+    *Direction*, *Sun Direction*; output *Color*) and the properties the add-on reads back
+    (``mie_sky_altitude``, ``mie_sky_ground``, ``mie_sky_bundle``)."""
     group = bpy.data.node_groups.get(name)
     if group is None:
         group = bpy.data.node_groups.new(name, "ShaderNodeTree")
@@ -122,6 +119,17 @@ def build_sky_group(bundle: Bundle, altitude: float = 0.0, ground: str = "lit",
     group["mie_sky_altitude"] = float(altitude)
     group["mie_sky_ground"] = ground
     group["mie_sky_bundle"] = str(bundle.path)
+    return group
+
+
+def build_sky_group(bundle: Bundle, altitude: float = 0.0, ground: str = "lit",
+                    name: str | None = None):
+    """Build (or rebuild) the sky node group for ``bundle``, an observer ``altitude`` [m] and
+    a ground mode (:data:`mie_core.evaluate.GROUND_MODES`). Returns the node group."""
+    model = SkyModel.from_bundle(bundle)
+    r = observer_radius(model.shape, altitude)
+    group = empty_sky_group(name or f"{SKY_GROUP_PREFIX} ({bundle.metadata['preset']})",
+                            bundle, altitude, ground)
 
     ops = NodeOps(group, {n: _image(bundle, n) for n in model.table_names()})
     g_in = group.nodes.new("NodeGroupInput")

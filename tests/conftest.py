@@ -33,6 +33,20 @@ def preview_bundle(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def bundles(tmp_path_factory):
+    """Earth (earth-clear) and Mars (mars-dust) baked at the preview tier, by name: the
+    bundles the sky render and sky-view tests compare against."""
+    from mie_core.bake import bake
+    from mie_core.bundle import load_bundle
+    from mie_core.settings import resolve_settings
+    from mie_core.spec import load_preset
+
+    root = tmp_path_factory.mktemp("sky_bundles")
+    return {name: load_bundle(bake(load_preset(name), resolve_settings("preview"), root / name))
+            for name in ("earth-clear", "mars-dust")}
+
+
+@pytest.fixture(scope="session")
 def bpy_module(tmp_path_factory, cache_dir):
     """The bpy module with an isolated user-resources folder."""
     os.environ.setdefault("BLENDER_USER_RESOURCES", str(tmp_path_factory.mktemp("blender_user")))

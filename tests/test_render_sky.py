@@ -19,18 +19,6 @@ ALTITUDE = 200.0
 
 
 @pytest.fixture(scope="module")
-def bundles(tmp_path_factory):
-    from mie_core.bake import bake
-    from mie_core.bundle import load_bundle
-    from mie_core.settings import resolve_settings
-    from mie_core.spec import load_preset
-
-    root = tmp_path_factory.mktemp("sky_bundles")
-    return {name: load_bundle(bake(load_preset(name), resolve_settings("preview"), root / name))
-            for name in ("earth-clear", "mars-dust")}
-
-
-@pytest.fixture(scope="module")
 def panorama(bpy_module, tmp_path_factory):
     bpy = bpy_module
     bpy.ops.wm.read_homefile(use_empty=True)

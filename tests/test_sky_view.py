@@ -20,18 +20,6 @@ from mie_core.geometry import NUMPY
 ALTITUDE = 200.0
 
 
-@pytest.fixture(scope="module")
-def bundles(tmp_path_factory):
-    from mie_core.bake import bake
-    from mie_core.bundle import load_bundle
-    from mie_core.settings import resolve_settings
-    from mie_core.spec import load_preset
-
-    root = tmp_path_factory.mktemp("sky_view_bundles")
-    return {name: load_bundle(bake(load_preset(name), resolve_settings("preview"), root / name))
-            for name in ("earth-clear", "mars-dust")}
-
-
 def _sphere(n=6000, seed=3):
     rng = np.random.default_rng(seed)
     z = rng.uniform(-1.0, 1.0, n)
