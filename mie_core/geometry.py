@@ -90,6 +90,11 @@ class NumpyOps:
         return a * b
 
     @staticmethod
+    def cmuladd(a, b, c):
+        """a · b + c, per channel."""
+        return a * b + c
+
+    @staticmethod
     def cdiv(a, b):
         """Per-channel a / b, 0 where b is 0 (Blender's Vector Math Divide)."""
         return NumpyOps.div(a, b)

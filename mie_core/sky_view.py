@@ -43,6 +43,15 @@ the image's middle row boundary, and the stretch k makes the rows k times denser
 Math node and one lookup per image; the world picks the anchor images or the tiles by a
 factor that depends on the sun alone, which Cycles folds, so only one of them is compiled.
 
+Only the rays that show the sky sharply need the phase functions at full resolution: camera
+rays and glossy or singular (mirror, glass) bounces. Every other ray — diffuse bounces, the
+light-sampling rays towards the world, volume scattering, the importance map — lights the
+scene and sees the sky through a cosine-weighted (or wider) integral. For them one more
+anchor image, :data:`LIGHTING`, holds the whole light at the anchor sun, phase functions
+included (exact at its texel centres, so its integrals over the sky are the tables' within
+the filter's error): one lookup, where Blender's own Sky Texture does one. The world picks
+the two by the Light Path node in a Mix Shader, whose zero-weight branch Cycles skips.
+
 Run-time formulas (:func:`sky_view_radiance`) are written once for numpy and shader nodes,
 as in :mod:`mie_core.evaluate`; radiance in Blender RGB units.
 """
@@ -69,12 +78,17 @@ from mie_core.geometry import NumpyOps, TableShape
 BASE = "skyview_base"
 #: Prefix of the anchor images (:func:`anchor_uv`).
 ANCHOR = "anchor_"
+#: Anchor image (after :data:`ANCHOR`) of the whole light, phase functions included, for
+#: the rays that light the scene (see the module docstring); only with particles.
+LIGHTING = "lighting"
 #: Prefix of the phase images: a particle phase function over rows of the scattering angle
 #: γ, v = 1 − γ/π, which the Sphere projection of the view vector turned to put the sun at
 #: the pole (one Mapping node) looks up (:func:`phases`).
 PHASE = "phase_"
 #: Rows of a phase image per sample of the bundle's phase table (the table's own linear
-#: interpolation, resampled finely enough to keep its full angular resolution).
+#: interpolation, resampled finely enough to keep its full angular resolution). Read at
+#: u = v = 1 − γ/π (the image's two columns are equal): the node world passes one value
+#: as the lookup vector, no Combine XYZ node.
 PHASE_OVERSAMPLING = 4
 #: Stretch k of the anchor images' zenith axis at the horizon.
 STRETCH = 4.0
@@ -85,7 +99,7 @@ SNAP = 1e-3
 #: Sky-view files kept per bundle folder (older anchors are deleted first).
 KEEP = 8
 #: Changing how the images are computed changes this, so old files are never reused.
-FORMAT = 1
+FORMAT = 2
 
 
 @dataclass(frozen=True)
@@ -138,7 +152,9 @@ class SkyViewLayout:
     def image_names(self) -> list[str]:
         """The images :func:`ensure_sky_view` writes: tiles, anchor images, phase images."""
         tiles = [BASE] + [p[0] for p in self.particles]
-        return tiles + [ANCHOR + n for n in tiles] + [PHASE + p[1] for p in self.particles]
+        lighting = [ANCHOR + LIGHTING] if self.particles else []
+        return (tiles + [ANCHOR + n for n in tiles] + lighting
+                + [PHASE + p[1] for p in self.particles])
 
     @property
     def horizon_mu(self) -> float:
@@ -301,12 +317,11 @@ def view_coords(layout: SkyViewLayout, ops, mu, mu_s, nu):
 
 def phases(layout: SkyViewLayout, ops, nu) -> list:
     """Each particle constituent's RGB phase function at the rays' scattering angle, from
-    its phase image (rows v = 1 − γ/π; the node world reaches the same row through a
-    Mapping node and the Sphere projection)."""
+    its phase image (rows v = 1 − γ/π, read at u = v: its two columns are equal)."""
     if not layout.particles:
         return []
-    v = 1.0 - ops.arccos(nu) / np.pi
-    return [ops.texture(PHASE + phase, 0.5, v) for _, phase, _ in layout.particles]
+    v = ops.arccos(nu) * (-1.0 / np.pi) + 1.0  # one Multiply Add node
+    return [ops.texture(PHASE + phase, v, v) for _, phase, _ in layout.particles]
 
 
 def sky_view_radiance(layout: SkyViewLayout, ops, mu, mu_s, nu, phase_colors=None):
@@ -329,7 +344,7 @@ def sky_view_radiance(layout: SkyViewLayout, ops, mu, mu_s, nu, phase_colors=Non
     if phase_colors is None:
         phase_colors = phases(layout, ops, nu)
     for (image, _, _), p in zip(layout.particles, phase_colors):
-        color = ops.cadd(color, ops.cmul(tiles(image), p))
+        color = ops.cmuladd(tiles(image), p, color)
     return color
 
 
@@ -402,8 +417,18 @@ def compute_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, np.ndar
     sun = np.asarray(layout.anchor_sun)
     mu = d[..., 2]
     hits = geo.ray_hits_ground(layout.shape, layout.radius, mu)
-    anchor = _light(model, ops, layout, mu, np.full_like(mu, sun[2]), np.clip(d @ sun, -1, 1), hits)
+    nu = np.clip(d @ sun, -1, 1)
+    anchor = _light(model, ops, layout, mu, np.full_like(mu, sun[2]), nu, hits)
     out.update({ANCHOR + name: image for name, image in anchor.items()})
+    if layout.particles:
+        # The lighting image: the same light with the particles' phase functions at each
+        # texel's own scattering angle (the evaluator's sum, sampled).
+        lighting = anchor[BASE]
+        for image, phase, samples in layout.particles:
+            p = particle_phase(NumpyOps({phase: bundle.image(phase)}), phase, samples,
+                               np.arccos(nu))
+            lighting = lighting + anchor[image] * p
+        out[ANCHOR + LIGHTING] = lighting
     for _, phase, samples in layout.particles:
         rows = PHASE_OVERSAMPLING * samples
         gamma = np.pi * (1.0 - (np.arange(rows) + 0.5) / rows)
@@ -498,21 +523,24 @@ def load_sky_view(paths: dict[str, Path]) -> dict[str, np.ndarray]:
     return out
 
 
-def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs, sun_dir):
+def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs, sun_dir,
+                 lighting: bool = False):
     """Numpy reference of the sky-view world: radiance (..., 3) along ``view_dirs`` (unit
     vectors, x east, y north, z up) for a sun along ``sun_dir``: the anchor images for the
-    anchor sun, the tiles for any other."""
+    anchor sun, the tiles for any other. ``lighting``: what the rays that light the scene
+    see (diffuse bounces, light sampling): at the anchor sun, the :data:`LIGHTING` image."""
     from mie_core.texture import sample_bilinear
 
     v = np.asarray(view_dirs, float)
     s = np.asarray(sun_dir, float)
     ops = NumpyOps(images)
     nu = np.clip(v @ s, -1.0, 1.0)
-    phase_colors = phases(layout, ops, nu)
     if np.linalg.norm(s - np.asarray(layout.anchor_sun)) >= AT_ANCHOR:
-        return sky_view_radiance(layout, ops, v[..., 2], float(s[2]), nu, phase_colors)
+        return sky_view_radiance(layout, ops, v[..., 2], float(s[2]), nu)
     u, w = anchor_uv(layout, v)
+    if lighting and layout.particles:
+        return sample_bilinear(images[ANCHOR + LIGHTING], u, w)
     color = sample_bilinear(images[ANCHOR + BASE], u, w)
-    for (image, _, _), p in zip(layout.particles, phase_colors):
+    for (image, _, _), p in zip(layout.particles, phases(layout, ops, nu)):
         color = color + sample_bilinear(images[ANCHOR + image], u, w) * p
     return color

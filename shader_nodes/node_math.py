@@ -195,23 +195,30 @@ class NodeOps:
                 values += (1.0,)
             socket.default_value = values
 
-    def vmath(self, op: str, a, b=None, scale=None):
+    def vmath(self, op: str, a, b=None, scale=None, c=None):
         n = self.node("ShaderNodeVectorMath", operation=op)
         self._vector(a, n.inputs[0])
         if b is not None:
             self._vector(b, n.inputs[1])
+        if c is not None:
+            self._vector(c, n.inputs[2])
         if scale is not None:
             self._link(scale, n.inputs["Scale"])
         return Color(self, n.outputs["Vector"])
 
     def texture(self, name: str, u, v):
-        """Image Texture lookup (Linear, Extend) of the bundle image ``name`` at (u, v)."""
-        xyz = self.node("ShaderNodeCombineXYZ")
-        self._link(u, xyz.inputs[0])
-        self._link(v, xyz.inputs[1])
+        """Image Texture lookup (Linear, Extend) of the bundle image ``name`` at (u, v).
+        With ``u is v`` (a value node) the value itself is the lookup vector (Blender turns
+        a value t into (t, t, t)): no Combine XYZ node."""
         tex = self.node("ShaderNodeTexImage", image=self.images[name], interpolation="Linear",
                         extension="EXTEND")
-        self.tree.links.new(xyz.outputs[0], tex.inputs["Vector"])
+        if u is v and isinstance(u, Value):
+            self.tree.links.new(u.socket, tex.inputs["Vector"])
+        else:
+            xyz = self.node("ShaderNodeCombineXYZ")
+            self._link(u, xyz.inputs[0])
+            self._link(v, xyz.inputs[1])
+            self.tree.links.new(xyz.outputs[0], tex.inputs["Vector"])
         return Color(self, tex.outputs["Color"])
 
     def cscale(self, c, s):
@@ -224,6 +231,10 @@ class NodeOps:
 
     def cmul(self, a, b):
         return self.vmath("MULTIPLY", a, b)
+
+    def cmuladd(self, a, b, c):
+        """a · b + c as one Vector Math node."""
+        return self.vmath("MULTIPLY_ADD", a, b, c=c)
 
     def cblend(self, a, b, f):
         """a (1 − f) + b f as one Mix node (factor not clamped)."""

@@ -5,10 +5,14 @@
 sun in the Combine XYZ node "Mie Sky Sun", the ``mie_sky`` AOV, the fixed importance map),
 but its group reads the sky-view images. For the sun it was built for, the anchor images:
 one Vector Math node and one lookup per image (plus the phase function per particle
-constituent); for any other sun (an animation), the tiles, two lookups per image and a
-short chain of maths. Which of the two runs depends on the sun alone, as do the tile and
-its blend factor: constant per frame, so Cycles folds them before rendering and compiles
-one sky.
+constituent, read by the scattering angle: a dot product, an arccosine and one lookup);
+for any other sun (an animation), the tiles, two lookups per image and a short chain of
+maths. Which of the two runs depends on the sun alone, as do the tile and its blend
+factor: constant per frame, so Cycles folds them before rendering and compiles one sky.
+
+At the anchor sun, the rays that only light the scene (all but camera rays and glossy or
+singular bounces, by the Light Path node) read the lighting image instead: one lookup for
+the whole sky, in a Mix Shader whose other branch Cycles then skips.
 
 The group's body is :func:`mie_core.sky_view.sky_view_radiance` run with
 :class:`~shader_nodes.node_math.NodeOps`, the function the numpy reference runs.
@@ -18,8 +22,8 @@ from __future__ import annotations
 import bpy
 
 from mie_core.bundle import Bundle
-from mie_core.sky_view import (ANCHOR, AT_ANCHOR, BASE, PHASE, SkyViewLayout, ensure_sky_view,
-                               plan_layout, sky_view_hashes, sky_view_radiance)
+from mie_core.sky_view import (ANCHOR, AT_ANCHOR, BASE, LIGHTING, SkyViewLayout, ensure_sky_view,
+                               phases, plan_layout, sky_view_hashes, sky_view_radiance)
 from shader_nodes.node_math import Color, NodeOps, Value
 from shader_nodes.world import (SKY_GROUP_PREFIX, empty_sky_group, group_name, load_table_image,
                                 ray_cosines, wire_world)
@@ -32,8 +36,8 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     """Build (or rebuild) the sky-view node group of ``layout`` whose images lie at
     ``paths`` (from :func:`mie_core.sky_view.ensure_sky_view`). Inputs *Direction* (a unit
     vector, as the world's Generated coordinates are: not normalised again, one node less
-    per ray) and *Sun Direction* (world axes), output *Color* (Blender RGB radiance, no sun
-    disc)."""
+    per ray) and *Sun Direction* (world axes); outputs *Background* (the world's shader) and
+    *Color* (Blender RGB radiance as camera rays see it, no sun disc: the AOV)."""
     group = empty_sky_group(name or f"{SKY_GROUP_PREFIX} View ({bundle.metadata['preset']})",
                             bundle, layout.altitude, layout.ground)
     group["mie_sky_variant"] = VARIANT
@@ -49,7 +53,7 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     view, sun, mu, mu_s, nu = ray_cosines(ops, g_in.outputs["Direction"],
                                           g_in.outputs["Sun Direction"], vectors=True,
                                           unit_view=True)
-    phase_colors = _phases(ops, layout, images, view, sun)
+    phase_colors = phases(layout, ops, nu)
     tiles = sky_view_radiance(layout, ops, mu, mu_s, nu, phase_colors)
 
     # The anchor images: one Vector Math node, then the Image Texture's Sphere projection.
@@ -66,7 +70,7 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
 
     anchor = anchor_lookup(BASE)
     for (image, _, _), p in zip(layout.particles, phase_colors):
-        anchor = ops.cadd(anchor, ops.cmul(anchor_lookup(image), p))
+        anchor = ops.cmuladd(anchor_lookup(image), p, anchor)
     # 1 for the anchor's sun: depends on the sun alone, so Cycles folds the Mix and compiles
     # only one of the two skies.
     distance = ops.node("ShaderNodeVectorMath", operation="DISTANCE")
@@ -75,34 +79,29 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     at_anchor = ops.less(Value(ops, distance.outputs["Value"]), AT_ANCHOR)
     color = ops.cblend(tiles, anchor, at_anchor)
     group.links.new(color.socket, g_out.inputs["Color"])
+
+    group.interface.new_socket("Background", in_out="OUTPUT", socket_type="NodeSocketShader")
+    sharp = ops.node("ShaderNodeBackground")
+    group.links.new(color.socket, sharp.inputs["Color"])
+    if not layout.particles:  # nothing sharp: one sky for every ray
+        group.links.new(sharp.outputs[0], g_out.inputs["Background"])
+        return group
+    # Rays that light the scene read the lighting image (one lookup, phase included); camera
+    # rays and glossy or singular bounces, which show the sky sharply, the phase images. The
+    # Mix Shader's factor is 0 or 1 per ray: Cycles skips the branch of weight 0.
+    lighting = ops.cblend(tiles, anchor_lookup(LIGHTING), at_anchor)
+    soft = ops.node("ShaderNodeBackground")
+    group.links.new(lighting.socket, soft.inputs["Color"])
+    path = ops.node("ShaderNodeLightPath")
+    shows = ops.math("MAXIMUM", ops.math("MAXIMUM", Value(ops, path.outputs["Is Camera Ray"]),
+                                         Value(ops, path.outputs["Is Glossy Ray"])),
+                     Value(ops, path.outputs["Is Singular Ray"]))
+    mix = ops.node("ShaderNodeMixShader")
+    ops._link(shows, mix.inputs["Fac"])
+    group.links.new(soft.outputs[0], mix.inputs[1])
+    group.links.new(sharp.outputs[0], mix.inputs[2])
+    group.links.new(mix.outputs[0], g_out.inputs["Background"])
     return group
-
-
-def _phases(ops: NodeOps, layout: SkyViewLayout, images: dict, view, sun) -> list:
-    """The particles' phase functions as :func:`mie_core.sky_view.phases` defines them: a
-    Mapping node turns the view so that the sun is at the pole (rotation x by
-    atan2(s_y, s_z), then y by atan2(−s_x, √(s_y² + s_z²)); from the sun node, so folded)
-    and the Sphere projection reads the row of the scattering angle."""
-    if not layout.particles:
-        return []
-    sep = ops.node("ShaderNodeSeparateXYZ")
-    ops.tree.links.new(sun, sep.inputs[0])
-    sx, sy, sz = (Value(ops, sep.outputs[c]) for c in "XYZ")
-    angles = ops.node("ShaderNodeCombineXYZ")
-    ops._link(ops.math("ARCTAN2", sy, sz), angles.inputs[0])
-    ops._link(ops.math("ARCTAN2", -1.0 * sx, ops.sqrt(sy * sy + sz * sz)), angles.inputs[1])
-    mapping = ops.node("ShaderNodeMapping", vector_type="POINT")
-    ops.tree.links.new(view, mapping.inputs["Vector"])
-    ops.tree.links.new(angles.outputs[0], mapping.inputs["Rotation"])
-    mapping.inputs["Location"].default_value = (0.5, 0.5, 0.5)
-    mapping.inputs["Scale"].default_value = (0.5, 0.5, 0.5)
-    out = []
-    for _, phase, _ in layout.particles:
-        tex = ops.node("ShaderNodeTexImage", image=images[PHASE + phase], interpolation="Linear",
-                       extension="EXTEND", projection="SPHERE")
-        ops.tree.links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
-        out.append(Color(ops, tex.outputs["Color"]))
-    return out
 
 
 def build_sky_view_world(bundle: Bundle, world=None, altitude: float = 0.0,

@@ -113,6 +113,56 @@ def test_sun_lamp_carries_transmitted_sunlight(bpy_module, bundles, tmp_path, pr
 
 
 @pytest.mark.parametrize("variant", ["nodes", "sky_view"])
+@pytest.mark.parametrize("preset,elevation", [("earth-clear", 10.0), ("mars-dust", 30.0)])
+def test_world_lights_a_diffuse_plane_as_the_tables_say(bpy_module, bundles, tmp_path, preset,
+                                                        elevation, variant):
+    """A white-ish diffuse plane lit by the world alone (no Sun lamp) shows albedo · E / π,
+    E the irradiance the evaluator's sky gives a horizontal plane (summed over a Fibonacci
+    lattice of 40 000 directions): within 2 % (the sky view's diffuse rays read its
+    lighting image, the camera rays the sharp images)."""
+    from blender_addon.api import configure_cycles, sun_direction
+    from mie_core.evaluate import sky_rgb
+    from shader_nodes import build_world
+    from shader_nodes.sky_view import build_sky_view_world
+
+    bpy = bpy_module
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    bundle = bundles[preset]
+    sun = sun_direction(elevation, 30.0)
+    build = build_sky_view_world if variant == "sky_view" else build_world
+    scene.world = build(bundle, altitude=ALTITUDE, sun_direction=sun, ground="lit")
+    bpy.ops.mesh.primitive_plane_add(size=100.0)
+    plane = bpy.context.active_object
+    material = bpy.data.materials.new("grey")
+    tree = material.node_tree
+    tree.nodes.clear()
+    diffuse = tree.nodes.new("ShaderNodeBsdfDiffuse")
+    albedo = 0.5
+    diffuse.inputs["Color"].default_value = (albedo, albedo, albedo, 1.0)
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    tree.links.new(diffuse.outputs[0], out.inputs["Surface"])
+    plane.data.materials.append(material)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    cam.data.type = "ORTHO"
+    cam.location = (0.0, 0.0, 5.0)  # looking straight down (cameras look along −Z)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    configure_cycles(scene, 32, 32, 64)
+    img = render_exr(bpy, scene, tmp_path / "plane.exr")
+
+    k = np.arange(40000) + 0.5
+    z = 1.0 - k / 40000  # the upper hemisphere, 2π / 40000 sr each
+    a = np.pi * (1.0 + math.sqrt(5.0)) * k
+    dirs = np.stack([np.sqrt(1 - z * z) * np.cos(a), np.sqrt(1 - z * z) * np.sin(a), z], -1)
+    irradiance = (sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit") * z[:, None]).sum(0) * (
+        2.0 * np.pi / len(z))
+    expected = albedo * irradiance / np.pi
+    got = img.reshape(-1, 3).mean(0)
+    assert np.allclose(got, expected, rtol=0.02), (variant, got / expected - 1)
+
+
+@pytest.mark.parametrize("variant", ["nodes", "sky_view"])
 def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
     """Smoke test: the node worlds compile and render in EEVEE in background mode (a
     shader that fails to compile renders magenta or black, a missing texture black).

@@ -168,3 +168,43 @@ def test_hard_cases_stay_finite(bundles, preset):
             for s in (np.asarray(sun), _sun(45.0)):
                 got = sv.sky_view_rgb(bundle, layout, images, np.concatenate([dirs, horizon]), s)
                 assert np.all(np.isfinite(got)) and got.min() >= 0, (altitude, sun, s)
+
+
+def _fibonacci_sphere(n=40000):
+    """n nearly uniform unit vectors (a Fibonacci lattice): each stands for 4π/n sr."""
+    k = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * k / n
+    a = np.pi * (1.0 + math.sqrt(5.0)) * k
+    s = np.sqrt(1.0 - z * z)
+    return np.stack([s * np.cos(a), s * np.sin(a), z], -1)
+
+
+@pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
+@pytest.mark.parametrize("elevation", [60.0, 10.0, 1.0, -4.0])
+def test_lighting_image_lights_the_scene_as_the_tables_do(bundles, preset, elevation):
+    """The rays that light the scene read one image with the phase functions folded in. Its
+    irradiance on a horizontal plane and on vertical planes facing towards and away from
+    the sun is the evaluator's within 0.5 % (both summed over the same 40 000 directions,
+    so only the resampling differs); away from the sun (10°) and the horizon (6°) every
+    direction is within 3 % (the sharp images hold 2 %; these rays are only ever
+    integrated). At a moved sun the lighting rays read the tiles, as every
+    other ray does."""
+    bundle = bundles[preset]
+    sun = _sun(elevation)
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", sun)
+    images = sv.compute_sky_view(bundle, layout)
+    assert sv.ANCHOR + sv.LIGHTING in images
+    dirs = _fibonacci_sphere()
+    got = sv.sky_view_rgb(bundle, layout, images, dirs, sun, lighting=True)
+    ref = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit")
+    toward = np.array([sun[0], sun[1], 0.0]) / math.hypot(sun[0], sun[1])
+    for normal in ((0.0, 0.0, 1.0), tuple(toward), tuple(-toward)):
+        w = np.maximum(dirs @ np.asarray(normal), 0.0)[:, None]
+        e_got, e_ref = (w * got).sum(0), (w * ref).sum(0)
+        assert np.allclose(e_got, e_ref, rtol=0.005), (normal, e_got / e_ref - 1)
+    keep = (np.abs(dirs[:, 2]) > math.sin(math.radians(6))) & (dirs @ sun < math.cos(math.radians(10)))
+    rel = np.abs(got - ref)[keep] / np.maximum(ref[keep], 1e-12)
+    assert rel.max() < 0.03, rel.max()
+    moved = _sun(elevation - 0.37)
+    assert np.array_equal(sv.sky_view_rgb(bundle, layout, images, dirs[:500], moved, lighting=True),
+                          sv.sky_view_rgb(bundle, layout, images, dirs[:500], moved))
