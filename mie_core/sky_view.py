@@ -44,7 +44,7 @@ Math node and one lookup per image; the world picks the anchor images or the til
 factor that depends on the sun alone, which Cycles folds, so only one of them is compiled.
 
 Only the rays that show the sky sharply need the phase functions at full resolution: camera
-rays and glossy or singular (mirror, glass) bounces. Every other ray — diffuse bounces, the
+rays and glossy bounces (mirrors and glass included). Every other ray — diffuse bounces, the
 light-sampling rays towards the world, volume scattering, the importance map — lights the
 scene and sees the sky through a cosine-weighted (or wider) integral. For them one more
 anchor image, :data:`LIGHTING`, holds the whole light at the anchor sun, phase functions
@@ -528,7 +528,8 @@ def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs,
     """Numpy reference of the sky-view world: radiance (..., 3) along ``view_dirs`` (unit
     vectors, x east, y north, z up) for a sun along ``sun_dir``: the anchor images for the
     anchor sun, the tiles for any other. ``lighting``: what the rays that light the scene
-    see (diffuse bounces, light sampling): at the anchor sun, the :data:`LIGHTING` image."""
+    see (diffuse bounces, light sampling): at the anchor sun the :data:`LIGHTING` image, at
+    any other the tiles, as for every ray."""
     from mie_core.texture import sample_bilinear
 
     v = np.asarray(view_dirs, float)

@@ -11,7 +11,7 @@ maths. Which of the two runs depends on the sun alone, as do the tile and its bl
 factor: constant per frame, so Cycles folds them before rendering and compiles one sky.
 
 At the anchor sun, the rays that only light the scene (all but camera rays and glossy or
-singular bounces, by the Light Path node) read the lighting image instead: one lookup for
+glossy bounces, mirrors and glass included, by the Light Path node) read the lighting image instead: one lookup for
 the whole sky, in a Mix Shader whose other branch Cycles then skips.
 
 The group's body is :func:`mie_core.sky_view.sky_view_radiance` run with
@@ -87,15 +87,17 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
         group.links.new(sharp.outputs[0], g_out.inputs["Background"])
         return group
     # Rays that light the scene read the lighting image (one lookup, phase included); camera
-    # rays and glossy or singular bounces, which show the sky sharply, the phase images. The
-    # Mix Shader's factor is 0 or 1 per ray: Cycles skips the branch of weight 0.
+    # rays and glossy bounces (mirrors and glass included), which show the sky sharply, the
+    # phase images. The Mix Shader's factor is 0 or 1 per ray: Cycles skips the branch of
+    # weight 0. (A moved sun reads the tiles on both branches: lighting tiles with the phase
+    # folded in over ν lost up to 19 % of the irradiance at twilight, see the issue notes.)
     lighting = ops.cblend(tiles, anchor_lookup(LIGHTING), at_anchor)
     soft = ops.node("ShaderNodeBackground")
     group.links.new(lighting.socket, soft.inputs["Color"])
     path = ops.node("ShaderNodeLightPath")
-    shows = ops.math("MAXIMUM", ops.math("MAXIMUM", Value(ops, path.outputs["Is Camera Ray"]),
-                                         Value(ops, path.outputs["Is Glossy Ray"])),
-                     Value(ops, path.outputs["Is Singular Ray"]))
+    # Is Glossy Ray is 1 after mirror and glass (singular) bounces too: measured on Cycles 5.0.
+    shows = ops.math("MAXIMUM", Value(ops, path.outputs["Is Camera Ray"]),
+                     Value(ops, path.outputs["Is Glossy Ray"]))
     mix = ops.node("ShaderNodeMixShader")
     ops._link(shows, mix.inputs["Fac"])
     group.links.new(soft.outputs[0], mix.inputs[1])
