@@ -103,7 +103,7 @@ def main():
         "Mie Sky nodes, observer on a table slice (0 m: 2 lookups per 4D table)":
             (build_world(bundle, new("slice"), altitude=0.0, sun_direction=sun), False),
         "Mie Sky OSL": (None, True),  # built last: it needs the OSL shading system on
-        "Mie Sky View at 2 m, its own sun (anchor images: 1 lookup per image)":
+        "Mie Sky View at 2 m, its own sun (lighting rays: 1 lookup; camera rays: anchor images)":
             (build_sky_view_world(bundle, new("view"), altitude=2.0, sun_direction=sun), False),
         "Mie Sky View at 2 m, sun moved 0.5° (animation: 2 tiles per image)":
             (moved(build_sky_view_world(bundle, new("moved"), altitude=2.0, sun_direction=sun)), False),

@@ -76,7 +76,8 @@ def main(argv=None) -> int:
                   flush=True)
 
         world = api.setup_sky(scene, args.preset, args.tier, args.sun_elevation,
-                              args.sun_azimuth, args.altitude, progress, variant=args.shader)
+                              args.sun_azimuth, args.altitude, progress, variant=args.shader,
+                              fixed_sun=True)  # one still: tables for its sun only
         print(file=sys.stderr)
         api.add_panorama_camera(scene, latitude_min_deg=-args.below_horizon)
         api.configure_cycles(scene, width, height, args.samples)

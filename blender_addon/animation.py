@@ -79,6 +79,21 @@ def is_sun_animated(world) -> bool:
     return bool(_sun_fcurves(world))
 
 
+def sun_elevations(scene, world, max_samples: int = 250) -> list[float]:
+    """Sun elevations [deg] of a Mie Sky world over the scene's frame range, where its sun
+    is keyframed (at most ``max_samples`` frames, always the first and last); [] where it
+    is not, or where a frame's place or time is invalid."""
+    if getattr(world, "mie_sky", None) is None or not is_sun_animated(world):
+        return []
+    first, last = scene.frame_start, scene.frame_end
+    step = max(1, (last - first) // max(1, max_samples - 1))
+    frames = sorted(set(range(first, last + 1, step)) | {last})
+    try:
+        return [sun_at(world, f, strict=False)[1] for f in frames]
+    except Exception:  # an invalid frame: no narrowing rather than a failed bake
+        return []
+
+
 # --- settings → place and time → direction ----------------------------------------------
 
 def _values(world, frame=None) -> dict:

@@ -197,16 +197,25 @@ class SkyRequest:
     overrides: dict = dataclasses.field(default_factory=dict)
     scene_needs: bool = True
     use_camera_height: bool = False
+    fixed_sun: bool = False  # the sun will not move: the bake may be narrowed to it
     camera_height_m: float = 0.0  # the scene camera's z [m], filled in by _build
 
-    def needs(self, scene):
-        """What the bake may leave out for ``scene`` (see :mod:`blender_addon.scene_needs`)."""
+    def needs(self, scene, world=None):
+        """What the bake may leave out for ``scene`` and its sky ``world`` (default: the
+        scene's; see :mod:`blender_addon.scene_needs`)."""
+        from . import animation
         from .scene_needs import SceneNeeds, scene_needs
 
         if not self.scene_needs:
             return SceneNeeds()
+        # The sun's elevations over the shot: over the frame range where it is keyframed,
+        # or just the current one for a sun that is declared fixed (a batch still). A
+        # still's sun otherwise stays free to move without a re-bake.
+        elevations = animation.sun_elevations(scene, world or scene.world)
+        if elevations or self.fixed_sun:
+            elevations.append(self.sun()[1])
         return scene_needs(scene, self.preset, self.tier, self.overrides,
-                           self.observer_altitude(), self.aerial_perspective)
+                           self.observer_altitude(), self.aerial_perspective, elevations)
 
     def sun(self):
         """(direction, elevation_deg, azimuth_deg, SunInfo or None)."""
@@ -346,7 +355,7 @@ def _build(scene, world, req: SkyRequest, progress=None):
     apply_overrides(load_preset(req.preset), req.overrides)  # bad knobs fail before any change
     if req.use_camera_height:
         req = dataclasses.replace(req, camera_height_m=camera_height(scene))
-    needs = req.needs(scene)
+    needs = req.needs(scene, world)
     bundle, baked = _ensure_bundle(req.preset, req.tier, progress, req.overrides, needs.settings)
     if baked:  # images already loaded from a re-baked (e.g. once corrupt) bundle: re-read
         root = Path(bundle.path).resolve()
@@ -490,7 +499,8 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
               use_site_elevation: bool = True, lut_storage: str = "CACHE",
               sun_lamp: bool = True, variant: str = "sky_view", ground: str = "lit",
               aerial_perspective: bool = False, overrides: dict | None = None,
-              scene_needs: bool = True, use_camera_height: bool = False):
+              scene_needs: bool = True, use_camera_height: bool = False,
+              fixed_sun: bool = False):
     """Bake (or reuse) ``preset`` and make it the scene's world. Returns the world.
 
     The sun: manual ``sun_elevation_deg``/``sun_azimuth_deg`` (degrees, azimuth from north,
@@ -510,8 +520,11 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
     (:func:`shader_nodes.aerial.apply_to_materials`) and adds its AOVs. ``overrides``: the
     artist's knobs (``particle_amount``, ``ground_albedo``, ``inclusion_fraction``,
     ``layer_top``; see :func:`mie_core.spec.apply_overrides`). ``scene_needs`` bakes only
-    what the scene calls for (:mod:`blender_addon.scene_needs`). ``use_camera_height`` adds
-    the scene camera's z (metres above the scene origin) to the observer altitude.
+    what the scene calls for (:mod:`blender_addon.scene_needs`): with ``fixed_sun`` (a
+    batch still whose sun will not move) also tables for suns near this one only, which a
+    sun moved lower later marks stale; a keyframed sun narrows to its range anyway.
+    ``use_camera_height`` adds the scene camera's z (metres above the scene origin) to the
+    observer altitude.
 
     Also stores the choices in ``world.mie_sky`` when the add-on is registered, so the panel
     shows them. A failed bake leaves the scene's world as it was.
@@ -531,7 +544,8 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
                      use_site_elevation=use_site_elevation, lut_storage=lut_storage,
                      sun_lamp=sun_lamp, variant=variant, ground=ground,
                      aerial_perspective=aerial_perspective, overrides=dict(overrides or {}),
-                     scene_needs=scene_needs, use_camera_height=use_camera_height)
+                     scene_needs=scene_needs, use_camera_height=use_camera_height,
+                     fixed_sun=fixed_sun)
     world = scene.world if scene.world is not None else bpy.data.worlds.new("Mie Sky")
     return _build(scene, world, req, progress)
 

@@ -108,6 +108,8 @@ def needs_bake(world) -> bool:
             req = dataclasses.replace(request_from_world(world), camera_height_m=camera_height(scene))
             if abs(req.observer_altitude() - group["mie_sky_altitude"]) > 0.5:
                 return True
+    if not sun_covered(world):
+        return True
     images = world_images(world)
     if not images:
         return True
@@ -122,6 +124,30 @@ def needs_bake(world) -> bool:
         if file.name.startswith("skyview-") and not _sky_view_ok(file):
             return True
     return False
+
+
+def sun_covered(world) -> bool:
+    """Whether the world's bundle holds the light of its sun, now and over the frame range
+    where the sun is keyframed (a bake narrowed to a high sun does not hold twilight)."""
+    import json
+    from pathlib import Path
+
+    from .scene_needs import covers_sun
+
+    try:
+        meta = json.loads((Path(world.mie_sky.bundle) / "metadata.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return True  # no metadata to go by: the bundle checks below decide
+    if meta.get("settings", {}).get("min_sun_elevation") is None:
+        return True
+    scene = next((sc for sc in bpy.data.scenes if sc.world == world), None)
+    try:
+        elevations = [animation.sun_at(world, strict=False)[1]]
+    except MieSkyError:
+        return True  # a bad place or time is reported where the sun is set
+    if scene is not None:
+        elevations += animation.sun_elevations(scene, world, max_samples=100)
+    return covers_sun(meta, elevations)
 
 
 def needs_reanchor(world) -> bool:

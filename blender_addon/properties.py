@@ -154,6 +154,11 @@ def _move_sun(self, context):
     from . import animation
 
     animation.apply_sun(context.scene if context else None, self.id_data)
+    # A bake narrowed to a high sun does not hold a sun moved below it: say so in the panel.
+    from .handlers import sun_covered
+
+    if self.bundle and not sun_covered(self.id_data):
+        self.stale = True
 
 
 def _custom_place(self, context):

@@ -10,7 +10,13 @@ What the scene is read for, and what follows:
 - which constituents have a non-zero amount: the bake already skips the scattering tables of
   constituents that do not scatter (zero amount, pure absorbers);
 - how sharp the sharpest phase function is: an atmosphere of molecules only (a smooth Rayleigh
-  phase, applied analytically at render time) needs no fine θ grid.
+  phase, applied analytically at render time) needs no fine θ grid;
+- the sun's lowest elevation over the shot (the frame range, where the sun is keyframed):
+  the 4D tables' μ_s axis keeps only the full axis's texels that suns down to it need (less
+  a margin for the light gathered along long rays, :func:`mie_core.precompute.sun_elevation_margin`);
+  Bruneton's μ_s mapping gives most of its texels to twilight, so a daytime shot keeps a
+  few of them. The kept texels are the full bake's own: the same light there. A sun moved
+  below the covered range later marks the bake stale (:func:`covers_sun`).
 
 No bpy-free logic lives here beyond reading the scene: the settings it returns are ordinary
 :class:`mie_core.settings.BakeSettings` overrides, hashed like any other setting.
@@ -19,6 +25,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+
+import math
 
 from mie_core.optics import MODELS
 from mie_core.settings import resolve_settings
@@ -35,6 +43,7 @@ class SceneNeeds:
     settings: dict = field(default_factory=dict)
     skipped: list = field(default_factory=list)
     full_r_slices: int = 0
+    full_mu_s: tuple = ()  # (fine, coarse) μ_s texels of the full bake, when cropped
 
     def describe(self) -> str:
         return "; ".join(self.skipped) if self.skipped else "nothing skipped: full bake"
@@ -54,11 +63,52 @@ def uses_aerial_perspective(scene) -> bool:
     return False
 
 
+def sun_crop(spec, settings, lowest_elevation_deg: float):
+    """(min_sun_elevation [rad], μ_s texels kept) of a bake whose sun stays at or
+    above ``lowest_elevation_deg``, or None when cropping would keep every texel. The
+    elevation is the one the kept texels start at (plus the margin), not the sun's own: a
+    sun moved within the same texel interval bakes (and caches) the same tables."""
+    from mie_core import geometry as geo
+    from mie_core.precompute import sun_elevation_margin, table_shape
+
+    p = spec.planet
+    full = table_shape(spec, settings)
+    margin = sun_elevation_margin(p.bottom_radius, p.top_radius)
+    lowest = math.radians(lowest_elevation_deg) - margin
+    if math.sin(lowest) <= full.mu_s_min:
+        return None
+    n_mu_s = full.scattering[2]
+    start, n = geo.crop_mu_s(full, math.sin(lowest), n_mu_s)
+    if n == n_mu_s:
+        return None
+    start_mu_s = float(geo.mu_s_from_unit(full, start))
+    return math.asin(start_mu_s) + margin, n
+
+
+def covers_sun(metadata: dict, elevations_deg) -> bool:
+    """Whether a bundle (its ``metadata``) holds the light of suns at ``elevations_deg``:
+    always, unless its bake was cropped to suns above some elevation."""
+    low = metadata.get("settings", {}).get("min_sun_elevation")
+    return low is None or all(e >= math.degrees(low) - 1e-6 for e in elevations_deg)
+
+
 def scene_needs(scene, preset: str, tier: str, overrides: dict, observer_altitude: float,
-                aerial_perspective: bool) -> SceneNeeds:
-    """What the bake of ``preset``/``tier`` can leave out for this scene."""
+                aerial_perspective: bool, sun_elevations_deg=()) -> SceneNeeds:
+    """What the bake of ``preset``/``tier`` can leave out for this scene, whose sun takes
+    the elevations ``sun_elevations_deg`` [deg] (none given: no narrowing by the sun)."""
     base = resolve_settings(tier)
     needs = SceneNeeds()
+    spec = apply_overrides(load_preset(preset), overrides)
+    if len(sun_elevations_deg):
+        crop = sun_crop(spec, base, min(sun_elevations_deg))
+        if crop is not None:
+            elevation, n = crop
+            needs.settings["min_sun_elevation"] = elevation
+            needs.full_mu_s = (base.scattering_size[2], base.multiple_scattering_size[2])
+            needs.skipped.append(
+                f"{base.scattering_size[2] - n} of {base.scattering_size[2]} sun-angle texels "
+                f"(the sun stays above {min(sun_elevations_deg):.1f}°: tables for suns down to "
+                f"{math.degrees(elevation):.1f}°)")
     if not (aerial_perspective or uses_aerial_perspective(scene)):
         n_r, n_mu, n_mu_s, n_nu = base.scattering_size
         if n_r > 2:
@@ -67,7 +117,6 @@ def scene_needs(scene, preset: str, tier: str, overrides: dict, observer_altitud
             needs.full_r_slices = n_r
             needs.skipped.append(f"{n_r - 2} of {n_r} altitude slices of the scattering tables "
                                  f"(no aerial perspective: only {observer_altitude:g} m is seen)")
-    spec = apply_overrides(load_preset(preset), overrides)
     scatterers = [c for c in spec.constituents if c.amount > 0 and c.model != "gas_absorption"]
     if scatterers and all(MODELS[c.model].molecular for c in scatterers) \
             and base.theta_samples > MOLECULAR_THETA_SAMPLES:
@@ -81,10 +130,30 @@ def scene_needs(scene, preset: str, tier: str, overrides: dict, observer_altitud
 
 
 def saved_seconds(bundle, needs: SceneNeeds) -> float:
-    """About how long the full bake's extra altitude slices would have taken: this bake's own
-    single-scattering time scaled by the slices left out (that stage is proportional to
-    them). 0 when nothing was narrowed or the stage came from the cache."""
-    if not needs.full_r_slices or bundle.metadata.get("stages_cached", {}).get("single_scattering"):
-        return 0.0
-    t = float(bundle.metadata["timings_s"].get("single_scattering", 0.0))
-    return t * (needs.full_r_slices / 2.0 - 1.0)
+    """About how long the full bake would have taken longer: this bake's own stage times
+    scaled by the texels left out (single scattering is proportional to the r slices and
+    μ_s texels of the 4D grid, multiple scattering to the coarse grid's μ_s texels; it keeps
+    every altitude). 0 when nothing was narrowed or the stages came from the cache."""
+    meta = bundle.metadata
+    cached = meta.get("stages_cached", {})
+    times = meta["timings_s"]
+    n_r, _, n_mu_s, _ = meta["shape"]["scattering"]
+    single = 1.0
+    if needs.full_r_slices:
+        single *= needs.full_r_slices / n_r
+    multiple = 1.0
+    if needs.full_mu_s:
+        from mie_core import geometry as geo
+        from mie_core.evaluate import bundle_shape
+
+        shape = bundle_shape(bundle)
+        single *= needs.full_mu_s[0] / n_mu_s
+        # the coarse grid's kept texels, cropped as the bake cropped it
+        start_mu_s = float(geo.mu_s_from_unit(shape, 0.0))
+        multiple = needs.full_mu_s[1] / geo.crop_mu_s(shape, start_mu_s, needs.full_mu_s[1])[1]
+    saved = 0.0
+    if not cached.get("single_scattering"):
+        saved += float(times.get("single_scattering", 0.0)) * (single - 1.0)
+    if not cached.get("multiple_scattering"):
+        saved += float(times.get("multiple_scattering", 0.0)) * (multiple - 1.0)
+    return saved

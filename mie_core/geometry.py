@@ -16,7 +16,7 @@ Units: radii and distances in metres; cosines and texture coordinates unitless.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -139,6 +139,11 @@ class TableShape:
         Range of ρ = √(r² − R0²) [m] that the 4D tables' r axis covers; None = the whole
         atmosphere (0 to H). A bake for cameras that stay within an altitude band covers just
         that band (:mod:`mie_core.settings`: ``observer_altitude_range``).
+    mu_s_start : float
+        Where the 4D tables' μ_s axis starts on the full axis's unit coordinate (0 = the
+        whole range down to μ_s,min). A bake for a sun that stays high drops the full axis's
+        texels below the sun's lowest elevation (:func:`crop_mu_s`); the texels it keeps are
+        the full bake's own, so it holds the same values there.
     """
 
     bottom_radius: float
@@ -148,6 +153,7 @@ class TableShape:
     scattering: tuple[int, int, int, int]
     irradiance: tuple[int, int]
     rho_range: tuple[float, float] | None = None
+    mu_s_start: float = 0.0
 
     @property
     def rho_bounds(self) -> tuple[float, float]:
@@ -269,26 +275,41 @@ def mu_from_view_coord(shape: TableShape, r, u_mu, n_mu: int):
 def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
     """The sun-zenith cosine μ_s mapped to [0, 1]: the distance to the top from the ground
     along μ_s, rescaled so that μ_s,min maps to 0 (Bruneton's reference mapping since 2020,
-    without a horizon clamp)."""
+    without a horizon clamp); on a cropped axis (``shape.mu_s_start`` > 0) the part from
+    there to 1, suns below it clamped to 0."""
     R0, R1 = shape.bottom_radius, shape.top_radius
     d = distance_to_top(shape, R0, mu_s, ops)
     d_min, d_max = R1 - R0, shape.horizon_length
     a = (d - d_min) / (d_max - d_min)
     D = float(distance_to_top(shape, R0, shape.mu_s_min))
     A = (D - d_min) / (d_max - d_min)
-    return ops.div(ops.maximum(1.0 - a / A, 0.0), 1.0 + a)
+    x = ops.div(ops.maximum(1.0 - a / A, 0.0), 1.0 + a)
+    x0 = shape.mu_s_start
+    if x0 == 0.0:
+        return x
+    return ops.maximum((x - x0) * (1.0 / (1.0 - x0)), 0.0)
 
 
 def mu_s_from_unit(shape: TableShape, x):
     """Inverse of :func:`mu_s_unit` (numpy) for x in [0, 1]."""
     R0, R1, H = shape.bottom_radius, shape.top_radius, shape.horizon_length
-    x = np.asarray(x, float)
+    x = shape.mu_s_start + np.asarray(x, float) * (1.0 - shape.mu_s_start)
     d_min, d_max = R1 - R0, H
     D = float(distance_to_top(shape, R0, shape.mu_s_min))
     A = (D - d_min) / (d_max - d_min)
     a = (A - x * A) / (1.0 + x * A)
     d = d_min + np.minimum(a, A) * (d_max - d_min)
     return np.clip(np.where(d == 0.0, 1.0, (H * H - d * d) / (2.0 * R0 * d)), -1.0, 1.0)
+
+
+def crop_mu_s(shape: TableShape, mu_s_lo: float, n_mu_s: int) -> tuple[float, int]:
+    """(mu_s_start, texels) of a μ_s axis of ``n_mu_s`` texels over the whole range (that
+    of ``shape`` with ``mu_s_start`` 0) cropped to cover suns of zenith cosine ≥ ``mu_s_lo``:
+    the full axis's texels from the last one at or below ``mu_s_lo`` up, at least 2."""
+    full = replace(shape, mu_s_start=0.0)
+    x = float(mu_s_unit(full, np.asarray(mu_s_lo, float)))
+    k = min(int(np.floor(x * (n_mu_s - 1) + 1e-9)), n_mu_s - 2)
+    return k / (n_mu_s - 1), n_mu_s - k
 
 
 def rayleigh_phase(nu, ops=NUMPY):

@@ -455,6 +455,13 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
 def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
     """The same atmosphere on the coarse multiple-scattering grid."""
     # Orders ≥ 2 need the light at every altitude, whatever band the observer stays in.
-    shape = dataclasses.replace(atm.shape, scattering=tuple(settings.multiple_scattering_size),
-                                rho_range=None)
+    size = tuple(settings.multiple_scattering_size)
+    shape = dataclasses.replace(atm.shape, scattering=size, rho_range=None, mu_s_start=0.0)
+    if atm.shape.mu_s_start > 0.0:
+        # A cropped μ_s axis: the coarse grid's own texels from the last one at or below the
+        # fine axis's start, so they are the full bake's coarse texels (same light there).
+        start_mu_s = float(geo.mu_s_from_unit(atm.shape, 0.0))
+        start, n = geo.crop_mu_s(shape, start_mu_s, size[2])
+        shape = dataclasses.replace(shape, scattering=(size[0], size[1], n, size[3]),
+                                    mu_s_start=start)
     return dataclasses.replace(atm, shape=shape)

@@ -18,6 +18,7 @@ phase function, Bruneton's convention).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,19 +62,23 @@ class AtmosphereOptics:
         return np.array([o.beta_ext for o in self.optics])
 
 
-#: Sun elevations below the scene's lowest that a narrowed bake still covers [rad]: along a
-#: long view ray the sun's elevation at the scattering points differs from the observer's by
-#: up to the angle the ray subtends at the planet's centre (≈ 9° for 1000 km on Earth).
-SUN_ELEVATION_MARGIN = np.radians(10.0)
+def sun_elevation_margin(bottom_radius: float, top_radius: float) -> float:
+    """Sun elevations below the scene's lowest that a bake narrowed to it still covers
+    [rad]: along a ray through the atmosphere the local vertical turns by up to the angle
+    the ray subtends at the planet's centre, H / R0 for a ray from the ground (H the
+    distance to the top along the horizon); multiple scattering gathers light along rays
+    from every point, up to twice that (Earth 15.8°, Mars 28°)."""
+    horizon = np.sqrt(top_radius ** 2 - bottom_radius ** 2)
+    return float(2.0 * np.arctan(horizon / bottom_radius))
 
 
 def table_shape(spec: AtmosphereSpec, settings: BakeSettings) -> TableShape:
     """The :class:`TableShape` of a bake of ``spec`` with ``settings`` (narrowed to the
-    scene's observer altitudes and sun elevations where the settings say so)."""
+    scene's observer altitudes and sun elevations where the settings say so: the r axis
+    to a band of ρ, the μ_s axis cropped to the full axis's texels that the sun's lowest
+    elevation, less :func:`sun_elevation_margin`, needs)."""
     p = spec.planet
     mu_s_min = float(np.cos(p.max_sun_zenith))
-    if settings.min_sun_elevation is not None:
-        mu_s_min = max(mu_s_min, float(np.sin(settings.min_sun_elevation - SUN_ELEVATION_MARGIN)))
     rho_range = None
     if settings.observer_altitude_range is not None:
         lo, hi = (min(max(h, 0.0), p.top_radius - p.bottom_radius)
@@ -83,9 +88,16 @@ def table_shape(spec: AtmosphereSpec, settings: BakeSettings) -> TableShape:
         if rho_hi - rho_lo < 1.0:  # a camera at one height: a band 1 m wide around it
             rho_hi = rho_lo + 1.0
         rho_range = (rho_lo, rho_hi)
-    return TableShape(p.bottom_radius, p.top_radius, mu_s_min,
-                      tuple(settings.transmittance_size), tuple(settings.scattering_size),
-                      tuple(settings.irradiance_size), rho_range)
+    shape = TableShape(p.bottom_radius, p.top_radius, mu_s_min,
+                       tuple(settings.transmittance_size), tuple(settings.scattering_size),
+                       tuple(settings.irradiance_size), rho_range)
+    if settings.min_sun_elevation is not None:
+        lowest = settings.min_sun_elevation - sun_elevation_margin(p.bottom_radius, p.top_radius)
+        if np.sin(lowest) > mu_s_min:
+            n_r, n_mu, n_mu_s, n_nu = shape.scattering
+            start, n = geo.crop_mu_s(shape, float(np.sin(lowest)), n_mu_s)
+            shape = dataclasses.replace(shape, scattering=(n_r, n_mu, n, n_nu), mu_s_start=start)
+    return shape
 
 
 def build_optics(spec: AtmosphereSpec, settings: BakeSettings, optics=None) -> AtmosphereOptics:

@@ -197,7 +197,8 @@ class SkyViewLayout:
         shape = TableShape(s["bottom_radius"], s["top_radius"], s["mu_s_min"],
                            tuple(s["transmittance"]), tuple(s["scattering"]),
                            tuple(s["irradiance"]),
-                           tuple(s["rho_range"]) if s.get("rho_range") else None)
+                           tuple(s["rho_range"]) if s.get("rho_range") else None,
+                           float(s.get("mu_s_start", 0.0)))
         particles = tuple(tuple(p) for p in d["particles"])
         return cls(shape, float(d["altitude"]), int(d["n_nu"]), int(d["n_view"]),
                    int(d["n_tiles"]), int(d["steps"]), float(d["anchor"]), particles, d["ground"],

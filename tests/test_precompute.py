@@ -215,3 +215,39 @@ def test_sky_command_contract(tmp_path):
                           "--sun-zenith", "30", "--view-zenith", "0", "--azimuth", "0", "--json"],
                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--altitude -5 is out of range" in bad.stderr
+
+
+@pytest.mark.parametrize("preset", ["earth-haze", "mars-dust"])
+def test_sun_narrowed_bake_keeps_the_full_bakes_texels(tmp_path, preset):
+    """A bake for suns above 35° crops the μ_s axis to the full axis's own texels (their μ_s
+    are the full axis's, exactly) and bakes fewer of them; the sky it gives for any sun
+    from 35° to the zenith is the full bake's, within 1e-4 (reference: the full bake of
+    the same preset and tier: the cropped tables are a sub-block of its texels, and the
+    margin keeps every sun the multiple scattering gathers from)."""
+    import math
+
+    from mie_core.bake import bake
+    from mie_core.bundle import load_bundle
+    from mie_core.evaluate import bundle_shape, direction_from_angles, sky_rgb
+
+    full_s = resolve_settings("preview")
+    narrow_s = resolve_settings("preview", min_sun_elevation=math.radians(35.0))
+    full = load_bundle(bake(load_preset(preset), full_s, tmp_path / "full"))
+    narrow = load_bundle(bake(load_preset(preset), narrow_s, tmp_path / "narrow"))
+    fs, ns = bundle_shape(full), bundle_shape(narrow)
+    n_full, n = fs.scattering[2], ns.scattering[2]
+    assert fs.mu_s_start == 0.0 and 0.0 < ns.mu_s_start < 1.0 and 2 <= n < n_full / 2
+    k = n_full - n
+    full_mu_s = geo.mu_s_from_unit(fs, np.arange(n_full) / (n_full - 1))
+    assert np.allclose(geo.mu_s_from_unit(ns, np.arange(n) / (n - 1)), full_mu_s[k:], atol=1e-12)
+    lowest = math.radians(35.0) - precompute.sun_elevation_margin(fs.bottom_radius, fs.top_radius)
+    assert full_mu_s[k] <= math.sin(lowest) < full_mu_s[k + 1]
+    rng = np.random.default_rng(5)
+    z = rng.uniform(-1, 1, 3000)
+    a = rng.uniform(0, 2 * np.pi, 3000)
+    dirs = np.stack([np.sqrt(1 - z * z) * np.sin(a), np.sqrt(1 - z * z) * np.cos(a), z], -1)
+    for elevation in (35.0, 50.0, 89.0):
+        sun = direction_from_angles(math.radians(90 - elevation), math.radians(30))
+        ref = sky_rgb(full, dirs, sun, 200.0, ground="lit")
+        got = sky_rgb(narrow, dirs, sun, 200.0, ground="lit")
+        assert np.allclose(got, ref, rtol=1e-4, atol=1e-9 * ref.max()), elevation
