@@ -339,11 +339,11 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
                               options={"HIDDEN"})
     latitude: FloatProperty(
         name="Latitude", description="Latitude of the observer, north positive (degrees in the "
-        "UI; planetocentric on Mars)", subtype="ANGLE", unit="ROTATION",
+        "UI; planetocentric on Mars)", subtype="ANGLE", unit="ROTATION", precision=4,
         default=0.6936306372, min=-_PI / 2, max=_PI / 2, update=_custom_place)
     longitude: FloatProperty(
         name="Longitude", description="Longitude of the observer, east positive (degrees in "
-        "the UI)", subtype="ANGLE", unit="ROTATION", default=-1.8357057845,
+        "the UI)", subtype="ANGLE", unit="ROTATION", default=-1.8357057845, precision=4,
         min=-_PI, max=2 * _PI, update=_custom_place)
     elevation: FloatProperty(
         name="Site Elevation", description="Height of the site above sea level (Earth) or "
