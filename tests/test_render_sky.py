@@ -135,6 +135,8 @@ def test_world_lights_a_diffuse_plane_as_the_tables_say(bpy_module, bundles, tmp
     bpy.ops.mesh.primitive_plane_add(size=100.0)
     plane = bpy.context.active_object
     material = bpy.data.materials.new("grey")
+    if bpy.app.version < (5, 0, 0):  # always on (and deprecated) from 5.0
+        material.use_nodes = True
     tree = material.node_tree
     tree.nodes.clear()
     diffuse = tree.nodes.new("ShaderNodeBsdfDiffuse")
