@@ -21,6 +21,7 @@ from . import animation
 
 _PACKAGE = __package__ or "blender_addon"
 _VERIFIED: dict = {}
+_METADATA: dict = {}  # bundle metadata.json by (path, mtime)
 
 
 class MieSkyPreferences(bpy.types.AddonPreferences):
@@ -134,10 +135,15 @@ def sun_covered(world) -> bool:
 
     from .scene_needs import covers_sun
 
-    try:
-        meta = json.loads((Path(world.mie_sky.bundle) / "metadata.json").read_text(encoding="utf-8"))
+    path = Path(world.mie_sky.bundle) / "metadata.json"
+    try:  # read once per version of the file: the panel calls this on every sun change
+        key = (str(path), path.stat().st_mtime_ns)
+        if key not in _METADATA:
+            _METADATA.clear()
+            _METADATA[key] = json.loads(path.read_text(encoding="utf-8"))
+        meta = _METADATA[key]
     except (OSError, ValueError):
-        return True  # no metadata to go by: the bundle checks below decide
+        return True  # no metadata to go by: the bundle checks decide
     if meta.get("settings", {}).get("min_sun_elevation") is None:
         return True
     scene = next((sc for sc in bpy.data.scenes if sc.world == world), None)
