@@ -62,6 +62,41 @@ def test_sky_matches_evaluator(bpy_module, panorama, bundles, tmp_path, preset, 
     assert expected[below].min() > 0  # the lit ground reflects sun and sky light
 
 
+@pytest.mark.parametrize("variant", ["nodes", "osl", "sky_view"])
+def test_sun_narrowed_bundle_renders_as_the_evaluator_says(bpy_module, panorama, tmp_path, variant):
+    """A bake narrowed to suns above 40° (its μ_s axis cropped: the node, OSL and sky-view
+    worlds read it through the shifted mapping) renders within 2 % of the evaluator on
+    the same bundle, at 40° and 70°."""
+    from blender_addon.api import sun_direction
+    from mie_core.bake import bake
+    from mie_core.bundle import load_bundle
+    from mie_core.evaluate import bundle_shape, sky_rgb
+    from mie_core.settings import resolve_settings
+    from mie_core.spec import load_preset
+    from shader_nodes import build_world
+    from shader_nodes.osl import build_osl_world
+    from shader_nodes.sky_view import build_sky_view_world
+
+    if variant == "osl":
+        skip_osl_renders_on_old_bpy(bpy_module)
+    settings = resolve_settings("preview", min_sun_elevation=math.radians(40.0))
+    bundle = load_bundle(bake(load_preset("earth-haze"), settings, tmp_path / "narrow"))
+    assert bundle_shape(bundle).mu_s_start > 0
+    scene, dirs = panorama
+    build = {"osl": build_osl_world, "nodes": build_world}.get(variant, build_sky_view_world)
+    scene.cycles.shading_system = variant == "osl"
+    for elevation in (40.0, 70.0):
+        sun = sun_direction(elevation, 30.0)
+        scene.world = build(bundle, altitude=ALTITUDE, sun_direction=sun, ground="lit")
+        rendered = render_exr(bpy_module, scene, tmp_path / "sky.exr")
+        expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit")
+        keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
+        keep &= dirs @ sun < math.cos(math.radians(10))
+        rel = np.abs(rendered - expected)[keep] / np.maximum(expected[keep], 1e-12)
+        assert rel.max() < 0.02, (variant, elevation, rel.max())
+    scene.cycles.shading_system = False
+
+
 @pytest.mark.parametrize("preset,elevation", [("earth-clear", 30.0), ("mars-dust", 5.0)])
 def test_sun_lamp_carries_transmitted_sunlight(bpy_module, bundles, tmp_path, preset, elevation):
     from blender_addon.api import sun_direction
