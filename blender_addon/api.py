@@ -380,7 +380,7 @@ def _build(scene, world, req: SkyRequest, progress=None):
             from .scene_needs import saved_seconds
 
             saved = saved_seconds(bundle, needs)
-            s.needs_report = needs.describe() + (f" — saved about {saved:.1f} s" if saved else "")
+            s.needs_report = needs.describe() + (f" — saved at least {saved:.1f} s" if saved else "")
             s.sun_status, s.sun_error = animation.describe(elev, az, info), False
         finally:
             s.suppress_updates = False

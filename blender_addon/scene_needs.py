@@ -23,10 +23,8 @@ No bpy-free logic lives here beyond reading the scene: the settings it returns a
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
-
 import math
+from dataclasses import dataclass, field
 
 from mie_core.optics import MODELS
 from mie_core.settings import resolve_settings
@@ -43,7 +41,7 @@ class SceneNeeds:
     settings: dict = field(default_factory=dict)
     skipped: list = field(default_factory=list)
     full_r_slices: int = 0
-    full_mu_s: tuple = ()  # (fine, coarse) μ_s texels of the full bake, when cropped
+    full_mu_s: int = 0  # μ_s texels of the full bake, when cropped
 
     def describe(self) -> str:
         return "; ".join(self.skipped) if self.skipped else "nothing skipped: full bake"
@@ -104,7 +102,7 @@ def scene_needs(scene, preset: str, tier: str, overrides: dict, observer_altitud
         if crop is not None:
             elevation, n = crop
             needs.settings["min_sun_elevation"] = elevation
-            needs.full_mu_s = (base.scattering_size[2], base.multiple_scattering_size[2])
+            needs.full_mu_s = base.scattering_size[2]
             needs.skipped.append(
                 f"{base.scattering_size[2] - n} of {base.scattering_size[2]} sun-angle texels "
                 f"(the sun stays above {min(sun_elevations_deg):.1f}°: tables for suns down to "
@@ -130,30 +128,19 @@ def scene_needs(scene, preset: str, tier: str, overrides: dict, observer_altitud
 
 
 def saved_seconds(bundle, needs: SceneNeeds) -> float:
-    """About how long the full bake would have taken longer: this bake's own stage times
-    scaled by the texels left out (single scattering is proportional to the r slices and
-    μ_s texels of the 4D grid, multiple scattering to the coarse grid's μ_s texels; it keeps
-    every altitude). 0 when nothing was narrowed or the stages came from the cache."""
+    """At least how long the full bake would have taken longer: this bake's own
+    single-scattering time scaled by the texels left out (that stage is proportional to the
+    4D grid's r slices and μ_s texels). Multiple scattering also got faster with fewer sun
+    angles, but not in proportion (earth-haze production: 27.2 s → 18.0 s for a quarter of
+    the texels), so it is not counted. 0 when nothing was narrowed or the stage came from
+    the cache."""
     meta = bundle.metadata
-    cached = meta.get("stages_cached", {})
-    times = meta["timings_s"]
+    if meta.get("stages_cached", {}).get("single_scattering"):
+        return 0.0
     n_r, _, n_mu_s, _ = meta["shape"]["scattering"]
-    single = 1.0
+    factor = 1.0
     if needs.full_r_slices:
-        single *= needs.full_r_slices / n_r
-    multiple = 1.0
+        factor *= needs.full_r_slices / n_r
     if needs.full_mu_s:
-        from mie_core import geometry as geo
-        from mie_core.evaluate import bundle_shape
-
-        shape = bundle_shape(bundle)
-        single *= needs.full_mu_s[0] / n_mu_s
-        # the coarse grid's kept texels, cropped as the bake cropped it
-        start_mu_s = float(geo.mu_s_from_unit(shape, 0.0))
-        multiple = needs.full_mu_s[1] / geo.crop_mu_s(shape, start_mu_s, needs.full_mu_s[1])[1]
-    saved = 0.0
-    if not cached.get("single_scattering"):
-        saved += float(times.get("single_scattering", 0.0)) * (single - 1.0)
-    if not cached.get("multiple_scattering"):
-        saved += float(times.get("multiple_scattering", 0.0)) * (multiple - 1.0)
-    return saved
+        factor *= needs.full_mu_s / n_mu_s
+    return float(meta["timings_s"].get("single_scattering", 0.0)) * (factor - 1.0)

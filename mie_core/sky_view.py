@@ -82,8 +82,7 @@ ANCHOR = "anchor_"
 #: the rays that light the scene (see the module docstring); only with particles.
 LIGHTING = "lighting"
 #: Prefix of the phase images: a particle phase function over rows of the scattering angle
-#: γ, v = 1 − γ/π, which the Sphere projection of the view vector turned to put the sun at
-#: the pole (one Mapping node) looks up (:func:`phases`).
+#: γ, v = 1 − γ/π (:func:`phases`).
 PHASE = "phase_"
 #: Rows of a phase image per sample of the bundle's phase table (the table's own linear
 #: interpolation, resampled finely enough to keep its full angular resolution). Read at
@@ -150,7 +149,8 @@ class SkyViewLayout:
         return observer_radius(self.shape, self.altitude)
 
     def image_names(self) -> list[str]:
-        """The images :func:`ensure_sky_view` writes: tiles, anchor images, phase images."""
+        """The images :func:`ensure_sky_view` writes: tiles, anchor images (and the
+        lighting image, when there are particles), phase images."""
         tiles = [BASE] + [p[0] for p in self.particles]
         lighting = [ANCHOR + LIGHTING] if self.particles else []
         return (tiles + [ANCHOR + n for n in tiles] + lighting
