@@ -156,6 +156,26 @@ def sun_covered(world) -> bool:
     return covers_sun(meta, elevations)
 
 
+#: Images a world shader can sample in EEVEE Next before Blender 4.5 (measured on 4.2.0:
+#: with a fifth, shader validation fails on overlapping samplers and the world renders
+#: black; 4.5.3 renders 8 and more).
+EEVEE_WORLD_IMAGES = 4
+
+
+def eevee_warning(scene, world) -> str:
+    """Why this world will render black in the scene's EEVEE, or "" when it will not."""
+    from .api import world_images
+
+    if not scene.render.engine.startswith("BLENDER_EEVEE") or bpy.app.version >= (4, 5, 0):
+        return ""
+    n = len(world_images(world))
+    if n <= EEVEE_WORLD_IMAGES:
+        return ""
+    return (f"EEVEE in Blender {bpy.app.version_string} samples at most {EEVEE_WORLD_IMAGES} "
+            f"images in a world and this sky uses {n}: it renders black. Render with Cycles, "
+            "or use Blender 4.5 LTS or later")
+
+
 def needs_reanchor(world) -> bool:
     """Whether a sky-view world would render faster rebuilt: its sun has moved away from
     the sun its anchor images were made for and does not move during the shot (no
@@ -208,6 +228,9 @@ def mie_sky_render_pre(scene, *args):
     world = scene.world
     if world is None or getattr(world, "mie_sky", None) is None:
         return
+    warning = eevee_warning(scene, world)
+    if warning:
+        print(f"Mie Sky: {warning}")
     if not preference("bake_before_render"):
         return
     stale = needs_bake(world)

@@ -89,6 +89,11 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         except Exception:
             pass
 
+        from .handlers import eevee_warning
+
+        warning = eevee_warning(context.scene, context.world) if s.bundle else ""
+        if warning:
+            layout.label(text=warning, icon="ERROR")
         row = layout.row()
         row.scale_y = 1.4
         row.operator("world.mie_sky_bake", icon="WORLD")

@@ -204,16 +204,16 @@ def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
     """Smoke test: the node worlds compile and render in EEVEE in background mode (a
     shader that fails to compile renders magenta or black, a missing texture black).
 
-    Known on bpy 4.2 (strict xfail, so it is noticed when it starts to pass): EEVEE Next's
-    world shader there runs out of texture samplers ("Overlapping Sampler
-    irradiance_atlas_tx … while merging eevee_surf_world") with our 5–13 images and renders
-    black; 5.0 compiles it."""
+    Known before Blender 4.5 (measured on bpy 4.2.0; 4.5.3 renders 8 images and more):
+    EEVEE Next's world shader samples at most 4 images ("Overlapping Sampler
+    irradiance_atlas_tx … while merging eevee_surf_world") and our worlds use 6–13, so it
+    renders black; there the add-on says so (the panel and the render's log), and the
+    test is an expected failure."""
+    from blender_addon.handlers import eevee_warning
     from shader_nodes import build_world
     from shader_nodes.sky_view import build_sky_view_world
 
     bpy = bpy_module
-    if bpy.app.version < (4, 4, 0):
-        pytest.xfail(f"bpy {bpy.app.version_string}: EEVEE world shader out of texture samplers")
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     build = build_sky_view_world if variant == "sky_view" else build_world
@@ -226,6 +226,10 @@ def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
     engines = {e.identifier for e in scene.render.bl_rna.properties["engine"].enum_items}
     scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in engines else "BLENDER_EEVEE"
     scene.render.resolution_x, scene.render.resolution_y = 32, 16
+    if bpy.app.version < (4, 5, 0):
+        assert "samples at most 4 images" in eevee_warning(scene, scene.world)
+        pytest.xfail(f"bpy {bpy.app.version_string}: EEVEE world shader out of texture samplers")
+    assert eevee_warning(scene, scene.world) == ""
     rgb = render_exr(bpy, scene, tmp_path / "eevee.exr")
     top = rgb[0].mean(axis=0)
     assert np.all(np.isfinite(rgb)) and 0.1 < top.mean() < 100, top
