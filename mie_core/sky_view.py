@@ -26,12 +26,10 @@ is applied at render time from the bundle's phase table (resampled finely): the 
 stays as sharp as the phase table, whatever the sky-view resolution (the reason Bruneton
 stores Rayleigh and Mie single scattering apart).
 
-Tiles lie on the bundle's μ_s texels (and halfway between them), so blending two of them
-reproduces the tables' own interpolation over μ_s, plus one tile exactly at the shot's sun
-(the anchor). The blend
-factor depends on the sun alone, so Cycles folds it to a constant; at the anchor it is
-exactly 0 and the blend with the next tile disappears from the compiled shader: each image
-then costs one lookup. A moving sun (an animation) blends two tiles.
+Tiles lie on the bundle's μ_s texels (and at two points between each two), so blending two of them
+reproduces the tables' own interpolation over μ_s. The blend factor depends on the sun
+alone, so Cycles folds it to a constant. A moving sun (an animation) blends two tiles.
+The tiles do not depend on the sun, so one set serves every anchor (files keyed apart).
 
 For the anchor sun itself (a still, or any frame whose sun is where the world was built)
 there is a second, cheaper set of images, the *anchor images*: the same light at that sun
@@ -93,12 +91,12 @@ PHASE_OVERSAMPLING = 4
 STRETCH = 4.0
 #: A sun this close (|Δs|, unit vectors) to the anchor uses the anchor images.
 AT_ANCHOR = 1e-5
-#: Tiles within this fraction of a tile of the sun snap onto it (see :func:`tile_blend`).
-SNAP = 1e-3
 #: Sky-view files kept per bundle folder (older anchors are deleted first).
 KEEP = 8
+#: The layout's fields that only the anchor images depend on.
+ANCHOR_FIELDS = ("anchor_sun", "anchor_size", "flip_y")
 #: Changing how the images are computed changes this, so old files are never reused.
-FORMAT = 2
+FORMAT = 3
 
 
 @dataclass(frozen=True)
@@ -110,14 +108,10 @@ class SkyViewLayout:
     n_nu, n_view : int
         Texels over ν and over μ (half of them for rays that hit the ground) per tile.
     n_tiles : int
-        Tiles over μ_s, stacked bottom to top: one per μ_s texel of the bundle, plus the
-        anchor's.
+        Tiles over μ_s, stacked bottom to top, on a regular grid over the μ_s coordinate.
     steps : int
         Tiles per μ_s texel interval of the bundle (the tiles' grid: ``steps`` · (n_μs − 1)
         + 1 points).
-    anchor : float
-        Fractional grid index of the anchor tile's sun; −1 when the anchor sun is on the
-        grid (no extra tile).
     particles : tuple
         (sky-view image, bundle phase image, phase samples) per particle constituent.
     ground : str
@@ -137,7 +131,6 @@ class SkyViewLayout:
     n_view: int
     n_tiles: int
     steps: int
-    anchor: float
     particles: tuple
     ground: str
     anchor_sun: tuple = (0.0, 0.0, 1.0)
@@ -181,10 +174,14 @@ class SkyViewLayout:
 
     def tile_mu_s(self) -> np.ndarray:
         """μ_s of every tile, bottom to top."""
-        t = np.arange(self.grid_size, dtype=float)
-        if self.anchor >= 0:
-            t = np.insert(t, math.floor(self.anchor) + 1, self.anchor)
-        return geo.mu_s_from_unit(self.shape, t / (self.grid_size - 1))
+        return geo.mu_s_from_unit(self.shape, np.arange(self.grid_size) / (self.grid_size - 1))
+
+    def tiles_json(self) -> dict:
+        """What the tiles (and phase images) depend on: all but the anchor."""
+        d = self.to_json()
+        for name in ANCHOR_FIELDS:
+            d.pop(name)
+        return d
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -201,13 +198,13 @@ class SkyViewLayout:
                            float(s.get("mu_s_start", 0.0)))
         particles = tuple(tuple(p) for p in d["particles"])
         return cls(shape, float(d["altitude"]), int(d["n_nu"]), int(d["n_view"]),
-                   int(d["n_tiles"]), int(d["steps"]), float(d["anchor"]), particles, d["ground"],
+                   int(d["n_tiles"]), int(d["steps"]), particles, d["ground"],
                    tuple(d["anchor_sun"]), tuple(d["anchor_size"]), float(d["flip_y"]))
 
 
 def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
                 sun_direction=(0.0, 0.0, 1.0), n_nu: int = 128, n_view: int | None = None,
-                anchor_size=(256, 512), tiles_per_texel: int = 2) -> SkyViewLayout:
+                anchor_size=(256, 512), tiles_per_texel: int = 3) -> SkyViewLayout:
     """The layout of a sky view of ``bundle`` for an observer at ``altitude`` [m], anchored
     at the sun ``sun_direction`` (unit vector, x east, y north, z up).
 
@@ -240,16 +237,12 @@ def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
     if width < 4 or height < 4 or height % 2:
         raise MieSkyError(f"anchor_size = {tuple(anchor_size)!r}: allowed (width, height) "
                           ">= 4 with an even height")
-    sun_mu_s = float(sun[2])
     grid = int(tiles_per_texel) * (shape.scattering[2] - 1) + 1
-    anchor = float(geo.mu_s_unit(shape, np.array(sun_mu_s))) * (grid - 1)
-    if min(anchor - math.floor(anchor), math.ceil(anchor) - anchor) < SNAP:
-        anchor = -1.0  # the sun is on the grid: no extra tile needed
     m = bundle.metadata
     particles = tuple((f"skyview_{p['single']}", p["phase"], bundle.image(p["phase"]).shape[1])
                       for p in m.get("particles", []))
-    return SkyViewLayout(shape, float(altitude), int(n_nu), n_view, grid + (anchor >= 0),
-                         int(tiles_per_texel), anchor, particles, ground, tuple(float(c) for c in sun),
+    return SkyViewLayout(shape, float(altitude), int(n_nu), n_view, grid,
+                         int(tiles_per_texel), particles, ground, tuple(float(c) for c in sun),
                          (width, height), 1.0 if sun[1] >= 0 else -1.0)
 
 
@@ -257,24 +250,13 @@ def tile_blend(layout: SkyViewLayout, ops, mu_s):
     """(tile index i, blend factor f towards tile i + 1) for a sun of zenith cosine μ_s.
 
     Tiles lie on a regular grid over the μ_s coordinate, ``steps`` per texel of the
-    bundle, plus one at the anchor between grid points j and j + 1 (j = ⌊a⌋ for the
-    anchor's fractional grid index a). The bundle's tables are linear in the μ_s coordinate
-    between texels, so blending the two tiles around the sun reproduces them (the finer
-    grid serves the lit ground, whose light is computed per ray, not interpolated, and
-    changes fast at twilight); a sun at the anchor (or within :data:`SNAP` of it: the
-    renderer computes the coordinate in single precision) has f exactly 0.
+    bundle. The bundle's tables are linear in the μ_s coordinate between texels, so
+    blending the two tiles around the sun reproduces them (the finer grid serves the lit
+    ground, whose light is computed per ray, not interpolated, and changes fast at
+    twilight). Both depend on the sun alone: Cycles folds them per frame.
     """
     last = layout.grid_size - 1.0
     t = ops.clamp(geo.mu_s_unit(layout.shape, mu_s, ops) * last, 0.0, last)
-    a = layout.anchor
-    if a >= 0:
-        j = math.floor(a)
-        fa = a - j
-        past = ops.less(j + 1.0, t)  # beyond texel j + 1: one tile further up
-        inside = (1.0 - ops.less(t, float(j))) * (1.0 - past)  # j ≤ t ≤ j + 1
-        local = ops.select(ops.less(t, a), j + (t - j) / fa, j + 1.0 + (t - a) / (1.0 - fa))
-        local = ops.select(ops.less(ops.maximum(t - a, a - t), SNAP), j + 1.0, local)
-        t = ops.select(inside, local, t + past)
     i = ops.clamp(ops.floor(t), 0.0, max(layout.n_tiles - 2.0, 0.0))
     return i, ops.clamp(t - i, 0.0, 1.0)
 
@@ -392,83 +374,89 @@ def _light(model, ops, layout, mu, mu_s, nu, hits) -> dict:
     return out
 
 
-def compute_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, np.ndarray]:
+def compute_sky_view(bundle: Bundle, layout: SkyViewLayout, part: str = "all") -> dict[str, np.ndarray]:
     """The sky-view images of ``layout`` from the bundle's tables (numpy evaluator at every
     texel centre): tiles, name → (rows · n_view, columns · n_nu, 3) (tile k at row
-    ⌊k / columns⌋, column k mod columns of :attr:`SkyViewLayout.tile_grid`), anchor images,
-    ``ANCHOR + name`` → (height, width, 3); float32, row 0 at the bottom."""
+    ⌊k / columns⌋, column k mod columns of :attr:`SkyViewLayout.tile_grid`), and phase
+    images (``part`` "tiles"); anchor images, ``ANCHOR + name`` → (height, width, 3)
+    (``part`` "anchor"); both by default; float32, row 0 at the bottom."""
     model = SkyModel.from_bundle(bundle)
     ops = NumpyOps({n: bundle.image(n) for n in model.table_names()})
-    nu = 2.0 * geo.unit_range((np.arange(layout.n_nu) + 0.5) / layout.n_nu, layout.n_nu) - 1.0
-    mu, hits = view_mu(layout, (np.arange(layout.n_view) + 0.5) / layout.n_view)
-    mu, nu = np.meshgrid(mu, nu, indexing="ij")  # (n_view, n_nu)
-    hits = np.broadcast_to(hits[:, None], mu.shape).astype(float)
-    tiles = []
-    for mu_s in layout.tile_mu_s():
-        tiles.append(_light(model, ops, layout, mu, np.full_like(mu, mu_s), nu, hits))
-    columns, rows = layout.tile_grid
     out = {}
-    for name in tiles[0]:
-        image = np.zeros((rows * layout.n_view, columns * layout.n_nu, 3))
-        for k, t in enumerate(tiles):
-            r, c = divmod(k, columns)
-            image[r * layout.n_view:(r + 1) * layout.n_view, c * layout.n_nu:(c + 1) * layout.n_nu] = t[name]
-        out[name] = image
-    d = anchor_directions(layout)
-    sun = np.asarray(layout.anchor_sun)
-    mu = d[..., 2]
-    hits = geo.ray_hits_ground(layout.shape, layout.radius, mu)
-    nu = np.clip(d @ sun, -1, 1)
-    anchor = _light(model, ops, layout, mu, np.full_like(mu, sun[2]), nu, hits)
-    out.update({ANCHOR + name: image for name, image in anchor.items()})
-    if layout.particles:
-        # The lighting image: the same light with the particles' phase functions at each
-        # texel's own scattering angle (the evaluator's sum, sampled).
-        lighting = anchor[BASE]
-        for image, phase, samples in layout.particles:
-            p = particle_phase(NumpyOps({phase: bundle.image(phase)}), phase, samples,
-                               np.arccos(nu))
-            lighting = lighting + anchor[image] * p
-        out[ANCHOR + LIGHTING] = lighting
-    for _, phase, samples in layout.particles:
-        rows = PHASE_OVERSAMPLING * samples
-        gamma = np.pi * (1.0 - (np.arange(rows) + 0.5) / rows)
-        p = particle_phase(NumpyOps({phase: bundle.image(phase)}), phase, samples, gamma)
-        out[PHASE + phase] = np.repeat(p[:, None, :], 2, axis=1)
+    if part in ("all", "tiles"):
+        nu = 2.0 * geo.unit_range((np.arange(layout.n_nu) + 0.5) / layout.n_nu, layout.n_nu) - 1.0
+        mu, hits = view_mu(layout, (np.arange(layout.n_view) + 0.5) / layout.n_view)
+        mu, nu = np.meshgrid(mu, nu, indexing="ij")  # (n_view, n_nu)
+        hits = np.broadcast_to(hits[:, None], mu.shape).astype(float)
+        tiles = [_light(model, ops, layout, mu, np.full_like(mu, mu_s), nu, hits)
+                 for mu_s in layout.tile_mu_s()]
+        columns, rows = layout.tile_grid
+        for name in tiles[0]:
+            image = np.zeros((rows * layout.n_view, columns * layout.n_nu, 3))
+            for k, t in enumerate(tiles):
+                r, c = divmod(k, columns)
+                image[r * layout.n_view:(r + 1) * layout.n_view,
+                      c * layout.n_nu:(c + 1) * layout.n_nu] = t[name]
+            out[name] = image
+        for _, phase, samples in layout.particles:
+            n = PHASE_OVERSAMPLING * samples
+            gamma = np.pi * (1.0 - (np.arange(n) + 0.5) / n)
+            p = particle_phase(NumpyOps({phase: bundle.image(phase)}), phase, samples, gamma)
+            out[PHASE + phase] = np.repeat(p[:, None, :], 2, axis=1)
+    if part in ("all", "anchor"):
+        d = anchor_directions(layout)
+        sun = np.asarray(layout.anchor_sun)
+        mu = d[..., 2]
+        hits = geo.ray_hits_ground(layout.shape, layout.radius, mu)
+        nu = np.clip(d @ sun, -1, 1)
+        anchor = _light(model, ops, layout, mu, np.full_like(mu, sun[2]), nu, hits)
+        out.update({ANCHOR + name: image for name, image in anchor.items()})
+        if layout.particles:
+            # The lighting image: the same light with the particles' phase functions at
+            # each texel's own scattering angle (the evaluator's sum, sampled).
+            lighting = anchor[BASE]
+            for image, phase, samples in layout.particles:
+                p = particle_phase(NumpyOps({phase: bundle.image(phase)}), phase, samples,
+                                   np.arccos(nu))
+                lighting = lighting + anchor[image] * p
+            out[ANCHOR + LIGHTING] = lighting
     return {name: image.astype(np.float32) for name, image in out.items()}
 
 
-def _key(bundle: Bundle, layout: SkyViewLayout) -> str:
+def _keys(bundle: Bundle, layout: SkyViewLayout) -> tuple[str, str]:
+    """(key of the tiles and phase images, key of the anchor images): the tiles do not
+    depend on the anchor, so re-anchoring (a moved sun) recomputes the anchor images only."""
     images = {n: i["sha256"] for n, i in sorted(bundle.metadata["images"].items())}
-    text = json.dumps({"format": FORMAT, "images": images, "layout": layout.to_json()},
-                      sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    tiles = json.dumps({"format": FORMAT, "images": images, "layout": layout.tiles_json()},
+                       sort_keys=True)
+    tiles_key = hashlib.sha256(tiles.encode()).hexdigest()[:16]
+    anchor = json.dumps({"tiles": tiles_key, **{f: getattr(layout, f) for f in ANCHOR_FIELDS}},
+                        sort_keys=True)
+    return tiles_key, hashlib.sha256(anchor.encode()).hexdigest()[:16]
 
 
-def ensure_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, Path]:
-    """The sky-view images of ``layout``, computed and written into the bundle folder if
-    they are not already there (``skyview-<key>-<name>.exr`` plus ``skyview-<key>.json``
-    with their SHA-256; each file written under a temporary name and renamed, so a crash
-    leaves no half file). Returns image name → path (sky-view images only)."""
+def _ensure_part(bundle: Bundle, layout: SkyViewLayout, key: str, part: str,
+                 names: list[str]) -> dict[str, Path]:
+    """One part's images (``skyview-<key>-<name>.exr`` plus ``skyview-<key>.json`` with
+    their SHA-256) in the bundle folder, computed and written unless already there; each
+    file written under a temporary name and renamed, so a crash leaves no half file."""
     folder = Path(bundle.path)
-    key = _key(bundle, layout)
     meta_path = folder / f"skyview-{key}.json"
-    names = layout.image_names()
     paths = {n: folder / f"skyview-{key}-{n}.exr" for n in names}
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
         if all(sha256_file(paths[n]) == meta["sha256"][n] for n in names):
-            os.utime(meta_path)  # recently used: kept by the clean-up below
+            os.utime(meta_path)  # recently used: kept by the clean-up
             return paths
     except (OSError, ValueError, KeyError):
         pass
-    images = compute_sky_view(bundle, layout)
+    images = compute_sky_view(bundle, layout, part)
     tag = uuid.uuid4().hex[:8]
     sha = {}
-    for name, image in images.items():
+    for name in names:
         tmp = folder / f".{paths[name].name}.tmp-{tag}"
         try:
-            write_exr(tmp, {"RGB": image})
+            write_exr(tmp, {"RGB": images[name]})
             sha[name] = sha256_file(tmp)
             os.replace(tmp, paths[name])
         finally:
@@ -477,8 +465,22 @@ def ensure_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, Path]:
     tmp.write_text(json.dumps({"layout": layout.to_json(), "sha256": sha}, indent=1),
                    encoding="utf-8")
     os.replace(tmp, meta_path)
-    _clean(folder, keep=KEEP)
     return paths
+
+
+def ensure_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, Path]:
+    """The sky-view images of ``layout``, computed and written into the bundle folder where
+    they are not already there: the tiles and phase images under one key, the anchor
+    images under another (:func:`_keys`), so a new anchor reuses the tiles. Keeps the
+    :data:`KEEP` most recently used sets. Returns image name → path."""
+    tiles_key, anchor_key = _keys(bundle, layout)
+    names = layout.image_names()
+    anchors = [n for n in names if n.startswith(ANCHOR)]
+    paths = _ensure_part(bundle, layout, tiles_key, "tiles",
+                         [n for n in names if n not in anchors])
+    paths.update(_ensure_part(bundle, layout, anchor_key, "anchor", anchors))
+    _clean(Path(bundle.path), keep=KEEP)
+    return {n: paths[n] for n in names}
 
 
 def _recorded_sha256(path: Path) -> str:

@@ -74,33 +74,30 @@ def test_transparent_ground_and_the_ground_observer(bundles):
         assert rel.max() < 0.02, (altitude, ground, rel.max())
 
 
-def test_tiles_sit_on_the_table_texels_and_the_anchor(bundles):
-    """Tiles on a grid of 2 per μ_s texel interval of the bundle, plus the anchor; at the
-    anchor the blend factor is exactly 0 (so Cycles folds the second lookup away), and a
-    sun on the grid needs no extra tile."""
+def test_tiles_sit_on_the_table_texels_whatever_the_anchor(bundles):
+    """Tiles on a grid of 3 per μ_s texel interval of the bundle, the same for every anchor
+    sun (so a re-anchored sky reuses them); a sun on a grid point reads that tile alone,
+    a sun between two grid points blends them."""
     from mie_core import geometry as geo
     from mie_core.evaluate import bundle_shape
 
     bundle = bundles["mars-dust"]
     shape = bundle_shape(bundle)
     n = shape.scattering[2]
-    mu_s = math.sin(math.radians(12.3))
-    layout = sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(mu_s))
-    assert layout.grid_size == 2 * (n - 1) + 1 and layout.n_tiles == layout.grid_size + 1
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(math.sin(math.radians(12.3))))
+    assert layout.grid_size == 3 * (n - 1) + 1 == layout.n_tiles
+    other = sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(0.9))
+    assert np.array_equal(layout.tile_mu_s(), other.tile_mu_s())
+    assert sv._keys(bundle, layout)[0] == sv._keys(bundle, other)[0]  # same tiles' files
+    assert sv._keys(bundle, layout)[1] != sv._keys(bundle, other)[1]
     tiles = layout.tile_mu_s()
-    assert np.all(np.diff(tiles) > 0) and np.isclose(tiles, mu_s).sum() == 1
-    i, f = sv.tile_blend(layout, NUMPY, np.array(mu_s))
-    assert float(f) == 0.0 and np.isclose(tiles[int(i)], mu_s)
-    # within the snap distance in single precision, still exactly on the anchor
-    i32, f32 = sv.tile_blend(layout, NUMPY, np.array(np.float32(mu_s), float))
-    assert float(f32) == 0.0 and int(i32) == int(i)
-    # a sun between the anchor and the next texel blends those two tiles
-    k = int(i)
-    between = 0.5 * (tiles[k] + tiles[k + 1])
-    i2, f2 = sv.tile_blend(layout, NUMPY, np.array(between))
+    texels = geo.mu_s_from_unit(shape, np.arange(n) / (n - 1))
+    assert np.allclose(tiles[::3], texels) and np.all(np.diff(tiles) > 0)
+    k = 7
+    i, f = sv.tile_blend(layout, NUMPY, np.array(tiles[k]))
+    assert (int(i) == k and float(f) < 1e-9) or (int(i) == k - 1 and float(f) > 1 - 1e-9)
+    i2, f2 = sv.tile_blend(layout, NUMPY, np.array(0.5 * (tiles[k] + tiles[k + 1])))
     assert int(i2) == k and 0.0 < float(f2) < 1.0
-    on_grid = float(geo.mu_s_from_unit(shape, 7 / (layout.grid_size - 1)))
-    assert sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(on_grid)).n_tiles == layout.grid_size
 
 
 def test_bad_input_is_named(bundles):
