@@ -393,6 +393,39 @@ def _build(scene, world, req: SkyRequest, progress=None):
     return world
 
 
+_LOADED: dict = {}  # bundle path → (metadata mtime, Bundle): re-anchoring reads it per frame
+
+
+def reanchor_sky_view(world, direction) -> bool:
+    """Rebuild a sky-view world for the sun ``direction`` (unit vector, x east, y north,
+    z up) from the tables it was built on: new anchor images (the tiles are reused; about
+    0.3 s at the production tier), no bake. Returns False, changing nothing, for a world
+    that is not a sky view or whose sun is already its anchor."""
+    from mie_core.sky_view import AT_ANCHOR
+    from shader_nodes.sky_view import VARIANT, build_sky_view_world
+
+    tree = world.node_tree
+    group = next((n.node_tree for n in tree.nodes if n.type == "GROUP" and n.node_tree is not None
+                  and n.node_tree.get("mie_sky_variant") == VARIANT), None) if tree else None
+    if group is None:
+        return False
+    d = np.asarray(direction, float)
+    if float(np.linalg.norm(d - np.asarray(group["mie_sky_anchor"]))) < AT_ANCHOR:
+        return False
+    path = Path(group["mie_sky_bundle"])
+    mtime = (path / "metadata.json").stat().st_mtime_ns
+    if _LOADED.get(str(path), (None,))[0] != mtime:
+        _LOADED.clear()
+        _LOADED[str(path)] = (mtime, load_bundle(path))
+    bundle = _LOADED[str(path)][1]
+    before = set(world_images(world))
+    build_sky_view_world(bundle, world, group["mie_sky_altitude"], d, group["mie_sky_ground"])
+    for img in before - set(world_images(world)):
+        if img.users == 0:  # the last frame's anchor images: not kept in memory
+            bpy.data.images.remove(img)
+    return True
+
+
 def bake_world(scene, world=None, progress=None):
     """Bake (or reuse) the sky that ``world.mie_sky`` (default: the scene's world)
     describes and build it. Needs the add-on registered. Returns the world."""

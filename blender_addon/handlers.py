@@ -30,6 +30,11 @@ class MieSkyPreferences(bpy.types.AddonPreferences):
     bake_before_render: BoolProperty(
         name="Bake Before Render", description="A render of a Mie Sky world whose tables are "
         "stale or missing bakes them first (synchronously)", default=True)
+    reanchor_animation: BoolProperty(
+        name="Re-anchor Animated Suns", description="While an animation with a keyframed sun "
+        "renders, rebuild the sky view's anchor images for each frame's sun (about 0.3 s a "
+        "frame at the production tier, no bake): every frame then renders as fast as a "
+        "still, instead of blending tiles (about 1.5x the sky's cost)", default=True)
     sun_keys_on_save: BoolProperty(
         name="Sun Keyframes on Save", description="When the place or time is animated, write "
         "(or refresh) the sun's path as plain keyframes before saving, so the .blend "
@@ -38,6 +43,7 @@ class MieSkyPreferences(bpy.types.AddonPreferences):
     def draw(self, context):
         col = self.layout.column()
         col.prop(self, "bake_before_render")
+        col.prop(self, "reanchor_animation")
         col.prop(self, "sun_keys_on_save")
 
 
@@ -213,14 +219,38 @@ def _mie_worlds():
             yield scene, world
 
 
+#: Whether a render job is running (render_init to render_complete or render_cancel).
+_RENDERING = [False]
+
+
+@persistent
+def mie_sky_render_init(*args):
+    _RENDERING[0] = True
+
+
+@persistent
+def mie_sky_render_done(*args):
+    _RENDERING[0] = False
+
+
 @persistent
 def mie_sky_frame_change(scene, *args):
     world = scene.world
     if world is None or getattr(world, "mie_sky", None) is None or not world.mie_sky.enabled:
         return
     if animation.is_sun_animated(world):
-        animation.apply_sun(scene, world, scene.frame_current + scene.frame_subframe,
-                            strict=False)
+        d = animation.apply_sun(scene, world, scene.frame_current + scene.frame_subframe,
+                                strict=False)
+        # Rendering an animation (not scrubbing the timeline): each frame's own anchor.
+        if d is not None and _RENDERING[0] and world.mie_sky.lut_storage == "CACHE" \
+                and preference("reanchor_animation"):
+            from . import api
+
+            try:
+                api.reanchor_sky_view(world, d)
+            except (MieSkyError, OSError, KeyError) as exc:  # the tiles still render it
+                print(f"Mie Sky: could not re-anchor the sky view for frame "
+                      f"{scene.frame_current}: {exc}")
 
 
 @persistent
@@ -271,6 +301,9 @@ def mie_sky_save_pre(*args):
 
 _HANDLERS = (
     ("frame_change_pre", mie_sky_frame_change),
+    ("render_init", mie_sky_render_init),
+    ("render_complete", mie_sky_render_done),
+    ("render_cancel", mie_sky_render_done),
     ("render_pre", mie_sky_render_pre),
     ("save_pre", mie_sky_save_pre),
 )

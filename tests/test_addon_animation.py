@@ -75,8 +75,14 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
                     for p in cache_dir.iterdir() if (p / "metadata.json").exists()}
     baked_before = list(count_bakes)
 
+    ours = lambda: sorted(i.name for i in bpy.data.images if i.name.startswith("MieSky"))
+    images_before = len(ours())
     live = _render_frames(bpy, scene, tmp_path / "live")  # the frame handler moves the sun
     assert count_bakes == baked_before  # no re-bake
+    # ... and re-anchors the sky view on each frame's sun (the last frame's is kept), with
+    # the earlier frames' anchor images freed
+    group = next(n.node_tree for n in world.node_tree.nodes if n.type == "GROUP")
+    assert len(ours()) == images_before
     assert {p.name: (p / "metadata.json").stat().st_mtime_ns for p in cache_dir.iterdir()
             if (p / "metadata.json").exists()} == cache_before
     lum = live.mean(axis=(1, 2, 3))
@@ -89,6 +95,7 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
                            51.4769, -0.0005, 46.0, tz="Europe/London")
         np.testing.assert_allclose(suns[-1], pos.direction_enu(), atol=2e-5)
     assert suns[0][2] > suns[1][2] > 0 > suns[2][2]  # the sun went down
+    np.testing.assert_allclose(group["mie_sky_anchor"], suns[2], atol=1e-6)
     lamp = scene.objects["Mie Sky Sun Lamp"]
     scene.frame_set(1)
     e1 = lamp.data.energy
@@ -104,7 +111,13 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
     scene.frame_set(2)
     np.testing.assert_allclose(_sun(world), suns[1], atol=1e-6)
     keyed = _render_frames(bpy, scene, tmp_path / "keyed")
-    np.testing.assert_allclose(keyed, live, rtol=1e-4, atol=1e-7)
+    # Without the add-on no frame is re-anchored: frame 3 is the world's anchor, the same
+    # pixels; frames 1 and 2 blend the sky view's tiles, within 2 % of the anchors but at
+    # the horizon (the tiles' and the anchor images' rows meet it differently: 6 of 3072
+    # values here)
+    np.testing.assert_allclose(keyed[2], live[2], rtol=1e-4, atol=1e-7)
+    rel = np.abs(keyed[:2] - live[:2]) / np.maximum(live[:2], 1e-4 * live.max())
+    assert np.percentile(rel, 99) < 0.02 and np.median(rel) < 0.005, np.percentile(rel, 99)
     addon.register()
     assert count_bakes == baked_before
 
