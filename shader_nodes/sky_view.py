@@ -6,8 +6,9 @@ sun in the Combine XYZ node "Mie Sky Sun", the ``mie_sky`` AOV, the fixed import
 but its group reads the sky-view images. For the sun it was built for, the anchor images:
 one Vector Math node and one lookup per image (plus the phase function per particle
 constituent, read by the scattering angle: a dot product, an arccosine and one lookup);
-for any other sun (an animation), the tiles, two lookups per image and a short chain of
-maths. Which of the two runs depends on the sun alone, as do the tile and its blend
+for any other sun (an animation, where the add-on does not re-anchor each frame:
+:func:`blender_addon.api.reanchor_sky_view`), the tiles, two lookups per image and a short
+chain of maths. Which of the two runs depends on the sun alone, as do the tile and its blend
 factor: constant per frame, so Cycles folds them before rendering and compiles one sky.
 
 At the anchor sun, the rays that only light the scene (all but camera rays and glossy or
