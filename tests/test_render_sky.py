@@ -199,6 +199,59 @@ def test_world_lights_a_diffuse_plane_as_the_tables_say(bpy_module, bundles, tmp
     assert np.allclose(got, expected, rtol=0.02), (variant, got / expected - 1)
 
 
+def test_a_mirror_shows_the_sharp_sky(bpy_module, bundles, tmp_path):
+    """Glossy bounces see the sky as camera rays do: a perfect mirror (Glossy BSDF, white,
+    roughness 0) reflecting the aureole 0.7°–4° from the sun matches the evaluator at the
+    reflected directions within 2 % in the sky view. Its lighting image, which the other
+    bounces read, is more than 2 % off there (checked below), so a mirror that read it
+    would fail."""
+    from blender_addon.api import sun_direction
+    from mie_core import sky_view as sv
+    from mie_core.evaluate import sky_rgb
+    from shader_nodes.sky_view import build_sky_view_world
+
+    bpy = bpy_module
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    bundle = bundles["earth-clear"]
+    sun = sun_direction(45.0, 0.0)  # due north, 45° up
+    scene.world = build_sky_view_world(bundle, altitude=ALTITUDE, sun_direction=sun)
+    bpy.ops.mesh.primitive_plane_add(size=200.0)
+    mirror = bpy.data.materials.new("mirror")
+    if bpy.app.version < (5, 0, 0):
+        mirror.use_nodes = True
+    tree = mirror.node_tree
+    tree.nodes.clear()
+    glossy = tree.nodes.new("ShaderNodeBsdfGlossy")
+    glossy.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    glossy.inputs["Roughness"].default_value = 0.0
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    tree.links.new(glossy.outputs[0], out.inputs["Surface"])
+    bpy.context.active_object.data.materials.append(mirror)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    cam.data.angle = math.radians(8.0)
+    cam.location = (0.0, -1.0, 1.0)
+    cam.rotation_euler = (math.radians(45.0), 0.0, 0.0)  # north, 45° down onto the mirror
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    from blender_addon.api import configure_cycles
+
+    configure_cycles(scene, 32, 32, 16)
+    scene.cycles.filter_width = 0.01
+    dirs = pixel_directions(bpy, scene, tmp_path)  # the reflected directions
+    rendered = render_exr(bpy, scene, tmp_path / "mirror.exr")
+    expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit")
+    gamma = np.degrees(np.arccos(np.clip(dirs @ sun, -1.0, 1.0)))
+    ring = (gamma > 0.7) & (gamma < 4.0)
+    assert ring.sum() > 300
+    rel = np.abs(rendered - expected)[ring] / expected[ring]
+    assert rel.max() < 0.02, rel.max()
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", sun)
+    soft = sv.sky_view_rgb(bundle, layout, sv.compute_sky_view(bundle, layout, "anchor"),
+                           dirs[ring], sun, lighting=True)
+    assert (np.abs(soft - expected[ring]) / expected[ring]).max() > 0.02
+
+
 @pytest.mark.parametrize("variant", ["nodes", "sky_view"])
 def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
     """Smoke test: the node worlds compile and render in EEVEE in background mode (a
