@@ -37,7 +37,8 @@ def main():
     os.environ.setdefault("MIE_SKY_CACHE", tempfile.mkdtemp(prefix="bench_animation_"))
     import bpy
 
-    from blender_addon.api import configure_cycles, ensure_bundle, reanchor_sky_view, sun_direction
+    from bench_scene import bench_scene, builtin_sky, new_world
+    from blender_addon.api import ensure_bundle, reanchor_sky_view, sun_direction
     from render_helpers import render_exr
     from shader_nodes import set_sun_direction
     from shader_nodes.sky_view import build_sky_view_world
@@ -47,34 +48,12 @@ def main():
           f"{args.preset} production")
     bundle = ensure_bundle(args.preset, "production")
     tmp = Path(tempfile.mkdtemp(prefix="bench_animation_out_"))
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
-    cam.data.angle = math.radians(90)
-    cam.rotation_euler = (math.radians(80), 0.0, math.radians(180))
-    scene.collection.objects.link(cam)
-    scene.camera = cam
-    configure_cycles(scene, width, height, args.samples)
-    bpy.ops.mesh.primitive_plane_add(size=200.0, location=(0, 0, -1.0))
-
-    def new(name):
-        world = bpy.data.worlds.new(name)
-        if bpy.app.version < (5, 0, 0):
-            world.use_nodes = True
-        return world
-
-    builtin = new("builtin")
-    sky = builtin.node_tree.nodes.new("ShaderNodeTexSky")
-    types = [e.identifier for e in sky.bl_rna.properties["sky_type"].enum_items]
-    sky.sky_type = "MULTIPLE_SCATTERING" if "MULTIPLE_SCATTERING" in types else "NISHITA"
-    sky.sun_disc = False
-    builtin.node_tree.links.new(sky.outputs["Color"],
-                                builtin.node_tree.nodes["Background"].inputs["Color"])
-    builtin.cycles.sampling_method = "MANUAL"
-    builtin.cycles.sample_map_resolution = 512
+    scene = bench_scene(bpy, width, height, args.samples)
+    builtin, sky = builtin_sky(bpy)
     first = sun_direction(20.0, 180.0)
-    tiles = build_sky_view_world(bundle, new("tiles"), altitude=2.0, sun_direction=first)
-    anchored = build_sky_view_world(bundle, new("anchored"), altitude=2.0, sun_direction=first)
+    tiles = build_sky_view_world(bundle, new_world(bpy, "tiles"), altitude=2.0, sun_direction=first)
+    anchored = build_sky_view_world(bundle, new_world(bpy, "anchored"), altitude=2.0,
+                                    sun_direction=first)
 
     def frame_builtin(d, elevation):
         sky.sun_elevation = math.radians(elevation)

@@ -47,7 +47,8 @@ def main():
     os.environ.setdefault("MIE_SKY_CACHE", tempfile.mkdtemp(prefix="bench_render_"))
     import bpy
 
-    from blender_addon.api import configure_cycles, ensure_bundle, sun_direction
+    from bench_scene import bench_scene, builtin_sky, new_world
+    from blender_addon.api import ensure_bundle, sun_direction
     from render_helpers import render_exr
     from shader_nodes import build_world, set_sun_direction
     from shader_nodes.osl import build_osl_world
@@ -61,35 +62,13 @@ def main():
     sun = sun_direction(20.0, 180.0)
     tmp = Path(tempfile.mkdtemp(prefix="bench_render_out_"))
 
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
-    cam.data.angle = math.radians(90)
-    cam.rotation_euler = (math.radians(80), 0.0, math.radians(180))  # towards the sun
-    scene.collection.objects.link(cam)
-    scene.camera = cam
-    configure_cycles(scene, width, height, args.samples)
-    # Something to light, so that world sampling matters: a diffuse ground plane.
-    bpy.ops.mesh.primitive_plane_add(size=200.0, location=(0, 0, -1.0))
+    scene = bench_scene(bpy, width, height, args.samples)
 
     def new(name):
-        world = bpy.data.worlds.new(name)
-        if bpy.app.version < (5, 0, 0):
-            world.use_nodes = True
-        return world
+        return new_world(bpy, name)
 
     def builtin():
-        world = new("builtin")
-        tree = world.node_tree
-        sky = tree.nodes.new("ShaderNodeTexSky")
-        types = [e.identifier for e in sky.bl_rna.properties["sky_type"].enum_items]
-        sky.sky_type = "MULTIPLE_SCATTERING" if "MULTIPLE_SCATTERING" in types else "NISHITA"
-        sky.sun_disc = False
-        sky.sun_elevation = math.radians(20.0)
-        tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
-        world.cycles.sampling_method = "MANUAL"
-        world.cycles.sample_map_resolution = 512
-        return world
+        return builtin_sky(bpy, 20.0)[0]
 
     def moved(world):
         set_sun_direction(world, sun_direction(20.5, 180.0))

@@ -108,7 +108,7 @@ def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "li
     if ground not in GROUND_MODES:
         raise MieSkyError(f"ground mode {ground!r}: allowed {', '.join(GROUND_MODES)}")
     shape = model.shape
-    R0, R1 = shape.bottom_radius, shape.top_radius
+    R1 = shape.top_radius
     visible = 1.0
     if r > R1:
         r_mu = r * mu
