@@ -393,31 +393,26 @@ def _build(scene, world, req: SkyRequest, progress=None):
     return world
 
 
-_LOADED: dict = {}  # bundle path → (metadata mtime, Bundle): re-anchoring reads it per frame
-
-
 def reanchor_sky_view(world, direction) -> bool:
     """Rebuild a sky-view world for the sun ``direction`` (unit vector, x east, y north,
     z up) from the tables it was built on: new anchor images (the tiles are reused; about
     0.3 s at the production tier), no bake. Returns False, changing nothing, for a world
-    that is not a sky view or whose sun is already its anchor."""
+    that is not a sky view or whose sun is already its anchor. Raises :class:`MieSkyError`
+    when its tables are not on this machine."""
     from mie_core.sky_view import AT_ANCHOR
-    from shader_nodes.sky_view import VARIANT, build_sky_view_world
+    from shader_nodes.sky_view import build_sky_view_world
 
-    tree = world.node_tree
-    group = next((n.node_tree for n in tree.nodes if n.type == "GROUP" and n.node_tree is not None
-                  and n.node_tree.get("mie_sky_variant") == VARIANT), None) if tree else None
+    from . import animation
+
+    group = sky_group(world, "mie_sky_anchor")
     if group is None:
         return False
     d = np.asarray(direction, float)
     if float(np.linalg.norm(d - np.asarray(group["mie_sky_anchor"]))) < AT_ANCHOR:
         return False
-    path = Path(group["mie_sky_bundle"])
-    mtime = (path / "metadata.json").stat().st_mtime_ns
-    if _LOADED.get(str(path), (None,))[0] != mtime:
-        _LOADED.clear()
-        _LOADED[str(path)] = (mtime, load_bundle(path))
-    bundle = _LOADED[str(path)][1]
+    bundle = animation.world_bundle(world)  # loaded once per version of the tables
+    if bundle is None:
+        raise MieSkyError(f"the tables of world {world.name!r} are not on this machine")
     before = set(world_images(world))
     build_sky_view_world(bundle, world, group["mie_sky_altitude"], d, group["mie_sky_ground"])
     for img in before - set(world_images(world)):
@@ -630,6 +625,17 @@ def bake_sun_animation(scene, frame_start=None, frame_end=None, step: int = 1) -
 
 
 # --- portability -----------------------------------------------------------------------
+
+def sky_group(world, key: str = "mie_sky_altitude"):
+    """The node group of the world's sky (the group node's tree carrying the custom
+    property ``key``: "mie_sky_altitude" for every sky, "mie_sky_anchor" for a sky view
+    only), or None."""
+    tree = world.node_tree
+    if tree is None:
+        return None
+    return next((n.node_tree for n in tree.nodes if n.type == "GROUP" and n.node_tree is not None
+                 and key in n.node_tree), None)
+
 
 def world_images(world) -> list:
     """The images the world's node tree uses (node groups included)."""

@@ -103,12 +103,10 @@ def needs_bake(world) -> bool:
     if s.stale or world.node_tree is None or animation.SUN_NODE not in world.node_tree.nodes:
         return True
     if s.use_camera_height:  # the sky is built for one observer height: has the camera moved?
-        from .api import camera_height, request_from_world
+        from .api import camera_height, request_from_world, sky_group
 
         scene = next((sc for sc in bpy.data.scenes if sc.world == world), None)
-        group = next((n.node_tree for n in world.node_tree.nodes
-                      if n.type == "GROUP" and n.node_tree is not None
-                      and "mie_sky_altitude" in n.node_tree), None)
+        group = sky_group(world)
         if scene is not None and group is not None:
             import dataclasses
 
@@ -191,9 +189,10 @@ def needs_reanchor(world) -> bool:
 
     from mie_core.sky_view import AT_ANCHOR
 
+    from .api import sky_group
+
     tree = world.node_tree
-    group = next((n.node_tree for n in tree.nodes if n.type == "GROUP" and n.node_tree is not None
-                  and "mie_sky_anchor" in n.node_tree), None) if tree is not None else None
+    group = sky_group(world, "mie_sky_anchor")
     sun = tree.nodes.get(animation.SUN_NODE) if tree is not None else None
     if group is None or sun is None or animation.is_sun_animated(world) \
             or any(fc.data_path.startswith(f'nodes["{animation.SUN_NODE}"]')
