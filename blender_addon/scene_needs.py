@@ -65,22 +65,19 @@ def sun_crop(spec, settings, lowest_elevation_deg: float):
     """(min_sun_elevation [rad], μ_s texels kept) of a bake whose sun stays at or
     above ``lowest_elevation_deg``, or None when cropping would keep every texel. The
     elevation is the one the kept texels start at (plus the margin), not the sun's own: a
-    sun moved within the same texel interval bakes (and caches) the same tables."""
+    sun moved within the same texel interval bakes (and caches) the same tables. The crop
+    itself is :func:`mie_core.precompute.table_shape`'s."""
+    import dataclasses
+
     from mie_core import geometry as geo
     from mie_core.precompute import sun_elevation_margin, table_shape
 
-    p = spec.planet
-    full = table_shape(spec, settings)
-    margin = sun_elevation_margin(p.bottom_radius, p.top_radius)
-    lowest = math.radians(lowest_elevation_deg) - margin
-    if math.sin(lowest) <= full.mu_s_min:
+    shape = table_shape(spec, dataclasses.replace(
+        settings, min_sun_elevation=math.radians(lowest_elevation_deg)))
+    if shape.mu_s_start == 0.0:
         return None
-    n_mu_s = full.scattering[2]
-    start, n = geo.crop_mu_s(full, math.sin(lowest), n_mu_s)
-    if n == n_mu_s:
-        return None
-    start_mu_s = float(geo.mu_s_from_unit(full, start))
-    return math.asin(start_mu_s) + margin, n
+    margin = sun_elevation_margin(spec.planet.bottom_radius, spec.planet.top_radius)
+    return math.asin(float(geo.mu_s_from_unit(shape, 0.0))) + margin, shape.scattering[2]
 
 
 def covers_sun(metadata: dict, elevations_deg) -> bool:
