@@ -223,8 +223,22 @@ def scattering_uvwz(shape: TableShape, r, mu, mu_s, nu, hits_ground, ops=NUMPY):
     u_r = tex_coord(ops.clamp((rho - rho_lo) / (rho_hi - rho_lo), 0.0, 1.0), n_r)
     u_mu = view_mu_coord(shape, r, mu, hits_ground, n_mu, ops)
     u_mu_s = tex_coord(mu_s_unit(shape, mu_s, ops), n_mu_s)
-    u_nu = (nu + 1.0) * 0.5
-    return u_nu, u_mu_s, u_mu, u_r
+    return nu_unit(nu, ops), u_mu_s, u_mu, u_r
+
+
+def nu_unit(nu, ops=NUMPY):
+    """The scattering-angle cosine ν mapped to the table's [0, 1] axis: u = 1 − √(θ/π),
+    θ = arccos ν, so that the texels crowd towards the sun (θ = 0), where orders ≥ 2 of
+    forward-peaked particles (Martian dust, haze) keep a sharp aureole; linear in ν
+    (Bruneton's mapping) put the first texel 29° (16 texels) to 44° (8) from the sun and
+    smeared that aureole over the sky. With 16 texels they lie 0.8°, 3.2°, 7.2°, 12.8° …
+    from the sun. (Its inverse is :func:`nu_from_unit`.)"""
+    return 1.0 - ops.sqrt(ops.arccos(nu) * (1.0 / np.pi))
+
+
+def nu_from_unit(u):
+    """Inverse of :func:`nu_unit` (numpy): ν at axis coordinate u in [0, 1]."""
+    return np.cos(np.pi * (1.0 - np.asarray(u, float)) ** 2)
 
 
 def view_mu_coord(shape: TableShape, r, mu, hits_ground, n_mu: int, ops=NUMPY):

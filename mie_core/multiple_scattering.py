@@ -132,14 +132,75 @@ def _cell_subsamples(quad: SphereQuadrature, n_mu: int, n_phi: int, sub: int = 3
     return vec.reshape(n_mu * n_phi, sub * sub, 3)
 
 
-def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions) -> np.ndarray:
+def sun_quadrature(n_theta: int, n_psi: int) -> SphereQuadrature:
+    """Directions around the sun: θ' (angle from the sun) = π t² with Gauss-Legendre nodes in
+    t over [0, 1], times ``n_psi`` even azimuths ψ about the sun (midpoints), flattened. In
+    this frame ``mu`` holds cos θ' and ``phi`` holds ψ; the weights [sr] sum to 4π.
+
+    Why around the sun: the light of order n − 1 (the single scattering above all) of
+    forward-peaked particles has a sharp aureole centred on the sun, a few degrees wide for
+    Martian dust; a quadrature in the local vertical frame samples it with nodes ~5° apart
+    and misses it by tens of per cent. Crowding the nodes towards the sun (dΩ = sin θ' ·
+    2πt dt dψ) resolves it, and J interpolated in (θ', ψ) keeps its sharp shape too.
+    """
+    x, w = np.polynomial.legendre.leggauss(n_theta)
+    t, w = 0.5 * (x + 1.0), 0.5 * w
+    theta = np.pi * t * t
+    psi = (np.arange(n_psi) + 0.5) * (2.0 * np.pi / n_psi)
+    th2, psi2 = np.meshgrid(theta, psi, indexing="ij")
+    w2 = np.broadcast_to((w * np.sin(theta) * 2.0 * np.pi * t)[:, None] * (2.0 * np.pi / n_psi),
+                         th2.shape)
+    return SphereQuadrature(np.cos(th2).ravel(), psi2.ravel(), w2.ravel().copy())
+
+
+def _sun_cell_subsamples(n_theta: int, n_psi: int, sub: int = 3):
+    """``sub`` × ``sub`` sub-directions inside each cell of :func:`sun_quadrature` (bounded by
+    the midpoints between the t nodes and by ±Δψ/2) and their solid-angle weights normalised
+    per cell: (Q, sub², 3) vectors, (Q, sub²) weights."""
+    x, _ = np.polynomial.legendre.leggauss(n_theta)
+    t = 0.5 * (x + 1.0)
+    edges = np.concatenate([[0.0], 0.5 * (t[1:] + t[:-1]), [1.0]])
+    frac = (np.arange(sub) + 0.5) / sub
+    t_sub = edges[:-1, None] + (edges[1:] - edges[:-1])[:, None] * frac            # (M, sub)
+    th_sub = np.pi * t_sub * t_sub
+    area = np.sin(th_sub) * t_sub                                                   # dΩ ∝ sin θ' t dt
+    area = area / area.sum(axis=1, keepdims=True)
+    dpsi = 2.0 * np.pi / n_psi
+    psi = (np.arange(n_psi) + 0.5) * dpsi
+    psi_sub = psi[:, None] + (frac - 0.5) * dpsi                                    # (F, sub)
+    th = np.broadcast_to(th_sub[:, None, :, None], (n_theta, n_psi, sub, sub))
+    ps = np.broadcast_to(psi_sub[None, :, None, :], (n_theta, n_psi, sub, sub))
+    vec = np.stack([np.sin(th) * np.cos(ps), np.sin(th) * np.sin(ps), np.cos(th)], axis=-1)
+    wts = np.broadcast_to(area[:, None, :, None] / sub, (n_theta, n_psi, sub, sub))
+    return vec.reshape(n_theta * n_psi, sub * sub, 3), wts.reshape(n_theta * n_psi, sub * sub)
+
+
+def sun_frame_directions(quad: SphereQuadrature, mu_s):
+    """(μ, ν) in the local vertical frame of the directions of :func:`sun_quadrature` for
+    suns of zenith cosine ``mu_s`` (S,): each (S, Q). The sun-frame axes are the sun s, e1 =
+    the horizontal-ward unit vector in the sun's vertical plane (away from the zenith) and
+    e2 = s × e1; μ = cos θ' μ_s − sin θ' cos ψ sin θ_s."""
+    mu_s = np.asarray(mu_s, float)[:, None]
+    sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
+    sin_t = np.sqrt(np.maximum(1.0 - quad.mu * quad.mu, 0.0))[None, :]
+    mu = quad.mu[None, :] * mu_s - sin_t * np.cos(quad.phi)[None, :] * sin_s
+    return np.clip(mu, -1.0, 1.0), np.broadcast_to(quad.mu[None, :], mu.shape)
+
+
+def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions,
+                  cells=None) -> np.ndarray:
     """K[c, λ, p, q]: the share of light scattered at direction ω_p that comes from the
     quadrature cell of ω_q — the phase function *averaged over the cell* (3 × 3 sub-samples)
     times its solid angle, each row normalised to sum to 1 (see module doc). Averaging over
     the cell, instead of sampling at its centre, gives a forward peak narrower than a cell its
     true weight whatever the quadrature's resolution."""
     vec = quad.vectors
-    sub = _cell_subsamples(quad, *directions)                                       # (Q, S, 3)
+    if cells is None:
+        sub = _cell_subsamples(quad, *directions)                                   # (Q, S, 3)
+        sub_w = np.full(sub.shape[:2], 1.0 / sub.shape[1])
+    else:
+        sub, sub_w = cells
+    sub_w = sub_w.astype(np.float32)
     n = vec.shape[0]
     n_theta = atm.optics[0].theta.size  # every constituent shares the bake's θ grid
     n_lambda = atm.optics[0].phase.shape[0]
@@ -160,7 +221,7 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions) -> 
             if table is None:
                 continue
             p = np.take(table, i0, axis=1) * (1 - w) + np.take(table, i0 + 1, axis=1) * w
-            kernels[c, :, i:i + rows] = p.mean(axis=-1) * quad.weight[None, None, :]
+            kernels[c, :, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
     norm = kernels.sum(axis=-1, keepdims=True)
     return np.divide(kernels, norm, out=np.zeros_like(kernels), where=norm > 0)
 
@@ -236,9 +297,11 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
 
     r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
     n_r = shape.scattering[0]
-    quad = sphere_quadrature(*settings.directions)
-    hemi = sphere_quadrature(max(settings.directions[0] // 2, 2), settings.directions[1], True)
-    kernels = phase_kernels(atm, quad, settings.directions)  # (C, L, Q, Q)
+    # J is gathered and interpolated on a quadrature centred on the sun (see
+    # :func:`sun_quadrature`), and the irradiance integrated on the same directions.
+    quad = sun_quadrature(*settings.directions)
+    kernels = phase_kernels(atm, quad, settings.directions,
+                            _sun_cell_subsamples(*settings.directions))  # (C, L, Q, Q)
     beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
     r_irr, mu_s_irr = irradiance_coordinates(shape)
 
@@ -260,10 +323,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         for i in range(n_r):
             r = r4[i, 0, 0, 0]
             mu_s_axis = mu_s4[i, 0, :, 0]                                  # (S,)
-            s_s = np.sqrt(1.0 - mu_s_axis ** 2)[:, None]
-            s_q = np.sqrt(1.0 - quad.mu ** 2)[None, :]
-            nu_q = quad.mu[None, :] * mu_s_axis[:, None] + s_q * s_s * np.cos(quad.phi)[None, :]
-            mu_q = np.broadcast_to(quad.mu[None, :], nu_q.shape)
+            mu_q, nu_q = sun_frame_directions(quad, mu_s_axis)             # (S, Q)
             r_q = np.full(nu_q.shape, r)
             mu_s_q = np.broadcast_to(mu_s_axis[:, None], nu_q.shape)
             incident = order_radiance(prev, r_q, mu_q, mu_s_q, nu_q)
@@ -282,16 +342,15 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             for c in range(1, coef.shape[0]):
                 k += kernels[c] * coef[c][:, None, None]
             j_quad = np.matmul(k, incident.transpose(2, 1, 0)).transpose(2, 1, 0)  # (S, Q, L)
-            J[i] = _interpolate_directions(j_quad, quad, settings.directions,
-                                           mu4[i], mu_s4[i], nu4[i])
+            J[i] = _interpolate_sun_frame(j_quad, settings.directions, mu4[i], mu_s4[i], nu4[i])
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
-        s_irr = np.sqrt(1.0 - mu_s_irr ** 2)[..., None]
-        s_h = np.sqrt(1.0 - hemi.mu ** 2)
-        nu_h = hemi.mu * mu_s_irr[..., None] + s_h * s_irr * np.cos(hemi.phi)
-        mu_h = np.broadcast_to(hemi.mu, nu_h.shape)
+        # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
+        # horizon, so the quadrature needs no node on it, and the aureole is resolved.
+        mu_h, nu_h = sun_frame_directions(quad, mu_s_irr.ravel())
+        mu_h, nu_h = mu_h.reshape(mu_s_irr.shape + (-1,)), nu_h.reshape(mu_s_irr.shape + (-1,))
         l_h = order_radiance(prev, np.broadcast_to(r_irr[..., None], nu_h.shape), mu_h,
                              np.broadcast_to(mu_s_irr[..., None], nu_h.shape), nu_h)
-        delta_e = np.einsum("...q,...ql->...l", hemi.weight * hemi.mu, l_h)
+        delta_e = np.einsum("...q,...ql->...l", quad.weight * np.maximum(mu_h, 0.0), l_h)
         total_e += delta_e
         # 3. radiance of order n: integrate J along the view rays.
         delta_s = _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4,
@@ -417,6 +476,32 @@ def _interpolate_directions(j_quad, quad, directions, mu, mu_s, nu):
             + (grid[k, i0 + 1, j0] * (1 - fy) + grid[k, i0 + 1, j1] * fy) * fx)
 
 
+def _interpolate_sun_frame(j_quad, directions, mu, mu_s, nu):
+    """J known at the directions of :func:`sun_quadrature` for each μ_s (axis 0 of
+    ``j_quad``: (S, Q, L)) → J at the table's (μ, μ_s, ν) texels (n_μ, S, n_ν, L): linear in
+    t = √(θ'/π) between the nodes (θ' = arccos ν exactly, clamped at the end nodes) and in
+    the azimuth ψ about the sun (periodic)."""
+    n_t, n_psi = directions
+    grid = j_quad.reshape(j_quad.shape[0], n_t, n_psi, -1)             # (S, M, F, L)
+    x, _ = np.polynomial.legendre.leggauss(n_t)
+    t_nodes = 0.5 * (x + 1.0)
+    theta = np.arccos(np.clip(nu, -1.0, 1.0))
+    sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
+    cos_psi = NUMPY.div(nu * mu_s - mu, np.sin(theta) * sin_s)
+    psi = np.arccos(np.clip(cos_psi, -1.0, 1.0))                        # (n_mu, S, n_nu)
+    xt = np.interp(np.sqrt(theta / np.pi), t_nodes, np.arange(n_t))
+    i0 = np.clip(np.floor(xt).astype(int), 0, n_t - 2)
+    fx = (xt - i0)[..., None]
+    y = psi / (2.0 * np.pi / n_psi) - 0.5
+    j0 = np.floor(y).astype(int)
+    fy = (y - j0)[..., None]
+    j0 %= n_psi
+    j1 = (j0 + 1) % n_psi
+    k = np.broadcast_to(np.arange(mu.shape[1])[None, :, None], mu.shape)
+    return ((grid[k, i0, j0] * (1 - fy) + grid[k, i0, j1] * fy) * (1 - fx)
+            + (grid[k, i0 + 1, j0] * (1 - fy) + grid[k, i0 + 1, j1] * fy) * fx)
+
+
 def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
     """ΔS_n at every coarse texel: ∫ T(observer → x) J(x) ds along the view ray, segment by
     segment with the energy-conserving factor of :func:`mie_core.precompute.segment_transmittance`.
@@ -426,7 +511,18 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
     shape = atm.shape
     n_r, n_mu, n_mu_s, n_nu = shape.scattering
     n_lambda = J.shape[-1]
-    J32 = J.astype(np.float32)
+    # J is proportional to the local scattering coefficient σ_s(r), which falls
+    # exponentially with altitude (Martian dust: H = 4 km, the coarse grid's r texels lie
+    # 2 to 12 km apart), and a linear interpolation of an exponential between texels
+    # overestimates it (by 10 % and more on Mars). J/σ_s — the phase-weighted mean radiance
+    # — is smooth in r: interpolate that and multiply by σ_s at each sample point.
+    beta_sca = np.array([o.beta_sca for o in atm.optics])             # (C, L)
+
+    def sigma(r):
+        rho = np.stack([dens(r - shape.bottom_radius) for dens in atm.densities], axis=-1)
+        return np.maximum(rho @ beta_sca, 1e-30)
+
+    J32 = (J / sigma(r4[:, 0, 0, 0])[:, None, None, None, :]).astype(np.float32)
     out = np.zeros_like(J)
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
     per_mu = max(1, 4_000_000 // (n_mu_s * n_nu * (steps + 1) * n_lambda))
@@ -448,6 +544,7 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
             hits = np.broadcast_to(ground, shp).astype(float)
             uvwz = geo.scattering_uvwz(shape, np.broadcast_to(m.r, shp), np.broadcast_to(m.mu, shp),
                                        mu_s, np.broadcast_to(nu, shp), hits)
+            ends = ends * sigma(m.r).astype(np.float32)                 # (m, 1, 1, S+1, L)
             out[k, js] = np.einsum("...il,...il->...l", sample_4d(J32, uvwz), ends)
     return out
 

@@ -149,7 +149,7 @@ def scattering_coordinates(shape: TableShape):
     mu, ground = geo.mu_from_view_coord(shape, r[:, None], u_mu[None, :], n_mu)  # (n_r, n_μ)
     ground = ground[0]
     mu_s = geo.mu_s_from_unit(shape, geo.unit_range(u_mu_s, n_mu_s))
-    nu = np.clip(u_nu * 2.0 - 1.0, -1.0, 1.0)
+    nu = np.clip(geo.nu_from_unit(u_nu), -1.0, 1.0)
 
     r4 = np.broadcast_to(r[:, None, None, None], (n_r, n_mu, n_mu_s, n_nu))
     mu4 = np.broadcast_to(mu[:, :, None, None], r4.shape)
@@ -337,4 +337,17 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
                     out[k, js] = np.einsum("...il,...il->...l", t_sun, e) * atm.solar
         if progress is not None:
             progress((k + 1) / n_r)
+    # The run time (every back end) applies the molecules' phase as Rayleigh's
+    # 3/(16π)(1 + ν²) to the molecular table; real gases depolarise (δ = 0.0279 for air,
+    # 0.09 for CO₂), which flattens the phase function by up to 3 % (Chandrasekhar 1950).
+    # Fold the ratio of the gas's own phase function to Rayleigh's into the table at each
+    # texel's ν: the product is then exact there, and the ratio is smooth between texels.
+    molecular = [atm.optics[i] for i in molecular_idx if np.any(atm.optics[i].beta_sca > 0)]
+    if molecular:
+        weights = np.array([o.beta_sca for o in molecular])                # (M, L)
+        for k in range(n_r):
+            nu = nu4[k]
+            phase = sum(np.moveaxis(o.phase_at(nu), 0, -1) * w for o, w in zip(molecular, weights))
+            ratio = phase / weights.sum(axis=0) / geo.rayleigh_phase(nu)[..., None]
+            outputs[0][k] *= ratio
     return outputs[0], outputs[1:]

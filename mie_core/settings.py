@@ -69,7 +69,7 @@ class BakeSettings:
     orders: int = 6
     transmittance_steps: int = 500
     single_scattering_steps: int = 50
-    multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 16, 8)
+    multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 16, 16)
     multiple_scattering_steps: int = 24
     directions: tuple[int, int] = (24, 36)
     order_threshold: float = 1e-4
@@ -85,9 +85,9 @@ TIERS: dict[str, BakeSettings] = {
     # Fast enough to bake while an artist watches; 3 wavelengths (680, 550, 440 nm).
     "preview": BakeSettings(
         wavelengths_nm=(680.0, 550.0, 440.0), transmittance_size=(128, 32),
-        scattering_size=(8, 64, 16, 8), irradiance_size=(32, 8), theta_samples=512,
+        scattering_size=(8, 64, 16, 16), irradiance_size=(32, 8), theta_samples=512,
         orders=4, transmittance_steps=200, single_scattering_steps=32,
-        multiple_scattering_size=(6, 32, 12, 6), multiple_scattering_steps=16,
+        multiple_scattering_size=(6, 32, 12, 8), multiple_scattering_steps=16,
         directions=(12, 16)),
     "production": BakeSettings(),
     # The paper's sizes (transmittance 1024 × 512, r 16, ν 64), more steps, orders and a
@@ -96,7 +96,7 @@ TIERS: dict[str, BakeSettings] = {
         transmittance_size=(1024, 512), scattering_size=(16, 128, 32, 64),
         irradiance_size=(128, 32), theta_samples=2048, orders=8,
         transmittance_steps=1000, single_scattering_steps=100,
-        multiple_scattering_size=(16, 96, 24, 12), multiple_scattering_steps=48,
+        multiple_scattering_size=(16, 96, 24, 32), multiple_scattering_steps=48,
         directions=(32, 48), order_threshold=0.0),
 }
 DEFAULT_TIER = "production"
