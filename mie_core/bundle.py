@@ -29,7 +29,7 @@ import numpy as np
 
 from mie_core.errors import BundleError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the 4D tables' ν axis crowded towards the sun (geometry.nu_unit)
 METADATA = "metadata.json"
 
 

@@ -96,7 +96,7 @@ KEEP = 8
 #: The layout's fields that only the anchor images depend on.
 ANCHOR_FIELDS = ("anchor_sun", "anchor_size", "flip_y")
 #: Changing how the images are computed changes this, so old files are never reused.
-FORMAT = 3
+FORMAT = 4  # 4: ν on the tables' axis (crowded towards the sun)
 
 
 @dataclass(frozen=True)
@@ -295,7 +295,8 @@ def view_coords(layout: SkyViewLayout, ops, mu, mu_s, nu):
     shape, r = layout.shape, layout.radius
     hits = geo.ray_hits_ground(shape, r, mu, ops)
     v = view_coord(layout, ops, mu, hits)
-    return geo.tex_coord((nu + 1.0) * 0.5, layout.n_nu), v
+    # ν on the tables' own axis (crowded towards the sun, :func:`geo.nu_unit`).
+    return geo.tex_coord(geo.nu_unit(nu, ops), layout.n_nu), v
 
 
 def phases(layout: SkyViewLayout, ops, nu) -> list:
@@ -384,7 +385,7 @@ def compute_sky_view(bundle: Bundle, layout: SkyViewLayout, part: str = "all") -
     ops = NumpyOps({n: bundle.image(n) for n in model.table_names()})
     out = {}
     if part in ("all", "tiles"):
-        nu = 2.0 * geo.unit_range((np.arange(layout.n_nu) + 0.5) / layout.n_nu, layout.n_nu) - 1.0
+        nu = geo.nu_from_unit(geo.unit_range((np.arange(layout.n_nu) + 0.5) / layout.n_nu, layout.n_nu))
         mu, hits = view_mu(layout, (np.arange(layout.n_view) + 0.5) / layout.n_view)
         mu, nu = np.meshgrid(mu, nu, indexing="ij")  # (n_view, n_nu)
         hits = np.broadcast_to(hits[:, None], mu.shape).astype(float)
