@@ -247,8 +247,29 @@ def march(shape: TableShape, densities, r, mu, mu_s, nu, ground, steps: int) -> 
     mu_s_i = np.clip((r * mu_s + di * nu) / ri, -1.0, 1.0)
     rho = np.stack([dens(ri - shape.bottom_radius) for dens in densities], axis=-1)
     length = np.diff(di, axis=-1)
-    ell = 0.5 * (rho[..., 1:, :] + rho[..., :-1, :]) * length[..., None]
+    ell = log_mean(rho[..., :-1, :], rho[..., 1:, :]) * length[..., None]
     return RayMarch(di, ri, mu_i, mu_s_i, length, ell)
+
+
+def log_mean(a, b):
+    """(a − b) / ln(a / b), the mean of a density that varies exponentially between the
+    values a and b at a segment's ends (0 where either is 0, a where they are equal).
+
+    Densities fall exponentially with altitude; the trapezoid's arithmetic mean
+    overestimates such a segment's optical length by ~Δh²/(12 H²) — 1 % for haze of
+    H = 1.2 km on the 400 m first segment of a production ray — the log mean is exact for
+    an exponential and within the trapezoid's error for other profiles."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    pos = (a > 0.0) & (b > 0.0)
+    la = np.log(np.where(pos, a, 1.0))
+    lb = np.log(np.where(pos, b, 1.0))
+    d = la - lb
+    close = np.abs(d) < 1e-6
+    lm = np.where(close, 0.5 * (a + b), (a - b) / np.where(close, 1.0, d))
+    # Where one end is 0 (a layer's edge: fog top, ozone tent) the profile is not
+    # exponential there: fall back to the trapezoid.
+    return np.where(pos, lm, 0.5 * (a + b))
 
 
 def segment_transmittance(ell: np.ndarray, beta_ext: np.ndarray):
