@@ -32,12 +32,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mie_core.mie import mie_batch, mie_sphere  # noqa: E402
-from mie_core.particles import (default_wavelengths, linear_phase_weights,  # noqa: E402
+from mie_core.optics.mie import mie_batch, mie_sphere  # noqa: E402
+from mie_core.optics.particles import (default_wavelengths, linear_phase_weights,  # noqa: E402
                                 mie_bulk_optics)
-from mie_core.refractive_index import (ConstantIndex, MaxwellGarnettIndex,  # noqa: E402
+from mie_core.optics.refractive_index import (ConstantIndex, MaxwellGarnettIndex,  # noqa: E402
                                        read_index_table)
-from mie_core.size_distribution import (OPTICS_MOMENTS, LogNormal, ModifiedGamma,  # noqa: E402
+from mie_core.optics.size_distribution import (OPTICS_MOMENTS, LogNormal, ModifiedGamma,  # noqa: E402
                                         Multimodal, _modes_and_fractions, modified_lognormal)
 
 try:

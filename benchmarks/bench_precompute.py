@@ -28,9 +28,9 @@ sys.path.insert(0, str(ROOT))
 CHILD = r"""
 import json, resource, sys, time
 sys.path.insert(0, {root!r})
-from mie_core.bake import bake
-from mie_core.settings import resolve_settings
-from mie_core.spec import load_preset
+from mie_core.atmosphere.bake import bake
+from mie_core.atmosphere.settings import resolve_settings
+from mie_core.atmosphere.spec import load_preset
 t0 = time.perf_counter()
 path = bake(load_preset({preset!r}), resolve_settings({tier!r}, **{overrides!r}), {out!r},
             cache_dir={out!r} + "-stages")  # a fresh, empty stage cache: everything is computed
@@ -47,7 +47,7 @@ def bake_in_child(preset, tier, out, **overrides):
 
 
 def directions():
-    from mie_core.evaluate import direction_from_angles
+    from mie_core.runtime.evaluate import direction_from_angles
 
     vz = np.radians([0, 30, 60, 75, 85, 89])
     az = np.radians([0, 45, 90, 135, 180])
@@ -59,8 +59,8 @@ def errors(bundle, reference):
     """(mean, max) relative luminance error and (mean, max) ΔE2000 against ``reference``."""
     import colour
 
-    from mie_core.evaluate import direction_from_angles, sky_rgb
-    from mie_core.spectrum import xyz_to_rgb_matrix
+    from mie_core.runtime.evaluate import direction_from_angles, sky_rgb
+    from mie_core.color.spectrum import xyz_to_rgb_matrix
 
     rgb_to_xyz = np.linalg.inv(xyz_to_rgb_matrix())
     dirs = directions()
@@ -79,7 +79,7 @@ def errors(bundle, reference):
 
 
 def main():
-    from mie_core.bundle import load_bundle
+    from mie_core.lut.bundle import load_bundle
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--presets", default="earth-bruneton,mars-dust")

@@ -5,7 +5,7 @@ Cycles' automatic world importance map against our fixed one.
 
 The worlds: the node sky with the observer at 2 m (four lookups per 4D table) and exactly on
 an r slice of the tables (0 m: two lookups, what a 3D table sliced at that altitude would
-need); the sky view (:mod:`mie_core.sky_view`: the sky pre-sliced at the camera's altitude)
+need); the sky view (:mod:`mie_core.runtime.sky_view`: the sky pre-sliced at the camera's altitude)
 for the sun it was built for (anchor images: one lookup per image) and with the sun moved
 0.5° after building (an animation's frames: two tiles blended).
 

@@ -2,8 +2,8 @@
 
 Run:  python benchmarks/bench_sun.py [--repeat N]
 
-Prints the best wall time of N runs for NREL SPA (mie_core.sun_earth.spa) and Mars24
-(mie_core.sun_mars.mars_sun_position), with the machine noted (CPU count, numpy, Python).
+Prints the best wall time of N runs for NREL SPA (mie_core.ephemeris.sun_earth.spa) and Mars24
+(mie_core.ephemeris.sun_mars.mars_sun_position), with the machine noted (CPU count, numpy, Python).
 With pvlib installed it also times pvlib's SPA (method 'nrel_numpy') on the same input and
 prints the largest deviation from it.
 """
@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mie_core import sun_earth, sun_mars  # noqa: E402
+from mie_core.ephemeris import sun_earth, sun_mars, time_scales  # noqa: E402
 
 
 def _best(fn, repeat: int) -> float:
@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     times = np.datetime64("2023-01-01T00:00") + np.arange(8760) * np.timedelta64(1, "h")
-    unix = sun_earth.parse_utc(times)
+    unix = time_scales.parse_utc(times)
     lat, lon, elev = 39.742476, -105.1786, 1830.14
 
     print(f"machine: {platform.machine()} {platform.processor() or ''}, "

@@ -55,7 +55,7 @@ _MODULES = (properties, handlers, operators, ui)
 def register():
     for module in _MODULES:
         module.register()
-    from mie_core.spec import set_user_presets_dir
+    from mie_core.atmosphere.spec import set_user_presets_dir
 
     from .api import user_presets_dir
 
@@ -63,7 +63,7 @@ def register():
 
 
 def unregister():
-    from mie_core.spec import set_user_presets_dir
+    from mie_core.atmosphere.spec import set_user_presets_dir
 
     set_user_presets_dir(None)
     for module in reversed(_MODULES):

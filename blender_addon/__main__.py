@@ -11,8 +11,8 @@ import sys
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from mie_core.settings import TIERS
-    from mie_core.spec import DEFAULT_PRESET
+    from mie_core.atmosphere.settings import TIERS
+    from mie_core.atmosphere.spec import DEFAULT_PRESET
 
     p = argparse.ArgumentParser(prog="python -m blender_addon",
                                 description="Mie Sky in Blender: bake and render skies.")

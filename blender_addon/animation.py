@@ -181,7 +181,7 @@ def world_bundle(world):
     None when its files are not on this machine (e.g. a packed .blend from elsewhere)."""
     import os
 
-    from mie_core.bundle import load_bundle
+    from mie_core.lut.bundle import load_bundle
     from mie_core.errors import BundleError
 
     path = world.get("mie_sky_bundle") or ""

@@ -33,12 +33,12 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from mie_core.bake import bake, stage_hashes
-from mie_core.bundle import load_bundle, verify_bundle
+from mie_core.atmosphere.bake import bake, stage_hashes
+from mie_core.lut.bundle import load_bundle, verify_bundle
 from mie_core.errors import BundleError, MieSkyError
-from mie_core.evaluate import GROUND_MODES, direction_from_angles, sky_rgb
-from mie_core.settings import DEFAULT_TIER, resolve_settings
-from mie_core.spec import DEFAULT_PRESET, apply_overrides, load_preset
+from mie_core.runtime.evaluate import GROUND_MODES, direction_from_angles, sky_rgb
+from mie_core.atmosphere.settings import DEFAULT_TIER, resolve_settings
+from mie_core.atmosphere.spec import DEFAULT_PRESET, apply_overrides, load_preset
 from shader_nodes import build_world, set_sun_direction
 
 from . import place_time
@@ -76,10 +76,10 @@ def user_presets_dir() -> Path:
 def save_preset(world, name: str, description: str = "", overwrite: bool = False) -> Path:
     """Save the world's preset with its knobs (aerosol/dust amount, ground albedo, hematite
     fraction, fog height) as the user preset ``name`` (a small TOML data file in
-    :func:`user_presets_dir`, see :func:`mie_core.spec.save_user_preset`), and switch the
+    :func:`user_presets_dir`, see :func:`mie_core.atmosphere.spec.save_user_preset`), and switch the
     world to it with the knobs back at the preset's values (they are in the preset now).
     Returns the file. Raises :class:`MieSkyError` naming a bad name or an existing preset."""
-    from mie_core.spec import save_user_preset, set_user_presets_dir
+    from mie_core.atmosphere.spec import save_user_preset, set_user_presets_dir
 
     s = getattr(world, "mie_sky", None)
     if s is None:
@@ -97,7 +97,7 @@ def save_preset(world, name: str, description: str = "", overwrite: bool = False
 
 def bundle_path(preset: str, tier: str, settings=None, overrides=None) -> Path:
     """Where the bundle of ``preset`` at ``tier`` (with the artist's ``overrides``, see
-    :func:`mie_core.spec.apply_overrides`) lives in the cache, named by the hash of its
+    :func:`mie_core.atmosphere.spec.apply_overrides`) lives in the cache, named by the hash of its
     last stage, which covers every input."""
     spec = apply_overrides(load_preset(preset), overrides)
     settings = settings or resolve_settings(tier)
@@ -170,7 +170,7 @@ def _ensure_bundle(preset, tier, progress=None, overrides=None, narrowing=None):
 
 def ensure_bundle(preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER, progress=None):
     """Load the cached bundle of ``preset``/``tier``, baking it first if it is missing or
-    fails verification. Returns the loaded :class:`mie_core.bundle.Bundle`."""
+    fails verification. Returns the loaded :class:`mie_core.lut.bundle.Bundle`."""
     return _ensure_bundle(preset, tier, progress)[0]
 
 
@@ -257,7 +257,7 @@ def camera_height(scene) -> float:
 
 
 def overrides_of(s) -> dict:
-    """The artist's knobs of ``world.mie_sky`` as :func:`mie_core.spec.apply_overrides` takes
+    """The artist's knobs of ``world.mie_sky`` as :func:`mie_core.atmosphere.spec.apply_overrides` takes
     them (only those switched on)."""
     out = {"particle_amount": s.particle_amount} if s.particle_amount != 1.0 else {}
     if s.use_ground_albedo:
@@ -364,7 +364,7 @@ def _build(scene, world, req: SkyRequest, progress=None):
                     Path(bpy.path.abspath(img.filepath)).resolve().parent == root:
                 img.reload()
     if req.variant == "sky_view":  # an observer above the atmosphere fails before any change
-        from mie_core.sky_view import plan_layout
+        from mie_core.runtime.sky_view import plan_layout
 
         plan_layout(bundle, req.observer_altitude(), req.ground, d)
     _store(world, req)
@@ -399,7 +399,7 @@ def reanchor_sky_view(world, direction) -> bool:
     0.3 s at the production tier), no bake. Returns False, changing nothing, for a world
     that is not a sky view or whose sun is already its anchor. Raises :class:`MieSkyError`
     when its tables are not on this machine."""
-    from mie_core.sky_view import AT_ANCHOR
+    from mie_core.runtime.sky_view import AT_ANCHOR
     from shader_nodes.sky_view import build_sky_view_world
 
     from . import animation
@@ -435,7 +435,7 @@ def bake_world(scene, world=None, progress=None):
 def _parse_time(time, tz):
     """(naive local datetime in ``tz``, tz) from ISO text or a datetime; an aware time (or
     text with an offset) is converted to the local clock of ``tz``."""
-    from mie_core.sun_earth import parse_tz
+    from mie_core.ephemeris.time_scales import parse_tz
 
     if isinstance(time, str):
         text = time.strip()
@@ -465,7 +465,7 @@ def place_and_time(site=None, time=None, *, tz=None, latitude_deg=None, longitud
     UTC; ISO text or datetime); Mars ``sol`` (of ``mission``, default the site's) or
     ``msd`` (Mars Sol Date) with ``ltst_hours`` (local true solar time, default 12), or
     ``time`` on an Earth clock."""
-    from mie_core.sites import get_site
+    from mie_core.ephemeris.sites import get_site
 
     p = place_time.PlaceTime(north_offset_deg=float(north_offset_deg))
     if site is not None:
@@ -547,7 +547,7 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
     ``aerial_perspective`` puts the haze between the camera and every material of the scene
     (:func:`shader_nodes.aerial.apply_to_materials`) and adds its AOVs. ``overrides``: the
     artist's knobs (``particle_amount``, ``ground_albedo``, ``inclusion_fraction``,
-    ``layer_top``; see :func:`mie_core.spec.apply_overrides`). ``scene_needs`` bakes only
+    ``layer_top``; see :func:`mie_core.atmosphere.spec.apply_overrides`). ``scene_needs`` bakes only
     what the scene calls for (:mod:`blender_addon.scene_needs`): with ``fixed_sun`` (a
     batch still whose sun will not move) also tables for suns near this one only, which a
     sun moved lower later marks stale; a keyframed sun narrows to its range anyway.

@@ -60,7 +60,7 @@ def _bundle_ok(path: str) -> bool:
     """Whether a bundle folder verifies (cached per metadata file's mtime)."""
     from pathlib import Path
 
-    from mie_core.bundle import verify_bundle
+    from mie_core.lut.bundle import verify_bundle
     from mie_core.errors import BundleError
 
     try:  # any file rewritten, truncated or removed changes the key
@@ -79,7 +79,7 @@ def _bundle_ok(path: str) -> bool:
 
 def _sky_view_ok(file) -> bool:
     """Whether a sky-view image matches its recorded hash (cached per size and mtime)."""
-    from mie_core.sky_view import verify_sky_view_file
+    from mie_core.runtime.sky_view import verify_sky_view_file
 
     try:
         st = file.stat()
@@ -184,10 +184,10 @@ def needs_reanchor(world) -> bool:
     """Whether a sky-view world would render faster rebuilt: its sun has moved away from
     the sun its anchor images were made for and does not move during the shot (no
     keyframes), so one rebuild (a second or two, no re-bake) brings the one-lookup sky
-    back (:mod:`mie_core.sky_view`)."""
+    back (:mod:`mie_core.runtime.sky_view`)."""
     import numpy as np
 
-    from mie_core.sky_view import AT_ANCHOR
+    from mie_core.runtime.sky_view import AT_ANCHOR
 
     from .api import sky_group
 

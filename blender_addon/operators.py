@@ -50,13 +50,12 @@ class WORLD_OT_mie_sky_bake(bpy.types.Operator):
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
-        from mie_core.bake import BakeCancelled
-        from mie_core.bundle import verify_bundle
+        from mie_core.atmosphere.bake import BakeCancelled
+        from mie_core.lut.bundle import verify_bundle
         from mie_core.errors import BundleError
-        from mie_core.settings import resolve_settings
-        from mie_core.spec import load_preset
-
-        from mie_core.spec import apply_overrides
+        from mie_core.atmosphere.settings import resolve_settings
+        from mie_core.atmosphere.spec import load_preset
+        from mie_core.atmosphere.spec import apply_overrides
 
         from .api import bake_locked, bundle_path, request_from_world
 

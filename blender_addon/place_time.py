@@ -1,8 +1,8 @@
 """Place and time → sun direction, without bpy (used by the properties, the animation
 handler, the sun-path bake and the scripting API).
 
-Earth: NREL SPA (:mod:`mie_core.sun_earth`) from a local clock time in a time zone.
-Mars: Mars24 (:mod:`mie_core.sun_mars`) from a mission sol and local true solar time (LTST)
+Earth: NREL SPA (:mod:`mie_core.ephemeris.sun_earth`) from a local clock time in a time zone.
+Mars: Mars24 (:mod:`mie_core.ephemeris.sun_mars`) from a mission sol and local true solar time (LTST)
 at the observer, a Mars Sol Date and LTST, or a UTC instant.
 
 Angles in the public functions are **degrees** (azimuth from north, clockwise); the world's
@@ -30,7 +30,7 @@ class PlaceTime:
 
     Earth (and Mars in ``mars_mode="UTC"``): ``year``, ``month``, ``day`` and ``hours``
     (clock time of day, may run past 24 or below 0 into neighbouring days) in ``tz`` (see
-    :func:`mie_core.sun_earth.parse_tz`; on Mars the clock is an Earth clock).
+    :func:`mie_core.ephemeris.time_scales.parse_tz`; on Mars the clock is an Earth clock).
     Mars: ``mars_mode="SOL"``: ``sol`` of ``mission`` and ``ltst_hours`` (local true solar
     time at the observer; past 24 rolls into the next sol); ``"MSD"``: ``sol`` is a Mars
     Sol Date.
@@ -87,7 +87,7 @@ def utc_of_clock(p: PlaceTime, strict: bool = True) -> float:
     ``strict`` raises for a local time skipped by a daylight-saving change; otherwise (for
     animation, where a key may run through the gap) the offset before the change is used.
     """
-    from mie_core.sun_earth import local_to_utc, parse_tz
+    from mie_core.ephemeris.time_scales import local_to_utc, parse_tz
 
     local = _local_datetime(p)
     try:
@@ -100,8 +100,8 @@ def utc_of_clock(p: PlaceTime, strict: bool = True) -> float:
 
 
 def _mars_utc(p: PlaceTime) -> float:
-    from mie_core import sites as _sites
-    from mie_core.sun_mars import mars_sun_position, utc_from_mission_sol, utc_from_msd
+    from mie_core.ephemeris import sites as _sites
+    from mie_core.ephemeris.sun_mars import mars_sun_position, utc_from_mission_sol, utc_from_msd
 
     if p.mars_mode == "UTC":
         return utc_of_clock(p, strict=False)
@@ -138,13 +138,13 @@ def sun_info(p: PlaceTime, strict: bool = True) -> SunInfo:
     if not -90.0 <= p.latitude_deg <= 90.0:
         raise MieSkyError(f"latitude {p.latitude_deg:g}° is outside −90…90°")
     if p.body == "earth":
-        from mie_core.sun_earth import spa
+        from mie_core.ephemeris.sun_earth import spa
 
         t = utc_of_clock(p, strict)
         elev = min(max(p.elevation_m, -6500.0), 8000.0)  # SPA's allowed range
         pos = spa(t, p.latitude_deg, ((p.longitude_deg + 180.0) % 360.0) - 180.0, elev)
         return SunInfo(float(pos.elevation_deg), float(pos.azimuth_deg), t)
-    from mie_core.sun_mars import mars_sun_position
+    from mie_core.ephemeris.sun_mars import mars_sun_position
 
     t = _mars_utc(p)
     pos = mars_sun_position(t, p.latitude_deg, p.longitude_deg)

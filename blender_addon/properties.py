@@ -12,8 +12,8 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
-from mie_core.settings import DEFAULT_TIER, TIERS
-from mie_core.spec import list_presets, load_preset
+from mie_core.atmosphere.settings import DEFAULT_TIER, TIERS
+from mie_core.atmosphere.spec import list_presets, load_preset
 
 _TIER_HELP = {
     "preview": "3 wavelengths, small tables: seconds",
@@ -34,7 +34,7 @@ def forget_preset_items() -> None:
 
 
 def _preset_items(self, context):
-    from mie_core.spec import preset_path
+    from mie_core.atmosphere.spec import preset_path
 
     items = []
     for i, name in enumerate(list_presets()):
@@ -55,7 +55,7 @@ def _preset_items(self, context):
 # --- sites and missions: enums over a stored name, so the choice survives list changes ---
 
 def _site_list(body):
-    from mie_core.sites import load_sites
+    from mie_core.ephemeris.sites import load_sites
 
     try:
         return load_sites().get(body, [])
@@ -91,7 +91,7 @@ def _set_site(self, value):
 def _site_update(self, context):
     if self.suppress_updates or not self.site_name:
         return
-    from mie_core.sites import get_site
+    from mie_core.ephemeris.sites import get_site
 
     import math
 
@@ -115,7 +115,7 @@ def _site_update(self, context):
 
 
 def _mission_items(self, context):
-    from mie_core.sites import missions_with_sol_epochs
+    from mie_core.ephemeris.sites import missions_with_sol_epochs
 
     try:
         names = missions_with_sol_epochs()
@@ -235,7 +235,7 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
         name="Sun Lamp", description="Light the scene with a Sun lamp (\"Mie Sky Sun Lamp\") "
         "whose direction, colour, strength [W/m²] and size come from the model; the world "
         "holds the sky without the sun's disc", default=True, update=_mark_stale)
-    # --- the artist's knobs (mie_core.spec.apply_overrides) ---
+    # --- the artist's knobs (mie_core.atmosphere.spec.apply_overrides) ---
     particle_amount: FloatProperty(
         name="Aerosol / Dust Amount", description="Multiplies the number density of the "
         "preset's particles (haze, dust, fog, rain); 1 = as the preset gives it",

@@ -13,22 +13,22 @@ What the scene is read for, and what follows:
   phase, applied analytically at render time) needs no fine θ grid;
 - the sun's lowest elevation over the shot (the frame range, where the sun is keyframed):
   the 4D tables' μ_s axis keeps only the full axis's texels that suns down to it need (less
-  a margin for the light gathered along long rays, :func:`mie_core.precompute.sun_elevation_margin`);
+  a margin for the light gathered along long rays, :func:`mie_core.atmosphere.precompute.sun_elevation_margin`);
   Bruneton's μ_s mapping gives most of its texels to twilight, so a daytime shot keeps a
   few of them. The kept texels are the full bake's own: the same light there. A sun moved
   below the covered range later marks the bake stale (:func:`covers_sun`).
 
 No bpy-free logic lives here beyond reading the scene: the settings it returns are ordinary
-:class:`mie_core.settings.BakeSettings` overrides, hashed like any other setting.
+:class:`mie_core.atmosphere.settings.BakeSettings` overrides, hashed like any other setting.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-from mie_core.optics import MODELS
-from mie_core.settings import resolve_settings
-from mie_core.spec import apply_overrides, load_preset
+from mie_core.optics.registry import MODELS
+from mie_core.atmosphere.settings import resolve_settings
+from mie_core.atmosphere.spec import apply_overrides, load_preset
 
 #: θ samples for atmospheres whose only scatterers are molecules.
 MOLECULAR_THETA_SAMPLES = 64
@@ -66,11 +66,11 @@ def sun_crop(spec, settings, lowest_elevation_deg: float):
     above ``lowest_elevation_deg``, or None when cropping would keep every texel. The
     elevation is the one the kept texels start at (plus the margin), not the sun's own: a
     sun moved within the same texel interval bakes (and caches) the same tables. The crop
-    itself is :func:`mie_core.precompute.table_shape`'s."""
+    itself is :func:`mie_core.atmosphere.precompute.table_shape`'s."""
     import dataclasses
 
-    from mie_core import geometry as geo
-    from mie_core.precompute import sun_elevation_margin, table_shape
+    from mie_core.atmosphere import parametrisation as geo
+    from mie_core.atmosphere.precompute import sun_elevation_margin, table_shape
 
     shape = table_shape(spec, dataclasses.replace(
         settings, min_sun_elevation=math.radians(lowest_elevation_deg)))

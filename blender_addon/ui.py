@@ -81,7 +81,7 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         if s.sun_source == "PLACE_TIME":
             col.prop(s, "use_site_elevation")
         try:
-            from mie_core.spec import load_preset
+            from mie_core.atmosphere.spec import load_preset
 
             if s.sun_source == "PLACE_TIME" and load_preset(s.preset).body != s.body:
                 layout.label(text=f"The preset is for {load_preset(s.preset).body.capitalize()}, "

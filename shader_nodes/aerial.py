@@ -1,7 +1,7 @@
 """Aerial perspective: light between the camera and a shading point, for materials.
 
 :func:`build_aerial_group` builds a node group *Mie Sky Aerial Perspective* from
-:func:`mie_core.evaluate.aerial_perspective` (the same formulas as the numpy evaluator):
+:func:`mie_core.runtime.evaluate.aerial_perspective` (the same formulas as the numpy evaluator):
 input *Color* (the surface's radiance), outputs *Color* = Color × Transmittance + Inscatter,
 *Transmittance* and *Inscatter*. The view ray is the Geometry node's −Incoming, its length
 the Camera Data node's View Distance (scene units are metres); the camera altitude is a
@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import bpy
 
-from mie_core.bundle import Bundle
-from mie_core.evaluate import SkyModel, aerial_perspective, observer_radius
+from mie_core.lut.bundle import Bundle
+from mie_core.runtime.evaluate import SkyModel, aerial_perspective, observer_radius
 from shader_nodes.node_math import Color, NodeOps, Value
 from shader_nodes.world import SUN_NODE, _image, ray_cosines
 

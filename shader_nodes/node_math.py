@@ -3,8 +3,8 @@
 :class:`Value` wraps an output socket; ``+ - * /`` and the methods of :class:`NodeOps` add
 Math nodes to the tree. Python numbers stay Python numbers (constants fold before they reach
 the tree), so a formula with a constant radius costs no nodes for the constant parts.
-:class:`NodeOps` is the node back end of :mod:`mie_core.geometry`: the same safe semantics as
-:class:`mie_core.geometry.NumpyOps` (Blender's Math node returns 0 for the square root of a
+:class:`NodeOps` is the node back end of :mod:`mie_core.atmosphere.parametrisation`: the same safe semantics as
+:class:`mie_core.ops.NumpyOps` (Blender's Math node returns 0 for the square root of a
 negative number and for a division by zero).
 """
 from __future__ import annotations
@@ -77,7 +77,7 @@ def _is_num(x) -> bool:
 
 
 class NodeOps:
-    """The shader-node back end for :mod:`mie_core.geometry` formulas.
+    """The shader-node back end for :mod:`mie_core.atmosphere.parametrisation` formulas.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""The fast world: the sky pre-sliced at the camera's altitude (:mod:`mie_core.sky_view`).
+"""The fast world: the sky pre-sliced at the camera's altitude (:mod:`mie_core.runtime.sky_view`).
 
 :func:`build_sky_view_world` builds the same world interface as
 :func:`shader_nodes.world.build_world` (Texture Coordinate → node group → Background, the
@@ -15,15 +15,15 @@ At the anchor sun, the rays that only light the scene (all but camera rays and g
 glossy bounces, mirrors and glass included, by the Light Path node) read the lighting image instead: one lookup for
 the whole sky, in a Mix Shader whose other branch Cycles then skips.
 
-The group's body is :func:`mie_core.sky_view.sky_view_radiance` run with
+The group's body is :func:`mie_core.runtime.sky_view.sky_view_radiance` run with
 :class:`~shader_nodes.node_math.NodeOps`, the function the numpy reference runs.
 """
 from __future__ import annotations
 
 import bpy
 
-from mie_core.bundle import Bundle
-from mie_core.sky_view import (ANCHOR, AT_ANCHOR, BASE, LIGHTING, SkyViewLayout, ensure_sky_view,
+from mie_core.lut.bundle import Bundle
+from mie_core.runtime.sky_view import (ANCHOR, AT_ANCHOR, BASE, LIGHTING, SkyViewLayout, ensure_sky_view,
                                phases, plan_layout, sky_view_hashes, sky_view_radiance)
 from shader_nodes.node_math import Color, NodeOps, Value
 from shader_nodes.world import (SKY_GROUP_PREFIX, empty_sky_group, group_name, load_table_image,
@@ -35,7 +35,7 @@ VARIANT = "sky_view"
 
 def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, name: str | None = None):
     """Build (or rebuild) the sky-view node group of ``layout`` whose images lie at
-    ``paths`` (from :func:`mie_core.sky_view.ensure_sky_view`). Inputs *Direction* (a unit
+    ``paths`` (from :func:`mie_core.runtime.sky_view.ensure_sky_view`). Inputs *Direction* (a unit
     vector, as the world's Generated coordinates are: not normalised again, one node less
     per ray) and *Sun Direction* (world axes); outputs *Background* (the world's shader) and
     *Color* (Blender RGB radiance as camera rays see it, no sun disc: the AOV)."""
@@ -112,7 +112,7 @@ def build_sky_view_world(bundle: Bundle, world=None, altitude: float = 0.0,
     """Build the sky-view world for an observer at ``altitude`` [m], anchored at
     ``sun_direction`` (unit vector, x east, y north, z up; the sun may move afterwards, at
     the cost of a second lookup per image). ``resolution``: ``n_nu``, ``n_view`` of
-    :func:`mie_core.sky_view.plan_layout`. Returns the world.
+    :func:`mie_core.runtime.sky_view.plan_layout`. Returns the world.
 
     Raises :class:`mie_core.errors.MieSkyError` for an observer above the atmosphere.
     """

@@ -4,7 +4,7 @@ The world carries the sky only; the sun's disc is this lamp (Cycles shows an ang
 lamp to the camera as a disc of radiance strength / (π sin²(angle/2))), so the sun is never
 counted twice, casts proper shadows, and is sampled without the noise a tiny bright disc in
 the world would cause. Strength × colour is the transmitted solar irradiance at the observer
-(:func:`mie_core.evaluate.sun_irradiance_rgb`) in Blender W/m².
+(:func:`mie_core.runtime.evaluate.sun_irradiance_rgb`) in Blender W/m².
 """
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from mie_core.bundle import Bundle
-from mie_core.evaluate import sun_irradiance_rgb
+from mie_core.lut.bundle import Bundle
+from mie_core.runtime.evaluate import sun_irradiance_rgb
 
 SUN_LAMP = "Mie Sky Sun Lamp"
 

@@ -3,9 +3,9 @@
 :func:`build_sky_group` builds a node group *Mie Sky* with inputs *Direction* (view ray,
 world axes: x east, y north, z up) and *Sun Direction*, and output *Color* (sky radiance in
 Blender RGB units, without the sun disc, which is a Sun lamp). Its body is
-:func:`mie_core.evaluate.sky_radiance` evaluated with :class:`NodeOps`, so the formulas are
+:func:`mie_core.runtime.evaluate.sky_radiance` evaluated with :class:`NodeOps`, so the formulas are
 literally the ones the evaluator runs; only the texture filtering happens in Cycles' Image
-Texture nodes (Linear, Extend, Non-Color), which :mod:`mie_core.texture` reproduces.
+Texture nodes (Linear, Extend, Non-Color), which :mod:`mie_core.lut.texture` reproduces.
 
 The observer altitude is a constant of the group: the radius-dependent parts of the
 parametrisation are then computed once in double precision instead of per sample in the
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import bpy
 
-from mie_core.bundle import Bundle
-from mie_core.evaluate import SkyModel, observer_radius, sky_radiance
+from mie_core.lut.bundle import Bundle
+from mie_core.runtime.evaluate import SkyModel, observer_radius, sky_radiance
 from shader_nodes.node_math import Branch, NodeOps, Value
 
 SKY_GROUP_PREFIX = "Mie Sky"
@@ -125,7 +125,7 @@ def empty_sky_group(name: str, bundle: Bundle, altitude: float, ground: str):
 def build_sky_group(bundle: Bundle, altitude: float = 0.0, ground: str = "lit",
                     name: str | None = None):
     """Build (or rebuild) the sky node group for ``bundle``, an observer ``altitude`` [m] and
-    a ground mode (:data:`mie_core.evaluate.GROUND_MODES`). Returns the node group."""
+    a ground mode (:data:`mie_core.runtime.evaluate.GROUND_MODES`). Returns the node group."""
     model = SkyModel.from_bundle(bundle)
     r = observer_radius(model.shape, altitude)
     group = empty_sky_group(name or f"{SKY_GROUP_PREFIX} ({bundle.metadata['preset']})",

@@ -22,10 +22,10 @@ def cache_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def preview_bundle(tmp_path_factory):
     """The default preset baked at the preview tier (3 wavelengths, small tables)."""
-    from mie_core.bake import bake
-    from mie_core.bundle import load_bundle
-    from mie_core.settings import resolve_settings
-    from mie_core.spec import load_preset
+    from mie_core.atmosphere.bake import bake
+    from mie_core.lut.bundle import load_bundle
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
 
     out = tmp_path_factory.mktemp("bundles") / "earth-rayleigh-preview"
     bake(load_preset("earth-rayleigh"), resolve_settings("preview"), out)
@@ -36,10 +36,10 @@ def preview_bundle(tmp_path_factory):
 def bundles(tmp_path_factory):
     """Earth (earth-clear) and Mars (mars-dust) baked at the preview tier, by name: the
     bundles the sky render and sky-view tests compare against."""
-    from mie_core.bake import bake
-    from mie_core.bundle import load_bundle
-    from mie_core.settings import resolve_settings
-    from mie_core.spec import load_preset
+    from mie_core.atmosphere.bake import bake
+    from mie_core.lut.bundle import load_bundle
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
 
     root = tmp_path_factory.mktemp("sky_bundles")
     return {name: load_bundle(bake(load_preset(name), resolve_settings("preview"), root / name))

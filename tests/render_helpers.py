@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mie_core.bundle import read_exr
+from mie_core.lut.bundle import read_exr
 
 
 def direction_world(bpy):

@@ -96,7 +96,7 @@ def test_earth_place_and_time_in_panel_matches_spa(bpy_module, addon, cache_dir)
     """The SPA worked example (Golden, 2003-10-17 12:30:30 at UTC−7) set through the
     panel's properties gives the report's sun; changing the time moves it with no bake."""
     bpy = bpy_module
-    from mie_core.sun_earth import sun_position
+    from mie_core.ephemeris.sun_earth import sun_position
 
     scene = bpy.context.scene
     scene.world = bpy.data.worlds.new("w")
@@ -143,9 +143,9 @@ def test_earth_place_and_time_in_panel_matches_spa(bpy_module, addon, cache_dir)
 
 def test_mars_mission_sol_and_local_solar_time(bpy_module, addon):
     """Curiosity's sol 1000 at 17:30 LTST: the sun the panel computes is Mars24's at the
-    UTC that mie_core.sun_mars gives for that sol and time; a custom place keeps the LTST."""
+    UTC that mie_core.ephemeris.sun_mars gives for that sol and time; a custom place keeps the LTST."""
     bpy = bpy_module
-    from mie_core.sun_mars import mars_sun_position, utc_from_mission_sol
+    from mie_core.ephemeris.sun_mars import mars_sun_position, utc_from_mission_sol
 
     scene = bpy.context.scene
     scene.world = bpy.data.worlds.new("w")
@@ -185,8 +185,8 @@ def test_mars_mission_sol_and_local_solar_time(bpy_module, addon):
 def test_api_setup_sky_with_site_and_time(bpy_module, addon):
     bpy = bpy_module
     from blender_addon import api
-    from mie_core.sun_earth import sun_position
-    from mie_core.sun_mars import mars_sun_position, utc_from_mission_sol
+    from mie_core.ephemeris.sun_earth import sun_position
+    from mie_core.ephemeris.sun_mars import mars_sun_position, utc_from_mission_sol
 
     scene = bpy.context.scene
     world = api.setup_sky(scene, "earth-rayleigh", "preview", site="Brocken",
@@ -368,7 +368,7 @@ def test_artist_knobs_rebake_only_what_they_change(bpy_module, addon, cache_dir)
     """Overrides change the bake (a new bundle) and reach the tables: more dust, a brighter
     ground; a bad knob is refused before anything changes."""
     from blender_addon import api
-    from mie_core.bundle import load_bundle
+    from mie_core.lut.bundle import load_bundle
 
     bpy = bpy_module
     scene = bpy.context.scene
@@ -397,7 +397,7 @@ def test_panel_knobs_save_as_a_user_preset(bpy_module, addon, cache_dir, tmp_pat
     atmosphere the knobs gave (the same dust optics)."""
     from blender_addon import api
     from blender_addon.properties import _preset_items
-    from mie_core.bundle import load_bundle
+    from mie_core.lut.bundle import load_bundle
 
     monkeypatch.setenv("MIE_SKY_USER_PRESETS", str(tmp_path / "presets"))
     bpy = bpy_module

@@ -45,7 +45,7 @@ def _sunset_scene(bpy, api):
 
 
 def _render_frames(bpy, scene, out_dir):
-    from mie_core.bundle import read_exr
+    from mie_core.lut.bundle import read_exr
 
     s = scene.render.image_settings
     s.file_format, s.color_depth = "OPEN_EXR", "32"
@@ -68,7 +68,7 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
                                                              cache_dir, count_bakes):
     bpy = bpy_module
     from blender_addon import api
-    from mie_core.sun_earth import sun_position
+    from mie_core.ephemeris.sun_earth import sun_position
 
     scene, world = _sunset_scene(bpy, api)
     cache_before = {p.name: (p / "metadata.json").stat().st_mtime_ns

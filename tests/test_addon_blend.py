@@ -14,7 +14,7 @@ pytestmark = pytest.mark.render
 
 
 def _render(bpy, scene, path):
-    from mie_core.bundle import read_exr
+    from mie_core.lut.bundle import read_exr
 
     from blender_addon.api import render_still
 
@@ -54,7 +54,7 @@ def _reopen_without_addon(bpy, addon, path):
     return bpy.context.scene
 
 
-@pytest.mark.parametrize("preset", __import__("mie_core.spec", fromlist=["x"]).list_presets())
+@pytest.mark.parametrize("preset", __import__("mie_core.atmosphere.spec", fromlist=["x"]).list_presets())
 def test_save_unregister_reopen_renders_identical_pixels(bpy_module, addon, tmp_path, preset):
     bpy = bpy_module
     scene = _scene_through_operators(bpy, preset)

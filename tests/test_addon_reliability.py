@@ -37,7 +37,7 @@ _BAKER = textwrap.dedent("""
 def test_two_processes_baking_into_one_cache(bpy_module, tmp_path):
     """Both start before either has a bundle; the lock makes one bake and the other wait
     and reuse it. The cache then holds one valid bundle and no temporary folders."""
-    from mie_core.bundle import verify_bundle
+    from mie_core.lut.bundle import verify_bundle
 
     cache = tmp_path / "shared_cache"
     env = dict(os.environ, MIE_SKY_CACHE=str(cache),
@@ -63,7 +63,7 @@ def test_truncated_cache_file_is_rebaked_and_reloaded(bpy_module, addon, own_cac
     bpy = bpy_module
     from blender_addon import api
     from blender_addon.handlers import needs_bake
-    from mie_core.bundle import verify_bundle
+    from mie_core.lut.bundle import verify_bundle
     from mie_core.errors import BundleError
 
     scene = bpy.context.scene

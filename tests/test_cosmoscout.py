@@ -6,10 +6,11 @@ import sys
 import numpy as np
 import pytest
 
-from mie_core import cosmoscout as cs
+from mie_core.interop import cosmoscout as cs
 from mie_core.errors import MieSkyError
-from mie_core.optics import compute_optics, theta_grid
-from mie_core.particles import phase_integral
+from mie_core.optics.base import theta_grid
+from mie_core.optics.registry import compute_optics
+from mie_core.optics.particles import phase_integral
 
 # CosmoScout VR mie-settings/earth_haze.json and density-settings/mars_cosmoscout_aerosols_
 # realistic.json (values as listed in presets/data/preset_*_modes.csv).

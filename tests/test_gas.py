@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from mie_core.errors import MieSkyError
-from mie_core.gas import (king_factor, penndorf_refractivity, penndorf_table,
+from mie_core.optics.gas import (king_factor, penndorf_refractivity, penndorf_table,
                           rayleigh_gas_optics)
-from mie_core.particles import phase_integral
+from mie_core.optics.particles import phase_integral
 
 
 def test_penndorf_formula_matches_his_table():

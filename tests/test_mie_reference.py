@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from mie_core.mie import mie_sphere
+from mie_core.optics.mie import mie_sphere
 
 miepython = pytest.importorskip("miepython")
 

@@ -1,9 +1,9 @@
-"""Single-sphere Mie theory (mie_core.mie) against published tables, miepython and limits."""
+"""Single-sphere Mie theory (mie_core.optics.mie) against published tables, miepython and limits."""
 import numpy as np
 import pytest
 
 from mie_core.errors import MieSkyError
-from mie_core.mie import mie_coefficients, mie_sphere, term_count
+from mie_core.optics.mie import mie_coefficients, mie_sphere, term_count
 
 # Wiscombe (1979), "Mie scattering calculations: advances in technique and fast,
 # vector-speed computer codes", NCAR/TN-140+STR, MIEV0 test cases (Table of test

@@ -76,7 +76,8 @@ def test_zip_layout_and_manifest(builder, built_zip):
         manifest = tomllib.loads(z.read("mie_sky/blender_manifest.toml").decode())
     assert built_zip.name == f"mie_sky-{builder.version()}-{_current_platform()}.zip"
     for must in ("mie_sky/__init__.py", "mie_sky/api.py", "mie_sky/ui.py",
-                 "mie_sky/vendor/mie_core/__init__.py", "mie_sky/vendor/mie_core/bake.py",
+                 "mie_sky/vendor/mie_core/__init__.py",
+                 "mie_sky/vendor/mie_core/atmosphere/bake.py",
                  "mie_sky/vendor/shader_nodes/world.py", "mie_sky/vendor/presets/sites.toml",
                  "mie_sky/vendor/presets/earth-rayleigh.toml",
                  "mie_sky/wheels/mie_sky_testdep-1.0-py3-none-any.whl"):

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from mie_core.errors import MieSkyError
-from mie_core.mie import mie_sphere
-from mie_core.parametric import (angstrom_extinction, anomalous_diffraction_qext,
+from mie_core.optics.mie import mie_sphere
+from mie_core.optics.parametric import (angstrom_extinction, anomalous_diffraction_qext,
                                  costa_optics, per_wavelength)
 
 LAM = np.array([440e-9, 550e-9, 680e-9])

@@ -1,12 +1,13 @@
-"""Bulk Mie optics of particle populations (mie_core.particles)."""
+"""Bulk Mie optics of particle populations (mie_core.optics.particles)."""
 import numpy as np
 import pytest
 
 from mie_core.errors import MieSkyError
-from mie_core.optics import compute_optics, theta_grid
-from mie_core.particles import linear_phase_weights, mie_bulk_optics, phase_integral
-from mie_core.refractive_index import ConstantIndex, MaxwellGarnettIndex, read_index_table
-from mie_core.size_distribution import LogNormal, ModifiedGamma, Multimodal, \
+from mie_core.optics.base import theta_grid
+from mie_core.optics.registry import compute_optics
+from mie_core.optics.particles import linear_phase_weights, mie_bulk_optics, phase_integral
+from mie_core.optics.refractive_index import ConstantIndex, MaxwellGarnettIndex, read_index_table
+from mie_core.optics.size_distribution import LogNormal, ModifiedGamma, Multimodal, \
     modified_lognormal
 
 LAM3 = np.array([440e-9, 550e-9, 680e-9])
@@ -152,7 +153,7 @@ def _preset_optics():
     import tomllib
     from pathlib import Path
 
-    from mie_core.constituent_models import MODELS as MINE
+    from mie_core.optics.models import MODELS as MINE
     out = []
     for p in sorted((Path(__file__).resolve().parent.parent / "presets").glob("*.toml")):
         data = tomllib.loads(p.read_text())

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from mie_core.errors import MieSkyError
-from mie_core.phase_functions import (cornette_shanks, double_henyey_greenstein,
+from mie_core.optics.phase_functions import (cornette_shanks, double_henyey_greenstein,
                                       henyey_greenstein, penndorf_phase)
 
 MU, W = np.polynomial.legendre.leggauss(400)

@@ -16,15 +16,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mie_core import geometry as geo
-from mie_core import precompute
-from mie_core.bake import compute_stages, fine_multiple_scattering
-from mie_core.multiple_scattering import (OrderTables, direct_irradiance, irradiance_uv,
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere import precompute
+from mie_core.atmosphere.bake import compute_stages, fine_multiple_scattering
+from mie_core.atmosphere.multiple_scattering import (OrderTables, direct_irradiance, irradiance_uv,
                                           order_radiance, sphere_quadrature)
-from mie_core.settings import resolve_settings
-from mie_core.spec import load_preset, parse_spec
-from mie_core.spectral_sky import SpectralSky
-from mie_core.texture import sample_bilinear
+from mie_core.atmosphere.settings import resolve_settings
+from mie_core.atmosphere.spec import load_preset, parse_spec
+from mie_core.runtime.spectral_sky import SpectralSky
+from mie_core.lut.texture import sample_bilinear
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = dict(transmittance_size=(64, 16), scattering_size=(6, 32, 8, 6),
@@ -226,9 +226,9 @@ def test_sun_narrowed_bake_keeps_the_full_bakes_texels(tmp_path, preset):
     margin keeps every sun the multiple scattering gathers from)."""
     import math
 
-    from mie_core.bake import bake
-    from mie_core.bundle import load_bundle
-    from mie_core.evaluate import bundle_shape, direction_from_angles, sky_rgb
+    from mie_core.atmosphere.bake import bake
+    from mie_core.lut.bundle import load_bundle
+    from mie_core.runtime.evaluate import bundle_shape, direction_from_angles, sky_rgb
 
     full_s = resolve_settings("preview")
     narrow_s = resolve_settings("preview", min_sun_elevation=math.radians(35.0))

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from mie_core.errors import MieSkyError
-from mie_core.refractive_index import (ConstantIndex, MaxwellGarnettIndex, maxwell_garnett,
+from mie_core.optics.refractive_index import (ConstantIndex, MaxwellGarnettIndex, maxwell_garnett,
                                        read_index_table)
 
 

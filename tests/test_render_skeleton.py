@@ -1,8 +1,8 @@
 """Render tests of the walking skeleton: Cycles CPU renders of the node-tree sky agree with
 the numpy evaluator of the same tables, and the sky has the colours of a real one.
 
-Reference: the numpy evaluator (mie_core.evaluate), an independent implementation of the
-texture filtering (mie_core.texture) over the same formulas; the colour relations are the
+Reference: the numpy evaluator (mie_core.runtime.evaluate), an independent implementation of the
+texture filtering (mie_core.lut.texture) over the same formulas; the colour relations are the
 qualitative facts of a Rayleigh sky (blue zenith, paler brighter horizon, red sunset sun
 side; e.g. Bohren & Clothiaux, Fundamentals of Atmospheric Radiation, ch. 8)."""
 from __future__ import annotations
@@ -35,7 +35,7 @@ def _render_sky(bpy, scene, bundle, sun, tmp_path):
 @pytest.mark.parametrize("elevation", [30.0, 2.0])
 def test_render_matches_numpy_evaluator(bpy_module, scene, preview_bundle, tmp_path, elevation):
     from blender_addon.api import sun_direction
-    from mie_core.evaluate import sky_rgb
+    from mie_core.runtime.evaluate import sky_rgb
 
     sun = sun_direction(elevation, 20.0)
     rendered, dirs = _render_sky(bpy_module, scene, preview_bundle, sun, tmp_path)

@@ -1,8 +1,8 @@
 """Render tests of the world shader and the sun (issue 5): Cycles CPU renders of Earth and
 Mars skies agree with the numpy evaluator; the Sun lamp carries the transmitted sunlight.
 
-References: the numpy evaluator (mie_core.evaluate) for the sky; for the sun, the spectral
-model (mie_core.spectral_sky: E_sun(λ) T(λ) converted with the CIE functions), an
+References: the numpy evaluator (mie_core.runtime.evaluate) for the sky; for the sun, the spectral
+model (mie_core.runtime.spectral_sky: E_sun(λ) T(λ) converted with the CIE functions), an
 independent path from the RGB tables the lamp is set from; Cycles' documented radiance of
 an angled Sun lamp's disc, strength / (π sin²(angle/2))."""
 from __future__ import annotations
@@ -35,7 +35,7 @@ def test_sky_matches_evaluator(bpy_module, panorama, bundles, tmp_path, preset, 
     """Every variant within 2 % of the evaluator; "sky_view_moved" is the sky view with the
     sun moved 0.4° after the world was built (as in an animation: two tiles blended)."""
     from blender_addon.api import sun_direction
-    from mie_core.evaluate import sky_rgb
+    from mie_core.runtime.evaluate import sky_rgb
     from shader_nodes import build_world, set_sun_direction
     from shader_nodes.osl import build_osl_world
     from shader_nodes.sky_view import build_sky_view_world
@@ -68,11 +68,11 @@ def test_sun_narrowed_bundle_renders_as_the_evaluator_says(bpy_module, panorama,
     worlds read it through the shifted mapping) renders within 2 % of the evaluator on
     the same bundle, at 40° and 70°."""
     from blender_addon.api import sun_direction
-    from mie_core.bake import bake
-    from mie_core.bundle import load_bundle
-    from mie_core.evaluate import bundle_shape, sky_rgb
-    from mie_core.settings import resolve_settings
-    from mie_core.spec import load_preset
+    from mie_core.atmosphere.bake import bake
+    from mie_core.lut.bundle import load_bundle
+    from mie_core.runtime.evaluate import bundle_shape, sky_rgb
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
     from shader_nodes import build_world
     from shader_nodes.osl import build_osl_world
     from shader_nodes.sky_view import build_sky_view_world
@@ -100,9 +100,9 @@ def test_sun_narrowed_bundle_renders_as_the_evaluator_says(bpy_module, panorama,
 @pytest.mark.parametrize("preset,elevation", [("earth-clear", 30.0), ("mars-dust", 5.0)])
 def test_sun_lamp_carries_transmitted_sunlight(bpy_module, bundles, tmp_path, preset, elevation):
     from blender_addon.api import sun_direction
-    from mie_core.settings import resolve_settings
-    from mie_core.spec import load_preset
-    from mie_core.spectral_sky import SpectralSky
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
+    from mie_core.runtime.spectral_sky import SpectralSky
     from shader_nodes.sun_lamp import update_sun_lamp
 
     bpy = bpy_module
@@ -156,7 +156,7 @@ def test_world_lights_a_diffuse_plane_as_the_tables_say(bpy_module, bundles, tmp
     lattice of 40 000 directions): within 2 % (the sky view's diffuse rays read its
     lighting image, the camera rays the sharp images)."""
     from blender_addon.api import configure_cycles, sun_direction
-    from mie_core.evaluate import sky_rgb
+    from mie_core.runtime.evaluate import sky_rgb
     from shader_nodes import build_world
     from shader_nodes.sky_view import build_sky_view_world
 
@@ -206,8 +206,8 @@ def test_a_mirror_shows_the_sharp_sky(bpy_module, bundles, tmp_path):
     bounces read, is more than 2 % off there (checked below), so a mirror that read it
     would fail."""
     from blender_addon.api import sun_direction
-    from mie_core import sky_view as sv
-    from mie_core.evaluate import sky_rgb
+    from mie_core.runtime import sky_view as sv
+    from mie_core.runtime.evaluate import sky_rgb
     from shader_nodes.sky_view import build_sky_view_world
 
     bpy = bpy_module
@@ -293,7 +293,7 @@ def test_osl_sky_refuses_and_flags_missing_tables(bpy_module, bundles, tmp_path)
     skip_osl_renders_on_old_bpy(bpy_module)
     import shutil
 
-    from mie_core.bundle import load_bundle
+    from mie_core.lut.bundle import load_bundle
     from mie_core.errors import BundleError
     from shader_nodes.osl import build_osl_world
 
@@ -319,11 +319,11 @@ def test_aerial_perspective_of_distant_planes(bpy_module, tmp_path, preset):
     from mathutils import Vector
 
     from blender_addon.api import configure_cycles, sun_direction
-    from mie_core.bake import bake
-    from mie_core.bundle import load_bundle
-    from mie_core.evaluate import radiance_to_point_rgb
-    from mie_core.settings import resolve_settings
-    from mie_core.spec import load_preset
+    from mie_core.atmosphere.bake import bake
+    from mie_core.lut.bundle import load_bundle
+    from mie_core.runtime.evaluate import radiance_to_point_rgb
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
     from shader_nodes.aerial import build_aerial_group
 
     bpy = bpy_module

@@ -1,4 +1,4 @@
-"""Tests of mie_core.sites and presets/sites.toml.
+"""Tests of mie_core.ephemeris.sites and presets/sites.toml.
 
 References: the landing-site list required by issue 6 (Viking 1 and 2, Pathfinder, Spirit,
 Opportunity, Phoenix, Curiosity, InSight, Perseverance, Zhurong); IANA zone names checked with
@@ -10,7 +10,7 @@ import zoneinfo
 
 import pytest
 
-from mie_core import sites as st
+from mie_core.ephemeris import sites as st
 from mie_core.errors import MieSkyError, PresetError
 
 LANDERS = ["Viking 1", "Viking 2", "Pathfinder", "Spirit", "Opportunity", "Phoenix",
@@ -87,7 +87,7 @@ def test_missing_file(tmp_path):
 
 
 def test_custom_site_file_used_for_missions(tmp_path):
-    from mie_core import sun_mars
+    from mie_core.ephemeris import sun_mars
 
     path = tmp_path / "sites.toml"
     path.write_text('[[mars]]\nname = "Test lander"\nlatitude_deg = 0\nlongitude_deg = 0\n'

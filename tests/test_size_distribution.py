@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mie_core.errors import MieSkyError
-from mie_core.size_distribution import (LogNormal, ModifiedGamma, Multimodal,
+from mie_core.optics.size_distribution import (LogNormal, ModifiedGamma, Multimodal,
                                         modified_lognormal, radius_quadrature)
 
 

@@ -1,6 +1,6 @@
 """The sky view (issue 5's fast world): the sky pre-sliced at one altitude.
 
-Reference: the numpy evaluator (mie_core.evaluate.sky_rgb), which reads the 4D tables the
+Reference: the numpy evaluator (mie_core.runtime.evaluate.sky_rgb), which reads the 4D tables the
 sky view is resampled from; the sky view may differ from it only by its resampling. The
 render test (Cycles vs this numpy reference) is in test_render_sky.py.
 """
@@ -12,10 +12,10 @@ import os
 import numpy as np
 import pytest
 
-from mie_core import sky_view as sv
+from mie_core.runtime import sky_view as sv
 from mie_core.errors import MieSkyError
-from mie_core.evaluate import direction_from_angles, sky_rgb
-from mie_core.geometry import NUMPY
+from mie_core.runtime.evaluate import direction_from_angles, sky_rgb
+from mie_core.ops import NUMPY
 
 ALTITUDE = 200.0
 
@@ -78,8 +78,8 @@ def test_tiles_sit_on_the_table_texels_whatever_the_anchor(bundles):
     """Tiles on a grid of 3 per μ_s texel interval of the bundle, the same for every anchor
     sun (so a re-anchored sky reuses them); a sun on a grid point reads that tile alone,
     a sun between two grid points blends them."""
-    from mie_core import geometry as geo
-    from mie_core.evaluate import bundle_shape
+    from mie_core.atmosphere import parametrisation as geo
+    from mie_core.runtime.evaluate import bundle_shape
 
     bundle = bundles["mars-dust"]
     shape = bundle_shape(bundle)
@@ -121,7 +121,7 @@ def test_files_are_reused_verified_and_cleaned(bundles, tmp_path):
     the most recently used sky views are kept."""
     import shutil
 
-    from mie_core.bundle import load_bundle
+    from mie_core.lut.bundle import load_bundle
 
     shutil.copytree(bundles["earth-clear"].path, tmp_path / "b")
     bundle = load_bundle(tmp_path / "b")
@@ -149,7 +149,7 @@ def test_files_are_reused_verified_and_cleaned(bundles, tmp_path):
 def test_hard_cases_stay_finite(bundles, preset):
     """The observer at the top of the atmosphere, the sun at the zenith, at the horizon and
     at the nadir, view rays exactly at the horizon and the poles: finite and non-negative."""
-    from mie_core.evaluate import bundle_shape
+    from mie_core.runtime.evaluate import bundle_shape
 
     bundle = bundles[preset]
     shape = bundle_shape(bundle)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from mie_core.errors import PresetError
-from mie_core.spec import PRESETS_DIR, list_presets, load_preset
+from mie_core.atmosphere.spec import PRESETS_DIR, list_presets, load_preset
 
 GOOD = (PRESETS_DIR / "earth-rayleigh.toml").read_text()
 
@@ -75,7 +75,7 @@ def test_user_presets_save_list_and_load(tmp_path, monkeypatch):
     import dataclasses
 
     from mie_core.errors import PresetError
-    from mie_core.spec import apply_overrides, list_presets, load_preset, save_user_preset
+    from mie_core.atmosphere.spec import apply_overrides, list_presets, load_preset, save_user_preset
 
     monkeypatch.setenv("MIE_SKY_USER_PRESETS", str(tmp_path))
     knobs = {"particle_amount": 2.5, "inclusion_fraction": 0.05}
@@ -110,7 +110,7 @@ def test_user_presets_save_list_and_load(tmp_path, monkeypatch):
 
 def test_user_presets_need_a_folder(monkeypatch):
     from mie_core.errors import PresetError
-    from mie_core.spec import save_user_preset, set_user_presets_dir
+    from mie_core.atmosphere.spec import save_user_preset, set_user_presets_dir
 
     monkeypatch.delenv("MIE_SKY_USER_PRESETS", raising=False)
     set_user_presets_dir(None)

@@ -1,4 +1,4 @@
-"""Tests of mie_core.sun_earth (NREL SPA) and of the Earth side of ``python -m mie_core sun``.
+"""Tests of mie_core.ephemeris.sun_earth (NREL SPA) and of the Earth side of ``python -m mie_core sun``.
 
 References:
 - Reda & Andreas (2008), NREL/TP-560-34302, Table A5.1 (the report's worked example:
@@ -17,7 +17,8 @@ from contextlib import redirect_stdout
 import numpy as np
 import pytest
 
-from mie_core import sun_earth as se
+from mie_core.ephemeris import sun_earth as se
+from mie_core.ephemeris import time_scales as ts
 from mie_core.errors import MieSkyError
 
 # --- the report's worked example -----------------------------------------------------------
@@ -144,8 +145,8 @@ def _azdiff(a, b):
 def test_agrees_with_pvlib(label, utc, lat, lon, elev):
     # Reference: pvlib get_solarposition(method='nrel_numpy'); same ΔT, pressure and
     # temperature given to both (the standard atmosphere at the elevation).
-    t = se.parse_utc(utc)
-    dtt = float(se.delta_t_seconds(t))
+    t = ts.parse_utc(utc)
+    dtt = float(ts.delta_t_seconds(t))
     p_pa = float(se.standard_pressure_pa(elev))
     t_k = float(se.standard_temperature_k(elev))
     ours = se.spa(t, lat, lon, elev, p_pa, t_k, dtt)
@@ -163,7 +164,7 @@ def test_polar_day_and_night_whole_day():
     lat, lon = 69.6496, 18.956
     for day, sign in (("2024-06-21", 1), ("2024-12-21", -1)):
         times = np.datetime64(day + "T00:00") + np.arange(24) * np.timedelta64(1, "h")
-        ours = se.spa(se.parse_utc(times), lat, lon, 10.0, 101325.0, 283.15, 69.0)
+        ours = se.spa(ts.parse_utc(times), lat, lon, 10.0, 101325.0, 283.15, 69.0)
         assert np.all(sign * ours.elevation_deg > 0)
         ref = _pvlib(times, lat, lon, 10.0, 101325.0, 10.0, 69.0)
         assert np.max(np.abs(ours.zenith_deg - ref["apparent_zenith"].values)) < 0.01
@@ -173,7 +174,7 @@ def test_polar_day_and_night_whole_day():
 def test_hourly_year_vectorised_against_pvlib():
     # 8760 hourly positions at Golden, 2023, against pvlib; also checks the broadcasting.
     times = np.datetime64("2023-01-01T00:00") + np.arange(8760) * np.timedelta64(1, "h")
-    ours = se.spa(se.parse_utc(times), 39.742476, -105.1786, 1830.14, 82000.0, 284.15, 69.2)
+    ours = se.spa(ts.parse_utc(times), 39.742476, -105.1786, 1830.14, 82000.0, 284.15, 69.2)
     ref = _pvlib(times, 39.742476, -105.1786, 1830.14, 82000.0, 11.0, 69.2)
     assert ours.zenith_deg.shape == (8760,)
     assert np.max(np.abs(ours.zenith_deg - ref["apparent_zenith"].values)) < 0.01
@@ -181,7 +182,7 @@ def test_hourly_year_vectorised_against_pvlib():
 
 
 def test_broadcasting_times_by_sites():
-    times = se.parse_utc(np.array(["2024-06-21T12:00", "2024-12-21T12:00"],
+    times = ts.parse_utc(np.array(["2024-06-21T12:00", "2024-12-21T12:00"],
                                   dtype="datetime64[s]"))[:, None]
     lats = np.array([-60.0, 0.0, 60.0])
     p = se.spa(times, lats, 0.0)
@@ -196,9 +197,9 @@ def test_delta_t_matches_pvlib_polynomials_before_1972():
     # pvlib.spa.calculate_deltat implements the same Espenak & Meeus polynomials.
     spa = pytest.importorskip("pvlib.spa")
     for year in (1950, 1955, 1960, 1965, 1971):
-        t = se.parse_utc(f"{year}-07-01T00:00:00")
+        t = ts.parse_utc(f"{year}-07-01T00:00:00")
         ref = float(spa.calculate_deltat(np.array(year), np.array(7)))
-        assert float(se.delta_t_seconds(t)) == pytest.approx(ref, abs=0.05)
+        assert float(ts.delta_t_seconds(t)) == pytest.approx(ref, abs=0.05)
 
 
 @pytest.mark.parametrize("utc,observed", [
@@ -208,21 +209,21 @@ def test_delta_t_matches_pvlib_polynomials_before_1972():
     ("2020-01-01", 69.36),
 ])
 def test_delta_t_near_observed(utc, observed):
-    assert float(se.delta_t_seconds(se.parse_utc(utc))) == pytest.approx(observed, abs=1.0)
+    assert float(ts.delta_t_seconds(ts.parse_utc(utc))) == pytest.approx(observed, abs=1.0)
 
 
 def test_delta_t_covers_1950_to_2100_smoothly():
-    t = se.parse_utc(np.arange("1950-01", "2101-01", dtype="datetime64[M]"))
-    d = se.delta_t_seconds(t)
+    t = ts.parse_utc(np.arange("1950-01", "2101-01", dtype="datetime64[M]"))
+    d = ts.delta_t_seconds(t)
     assert np.all(np.isfinite(d))
     assert np.all((d > 25) & (d < 300))
     assert np.max(np.abs(np.diff(d))) < 1.5  # no jumps larger than a leap second
 
 
 def test_tt_minus_utc_leap_seconds():
-    assert float(se.tt_minus_utc_seconds(se.parse_utc("2000-01-06T00:00"))) == 64.184
-    assert float(se.tt_minus_utc_seconds(se.parse_utc("2016-12-31T23:59:59"))) == 68.184
-    assert float(se.tt_minus_utc_seconds(se.parse_utc("2017-01-01T00:00:00"))) == 69.184
+    assert float(ts.tt_minus_utc_seconds(ts.parse_utc("2000-01-06T00:00"))) == 64.184
+    assert float(ts.tt_minus_utc_seconds(ts.parse_utc("2016-12-31T23:59:59"))) == 68.184
+    assert float(ts.tt_minus_utc_seconds(ts.parse_utc("2017-01-01T00:00:00"))) == 69.184
 
 
 # --- time zones and daylight saving time ----------------------------------------------------
@@ -232,40 +233,40 @@ def _utc(unix):
 
 
 def test_fixed_offsets():
-    assert _utc(se.local_to_utc("2003-10-17T12:30:30", -7)) == dt.datetime(2003, 10, 17, 19, 30, 30)
-    assert _utc(se.local_to_utc("2024-01-01T05:30", "+05:30")) == dt.datetime(2024, 1, 1, 0, 0)
-    assert _utc(se.local_to_utc("2024-01-01T00:00", "UTC")) == dt.datetime(2024, 1, 1)
-    assert _utc(se.local_to_utc("2024-01-01T01:00", "UTC+1")) == dt.datetime(2024, 1, 1)
+    assert _utc(ts.local_to_utc("2003-10-17T12:30:30", -7)) == dt.datetime(2003, 10, 17, 19, 30, 30)
+    assert _utc(ts.local_to_utc("2024-01-01T05:30", "+05:30")) == dt.datetime(2024, 1, 1, 0, 0)
+    assert _utc(ts.local_to_utc("2024-01-01T00:00", "UTC")) == dt.datetime(2024, 1, 1)
+    assert _utc(ts.local_to_utc("2024-01-01T01:00", "UTC+1")) == dt.datetime(2024, 1, 1)
 
 
 def test_iana_zones_with_dst():
     # zoneinfo rules: Denver MST −7 / MDT −6; Sydney AEDT +11 in January; Berlin CEST +2.
-    assert _utc(se.local_to_utc("2024-01-15T12:00", "America/Denver")) == dt.datetime(2024, 1, 15, 19)
-    assert _utc(se.local_to_utc("2024-07-15T12:00", "America/Denver")) == dt.datetime(2024, 7, 15, 18)
-    assert _utc(se.local_to_utc("2024-01-15T12:00", "Australia/Sydney")) == dt.datetime(2024, 1, 15, 1)
-    assert _utc(se.local_to_utc("2024-10-06T17:40", "Europe/Berlin")) == dt.datetime(2024, 10, 6, 15, 40)
+    assert _utc(ts.local_to_utc("2024-01-15T12:00", "America/Denver")) == dt.datetime(2024, 1, 15, 19)
+    assert _utc(ts.local_to_utc("2024-07-15T12:00", "America/Denver")) == dt.datetime(2024, 7, 15, 18)
+    assert _utc(ts.local_to_utc("2024-01-15T12:00", "Australia/Sydney")) == dt.datetime(2024, 1, 15, 1)
+    assert _utc(ts.local_to_utc("2024-10-06T17:40", "Europe/Berlin")) == dt.datetime(2024, 10, 6, 15, 40)
 
 
 def test_dst_gap_and_repeated_hour():
     # 2024-03-31 02:30 does not exist in Berlin; 2024-10-27 02:30 happens twice.
     with pytest.raises(MieSkyError, match="does not exist"):
-        se.local_to_utc("2024-03-31T02:30", "Europe/Berlin")
-    assert _utc(se.local_to_utc("2024-10-27T02:30", "Europe/Berlin")) == dt.datetime(2024, 10, 27, 0, 30)
-    assert _utc(se.local_to_utc("2024-10-27T02:30", "Europe/Berlin", fold=1)) == dt.datetime(2024, 10, 27, 1, 30)
+        ts.local_to_utc("2024-03-31T02:30", "Europe/Berlin")
+    assert _utc(ts.local_to_utc("2024-10-27T02:30", "Europe/Berlin")) == dt.datetime(2024, 10, 27, 0, 30)
+    assert _utc(ts.local_to_utc("2024-10-27T02:30", "Europe/Berlin", fold=1)) == dt.datetime(2024, 10, 27, 1, 30)
     # America/Denver spring forward 2024-03-10 02:00 → 03:00
     with pytest.raises(MieSkyError, match="2024-03-10T02:30"):
-        se.local_to_utc("2024-03-10T02:30", "America/Denver")
-    a = se.local_to_utc("2024-03-10T01:59", "America/Denver")
-    b = se.local_to_utc("2024-03-10T03:00", "America/Denver")
+        ts.local_to_utc("2024-03-10T02:30", "America/Denver")
+    a = ts.local_to_utc("2024-03-10T01:59", "America/Denver")
+    b = ts.local_to_utc("2024-03-10T03:00", "America/Denver")
     assert b - a == 60.0
 
 
 def test_samoa_skipped_its_day_on_the_dateline():
     # Samoa moved across the date line: 2011-12-30 never happened in Apia (zoneinfo).
     with pytest.raises(MieSkyError, match="does not exist"):
-        se.local_to_utc("2011-12-30T12:00", "Pacific/Apia")
-    a = se.local_to_utc("2011-12-29T23:00", "Pacific/Apia")
-    b = se.local_to_utc("2011-12-31T00:00", "Pacific/Apia")
+        ts.local_to_utc("2011-12-30T12:00", "Pacific/Apia")
+    a = ts.local_to_utc("2011-12-29T23:00", "Pacific/Apia")
+    b = ts.local_to_utc("2011-12-31T00:00", "Pacific/Apia")
     assert b - a == 3600.0
 
 
@@ -280,7 +281,7 @@ def test_local_time_sun_position_across_dst_matches_utc():
 def test_vectorised_local_times_with_iana_zone():
     local = np.datetime64("2024-01-01T00:00") + np.arange(24 * 366) * np.timedelta64(1, "h")
     local = local[local != np.datetime64("2024-03-31T02:00")]  # the Berlin spring gap
-    t = se.local_to_utc(local, "Europe/Berlin")
+    t = ts.local_to_utc(local, "Europe/Berlin")
     assert t.shape == local.shape
     assert np.all(np.diff(t) > 0)
 
@@ -292,16 +293,16 @@ def test_default_atmosphere_from_elevation():
     assert float(se.standard_pressure_pa(1830.14)) == pytest.approx(81340, rel=2e-3)
     assert float(se.standard_temperature_k(1830.14)) == pytest.approx(276.25, abs=0.01)
     # defaults used when pressure/temperature are not given: refraction close to 820 mbar/11 °C
-    p = se.spa(se.parse_utc("2003-10-17T19:30:30"), 39.742476, -105.1786, 1830.14,
+    p = se.spa(ts.parse_utc("2003-10-17T19:30:30"), 39.742476, -105.1786, 1830.14,
                delta_t_s=67.0)
     assert float(p.refraction_deg) == pytest.approx(0.016332, abs=5e-4)
-    sea = se.spa(se.parse_utc("2003-10-17T19:30:30"), 39.742476, -105.1786, 0.0, delta_t_s=67.0)
+    sea = se.spa(ts.parse_utc("2003-10-17T19:30:30"), 39.742476, -105.1786, 0.0, delta_t_s=67.0)
     assert float(sea.refraction_deg) > float(p.refraction_deg)
 
 
 def test_no_refraction_below_cutoff():
     # SPA applies refraction only while the geometric elevation is above −0.8334°.
-    p = se.spa(se.parse_utc("2024-12-21T11:00"), 80.0, 0.0)
+    p = se.spa(ts.parse_utc("2024-12-21T11:00"), 80.0, 0.0)
     assert float(p.refraction_deg) == 0.0
     assert float(p.zenith_deg) == float(p.zenith_geometric_deg)
 
@@ -339,14 +340,14 @@ def test_bad_site_values(kwargs, match):
 @pytest.mark.parametrize("tz", ["Mars/Olympus_Mons", "+25:00", "", "Europe/Berlinn"])
 def test_unknown_time_zone(tz):
     with pytest.raises(MieSkyError, match="time zone|offset"):
-        se.local_to_utc("2024-01-01T00:00", tz)
+        ts.local_to_utc("2024-01-01T00:00", tz)
 
 
 @pytest.mark.parametrize("text", ["2024-13-01T00:00", "yesterday", "2024-02-30T12:00",
                                   "2023-02-29"])
 def test_malformed_times(text):
     with pytest.raises(MieSkyError, match="ISO 8601"):
-        se.parse_utc(text)
+        ts.parse_utc(text)
 
 
 # --- CLI ------------------------------------------------------------------------------------

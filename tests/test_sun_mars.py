@@ -1,4 +1,4 @@
-"""Tests of mie_core.sun_mars (Mars24) and of the Mars side of ``python -m mie_core sun``.
+"""Tests of mie_core.ephemeris.sun_mars (Mars24) and of the Mars side of ``python -m mie_core sun``.
 
 References:
 - NASA GISS Mars24 "Algorithm and Worked Examples" page
@@ -18,10 +18,10 @@ from contextlib import redirect_stdout
 import numpy as np
 import pytest
 
-from mie_core import sites as st
-from mie_core import sun_mars as sm
+from mie_core.ephemeris import sites as st
+from mie_core.ephemeris import sun_mars as sm
 from mie_core.errors import MieSkyError
-from mie_core.sun_earth import parse_utc
+from mie_core.ephemeris.time_scales import parse_utc
 
 # --- Mars24 worked examples ---------------------------------------------------------------
 

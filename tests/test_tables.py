@@ -10,13 +10,13 @@ import json
 import numpy as np
 import pytest
 
-from mie_core import geometry as geo
-from mie_core import precompute
-from mie_core.bundle import load_bundle, write_bundle
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere import precompute
+from mie_core.lut.bundle import load_bundle, write_bundle
 from mie_core.errors import BundleError, MieSkyError
-from mie_core.settings import resolve_settings
-from mie_core.spec import load_preset
-from mie_core.texture import pack_4d, sample_bilinear, unpack_4d
+from mie_core.atmosphere.settings import resolve_settings
+from mie_core.atmosphere.spec import load_preset
+from mie_core.lut.texture import pack_4d, sample_bilinear, unpack_4d
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_pack_unpack_round_trip():
 
 
 def test_single_scattering_positive_finite_and_dark_at_night(preview_bundle):
-    from mie_core.evaluate import direction_from_angles, sky_rgb
+    from mie_core.runtime.evaluate import direction_from_angles, sky_rgb
 
     img = preview_bundle.image("scattering")
     assert np.all(np.isfinite(img)) and img.min() >= 0

@@ -34,13 +34,16 @@ from typing import Callable
 
 import numpy as np
 
-from mie_core import __version__, geometry as geo, multiple_scattering as ms, precompute
-from mie_core.bundle import write_bundle
-from mie_core.optics import ConstituentOptics
-from mie_core.settings import BakeSettings
-from mie_core.spec import AtmosphereSpec
-from mie_core.spectrum import spectral_to_rgb_weights, spectral_to_xyz_weights
-from mie_core.texture import pack_4d, sample_4d
+from mie_core import __version__
+from mie_core.atmosphere import multiple_scattering as ms
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere import precompute
+from mie_core.atmosphere.settings import BakeSettings
+from mie_core.atmosphere.spec import AtmosphereSpec
+from mie_core.color.spectrum import spectral_to_rgb_weights, spectral_to_xyz_weights
+from mie_core.lut.bundle import write_bundle
+from mie_core.lut.texture import pack_4d, sample_4d
+from mie_core.optics.base import ConstituentOptics
 
 ProgressFn = Callable[[str, float], None]
 
@@ -63,7 +66,7 @@ def code_hash() -> str:
     """Hash of the source of :mod:`mie_core`: a new version of the code never reuses tables
     cached by an older one."""
     h = hashlib.sha256()
-    for path in sorted(Path(__file__).resolve().parent.rglob("*.py")):
+    for path in sorted(Path(__file__).resolve().parent.parent.rglob("*.py")):
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
 
@@ -132,7 +135,7 @@ def _optics_from_arrays(spec, settings, arrays) -> precompute.AtmosphereOptics:
     base = precompute.build_optics(spec, settings, optics=())
     optics = []
     for i, c in enumerate(spec.constituents):
-        from mie_core.optics import MODELS
+        from mie_core.optics.registry import MODELS
 
         optics.append(ConstituentOptics(c.name, base.wavelengths_nm * 1e-9,
                                         arrays[f"beta_sca_{i}"], arrays[f"beta_abs_{i}"],
@@ -289,7 +292,7 @@ def bake(spec: AtmosphereSpec, settings: BakeSettings, out_dir: Path,
 
 
 def assemble_images(stages: dict, settings: BakeSettings):
-    """RGB images of the bundle from the spectral stage arrays (see :mod:`mie_core.bundle`)."""
+    """RGB images of the bundle from the spectral stage arrays (see :mod:`mie_core.lut.bundle`)."""
     atm = stages["atm"]
     planet = atm.spec.planet
     lam = atm.wavelengths_nm

@@ -34,10 +34,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mie_core import geometry as geo
-from mie_core.geometry import NUMPY, TableShape
-from mie_core.precompute import AtmosphereOptics, scattering_coordinates
-from mie_core.texture import sample_4d, sample_bilinear
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere.parametrisation import (TableShape, irradiance_coordinates, irradiance_uv,
+                                                 scattering_coordinates, sun_visibility)
+from mie_core.atmosphere.precompute import AtmosphereOptics
+from mie_core.lut.texture import sample_4d, sample_bilinear
+from mie_core.ops import NUMPY
 
 
 # --- helpers over the optical-length table ---------------------------------------------
@@ -68,23 +70,6 @@ def direct_irradiance(atm: AtmosphereOptics, optical_length, r, mu_s):
     avg_cos = np.where(mu_s < -alpha, 0.0, np.where(mu_s > alpha, mu_s,
                                                     (mu_s + alpha) ** 2 / (4.0 * alpha)))
     return atm.solar * transmittance_to_top(atm, optical_length, r, mu_s) * avg_cos[..., None]
-
-
-def irradiance_coordinates(shape: TableShape):
-    """(r, μ_s) at the irradiance table's texel centres, each (n_r, n_μs) (Bruneton's
-    GetRMuSFromIrradianceTextureUv: both axes linear)."""
-    width, height = shape.irradiance
-    x_mu_s = geo.unit_range((np.arange(width) + 0.5) / width, width)
-    x_r = geo.unit_range((np.arange(height) + 0.5) / height, height)
-    r = shape.bottom_radius + x_r * (shape.top_radius - shape.bottom_radius)
-    return np.broadcast_arrays(r[:, None], (2.0 * x_mu_s - 1.0)[None, :])
-
-
-def irradiance_uv(shape: TableShape, r, mu_s, ops=NUMPY):
-    """Texture coordinates (u over μ_s, v over r) of the irradiance table."""
-    width, height = shape.irradiance
-    x_r = (r - shape.bottom_radius) / (shape.top_radius - shape.bottom_radius)
-    return geo.tex_coord(mu_s * 0.5 + 0.5, width), geo.tex_coord(x_r, height)
 
 
 # --- quadrature ---------------------------------------------------------------------------
@@ -220,7 +205,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     optical_length : ndarray
         The transmittance table as optical lengths.
     single_coarse : (ndarray, list)
-        :func:`mie_core.precompute.compute_single_scattering` on the coarse grid.
+        :func:`mie_core.atmosphere.precompute.compute_single_scattering` on the coarse grid.
     settings : BakeSettings
     luminance_weights : ndarray (L,), optional
         ȳ weights for the early stop (``settings.order_threshold``); without them the mean
@@ -322,7 +307,7 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     Bruneton orders (same coarse grid) with J = σ_s Ψ_ms. The ground irradiance is the
     hemispherical integral of single plus multiple scattering.
     """
-    from mie_core.precompute import march, segment_transmittance, sun_visibility
+    from mie_core.atmosphere.precompute import march, segment_transmittance
 
     shape = atm.shape
     R0 = shape.bottom_radius
@@ -419,9 +404,9 @@ def _interpolate_directions(j_quad, quad, directions, mu, mu_s, nu):
 
 def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
     """ΔS_n at every coarse texel: ∫ T(observer → x) J(x) ds along the view ray, segment by
-    segment with the energy-conserving factor of :func:`mie_core.precompute.segment_transmittance`.
+    segment with the energy-conserving factor of :func:`mie_core.atmosphere.precompute.segment_transmittance`.
     The view path depends on (r, μ) only, so it is marched once and shared over (μ_s, ν)."""
-    from mie_core.precompute import march, segment_transmittance
+    from mie_core.atmosphere.precompute import march, segment_transmittance
 
     shape = atm.shape
     n_r, n_mu, n_mu_s, n_nu = shape.scattering

@@ -1,14 +1,22 @@
-"""Bruneton's parametrisation of the precomputed tables, written once for two back ends.
+"""Bruneton's parametrisation of the precomputed tables: the one home of the table layout.
 
-The functions here map the physical coordinates of a view ray — radius r [m], cosine of the
+The forward maps take the physical coordinates of a view ray — radius r [m], cosine of the
 view zenith angle μ, cosine of the sun zenith angle μ_s, cosine of the view–sun angle ν —
 to texture coordinates in [0, 1], following Bruneton's 2017 reference implementation
-(``functions.glsl``, including the post-2020 μ_s mapping with no horizon clamp).
+(``functions.glsl``, including the post-2020 μ_s mapping with no horizon clamp): the
+transmittance table (:func:`transmittance_uv`), the 4D scattering tables
+(:func:`scattering_uvwz`, :func:`packed_scattering_coords`) and the ground irradiance table
+(:func:`irradiance_uv`). The inverse maps give the physical coordinates at every texel
+centre, which is where the bake evaluates the integrals (:func:`transmittance_r_mu`,
+:func:`scattering_coordinates`, :func:`irradiance_coordinates`, :func:`mu_from_view_coord`,
+:func:`mu_s_from_unit`); :func:`sun_visibility` is the fraction of the sun's disc above the
+horizon that both the bake and the evaluator apply.
 
-Each function takes an ``ops`` argument that supplies the arithmetic that plain operators
-cannot express (square root, min/max, comparisons, selection). :data:`NUMPY` evaluates them
-on arrays; :mod:`shader_nodes` passes an ops object whose values are shader-node sockets, so
-the world node tree is built from exactly the same formulas as the numpy evaluator. Both back
+The forward maps take an ``ops`` argument that supplies the arithmetic that plain operators
+cannot express (square root, min/max, comparisons, selection; :mod:`mie_core.ops`).
+:data:`~mie_core.ops.NUMPY` evaluates them on arrays; :mod:`shader_nodes` passes an ops
+object whose values are shader-node sockets, so the world node tree is built from exactly
+the same formulas as the numpy evaluator. Both back
 ends use *safe* operations (square root of a negative is 0, division by 0 is 0), which is
 what Blender's Math node does, so the two agree everywhere, also exactly at the horizon.
 
@@ -20,104 +28,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-
-class NumpyOps:
-    """The numpy back end: safe operations on float arrays.
-
-    Colours are arrays whose last axis has 3 channels; ``textures`` maps an image name to an
-    (H, W, 3) table sampled like Cycles' Image Texture node (see :mod:`mie_core.texture`).
-    """
-
-    def __init__(self, textures=None):
-        self.textures = textures or {}
-
-    @staticmethod
-    def sqrt(x):
-        return np.sqrt(np.maximum(x, 0.0))
-
-    @staticmethod
-    def div(a, b):
-        b = np.asarray(b, dtype=float)
-        safe = np.where(b == 0.0, 1.0, b)
-        return np.where(b == 0.0, 0.0, np.asarray(a, dtype=float) / safe)
-
-    maximum = staticmethod(np.maximum)
-    minimum = staticmethod(np.minimum)
-    floor = staticmethod(np.floor)
-
-    @staticmethod
-    def clamp(x, lo, hi):
-        return np.minimum(np.maximum(x, lo), hi)
-
-    @staticmethod
-    def less(a, b):
-        """1.0 where a < b, else 0.0."""
-        return (np.asarray(a) < np.asarray(b)).astype(float)
-
-    @staticmethod
-    def select(cond, a, b):
-        """a where cond (a 0/1 float) is 1, else b."""
-        return np.where(np.asarray(cond) > 0.5, a, b)
-
-    @staticmethod
-    def arccos(x):
-        return np.arccos(np.clip(x, -1.0, 1.0))
-
-    # colours ------------------------------------------------------------------------------
-    def texture(self, name, u, v):
-        """Filtered lookup of image ``name`` at (u, v)."""
-        from mie_core.texture import sample_bilinear
-
-        return sample_bilinear(self.textures[name], u, v)
-
-    @staticmethod
-    def cscale(c, s):
-        """Colour times scalar."""
-        return c * (s[..., None] if isinstance(s, np.ndarray) else s)
-
-    @staticmethod
-    def cadd(a, b):
-        return a + b
-
-    @staticmethod
-    def cblend(a, b, f):
-        """a (1 − f) + b f, per channel."""
-        f = f[..., None] if isinstance(f, np.ndarray) else f
-        return a * (1.0 - f) + b * f
-
-    @staticmethod
-    def cmul(a, b):
-        return a * b
-
-    @staticmethod
-    def cmuladd(a, b, c):
-        """a · b + c, per channel."""
-        return a * b + c
-
-    @staticmethod
-    def cdiv(a, b):
-        """Per-channel a / b, 0 where b is 0 (Blender's Vector Math Divide)."""
-        return NumpyOps.div(a, b)
-
-    @staticmethod
-    def cmin(a, value):
-        return np.minimum(a, value)
-
-    @staticmethod
-    def cmax(a, value):
-        return np.maximum(a, value)
-
-    @staticmethod
-    def constant_color(rgb):
-        return np.asarray(rgb, float)
-
-    @staticmethod
-    def branch(cond, if_false, if_true):
-        """Colour ``if_true`` where cond (0/1) is 1, else ``if_false``."""
-        return np.where(np.asarray(cond)[..., None] > 0.5, if_true, if_false)
-
-
-NUMPY = NumpyOps()
+from mie_core.ops import NUMPY
+from mie_core.optics.base import rayleigh_phase as _rayleigh_phase
 
 
 @dataclass(frozen=True)
@@ -138,7 +50,7 @@ class TableShape:
     rho_range : (float, float) or None
         Range of ρ = √(r² − R0²) [m] that the 4D tables' r axis covers; None = the whole
         atmosphere (0 to H). A bake for cameras that stay within an altitude band covers just
-        that band (:mod:`mie_core.settings`: ``observer_altitude_range``).
+        that band (:mod:`mie_core.atmosphere.settings`: ``observer_altitude_range``).
     mu_s_start : float
         Where the 4D tables' μ_s axis starts on the full axis's unit coordinate (0 = the
         whole range down to μ_s,min). A bake for a sun that stays high drops the full axis's
@@ -313,9 +225,10 @@ def crop_mu_s(shape: TableShape, mu_s_lo: float, n_mu_s: int) -> tuple[float, in
 
 
 def rayleigh_phase(nu, ops=NUMPY):
-    """Rayleigh phase function 3/(16π)(1 + ν²) [1/sr] (depolarisation is folded into the
-    tables where it matters)."""
-    return 3.0 / (16.0 * np.pi) * (1.0 + nu * nu)
+    """The molecular phase function 3/(16π)(1 + ν²) [1/sr] at the tables' ν, in the
+    signature of the functions here: :func:`mie_core.optics.base.rayleigh_phase` with no
+    depolarisation (it is folded into the tables where it matters)."""
+    return _rayleigh_phase(nu)
 
 
 def packed_scattering_coords(shape: TableShape, uvwz, ops=NUMPY):
@@ -340,3 +253,79 @@ def packed_scattering_coords(shape: TableShape, uvwz, ops=NUMPY):
     u0 = (i_nu + u_mu_s) / n_nu
     v0 = (i_r + u_mu) / n_r
     return u0, u0 + 1.0 / n_nu, f_nu, v0, v0 + 1.0 / n_r, f_r
+
+
+# --- ground irradiance table ----------------------------------------------------------
+
+def irradiance_uv(shape: TableShape, r, mu_s, ops=NUMPY):
+    """Texture coordinates (u over μ_s, v over r) of the irradiance table."""
+    width, height = shape.irradiance
+    x_r = (r - shape.bottom_radius) / (shape.top_radius - shape.bottom_radius)
+    return tex_coord(mu_s * 0.5 + 0.5, width), tex_coord(x_r, height)
+
+
+def irradiance_coordinates(shape: TableShape):
+    """(r, μ_s) at the irradiance table's texel centres, each (n_r, n_μs) (Bruneton's
+    GetRMuSFromIrradianceTextureUv: both axes linear)."""
+    width, height = shape.irradiance
+    x_mu_s = unit_range((np.arange(width) + 0.5) / width, width)
+    x_r = unit_range((np.arange(height) + 0.5) / height, height)
+    r = shape.bottom_radius + x_r * (shape.top_radius - shape.bottom_radius)
+    return np.broadcast_arrays(r[:, None], (2.0 * x_mu_s - 1.0)[None, :])
+
+
+# --- inverse maps (texel centre → physical coordinates) ---------------------------------
+
+def transmittance_r_mu(shape: TableShape, u, v):
+    """(r [m], μ) at transmittance-table coordinates (u, v) (Bruneton's
+    GetRMuFromTransmittanceTextureUv)."""
+    width, height = shape.transmittance
+    x_mu, x_r = unit_range(u, width), unit_range(v, height)
+    H = shape.horizon_length
+    rho = H * x_r
+    r = np.sqrt(rho * rho + shape.bottom_radius ** 2)
+    d_min = shape.top_radius - r
+    d_max = rho + H
+    d = d_min + x_mu * (d_max - d_min)
+    mu = np.where(d == 0.0, 1.0, NUMPY.div(H * H - rho * rho - d * d, 2.0 * r * d))
+    return r, np.clip(mu, -1.0, 1.0)
+
+
+def scattering_coordinates(shape: TableShape):
+    """(r, μ, μ_s, ν, hits_ground) at every texel centre of the 4D tables, each of shape
+    (n_r, n_μ, n_μs, n_ν) (Bruneton's GetRMuMuSNuFromScatteringTextureFragCoord)."""
+    n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    R0 = shape.bottom_radius
+    u_r = (np.arange(n_r) + 0.5) / n_r
+    u_mu = (np.arange(n_mu) + 0.5) / n_mu
+    u_mu_s = (np.arange(n_mu_s) + 0.5) / n_mu_s
+    u_nu = np.arange(n_nu) / (n_nu - 1)  # ν samples include both ends
+
+    rho_lo, rho_hi = shape.rho_bounds
+    rho = rho_lo + (rho_hi - rho_lo) * unit_range(u_r, n_r)
+    r = np.sqrt(rho * rho + R0 * R0)
+    mu, ground = mu_from_view_coord(shape, r[:, None], u_mu[None, :], n_mu)  # (n_r, n_μ)
+    ground = ground[0]
+    mu_s = mu_s_from_unit(shape, unit_range(u_mu_s, n_mu_s))
+    nu = np.clip(u_nu * 2.0 - 1.0, -1.0, 1.0)
+
+    r4 = np.broadcast_to(r[:, None, None, None], (n_r, n_mu, n_mu_s, n_nu))
+    mu4 = np.broadcast_to(mu[:, :, None, None], r4.shape)
+    mu_s4 = np.broadcast_to(mu_s[None, None, :, None], r4.shape)
+    # ν is limited by μ and μ_s: cos(θ_v + θ_s) ≤ ν ≤ cos(θ_v − θ_s).
+    s = np.sqrt((1.0 - mu4 ** 2) * (1.0 - mu_s4 ** 2))
+    nu4 = np.clip(nu[None, None, None, :], mu4 * mu_s4 - s, mu4 * mu_s4 + s)
+    ground4 = np.broadcast_to(ground[None, :, None, None], r4.shape)
+    return r4, mu4, mu_s4, nu4, ground4
+
+
+# --- the sun's disc at the horizon -------------------------------------------------------
+
+def sun_visibility(shape: TableShape, r, mu_s, sun_angular_radius: float):
+    """Fraction of the sun's disc above the horizon seen from radius r (Bruneton's
+    smoothstep approximation in GetTransmittanceToSun)."""
+    sin_h = shape.bottom_radius / r
+    cos_h = -np.sqrt(np.maximum(1.0 - sin_h * sin_h, 0.0))
+    e = sin_h * sun_angular_radius
+    x = np.clip((mu_s - cos_h + e) / (2.0 * e), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)

@@ -2,7 +2,7 @@
 scattering.
 
 The tables follow Bruneton's 2017 reimplementation (``functions.glsl``): the same texture
-parametrisation (:mod:`mie_core.geometry`), the same integrals. Two choices differ and make
+parametrisation (:mod:`mie_core.atmosphere.parametrisation`), the same integrals. Two choices differ and make
 the spectral bake cheaper without changing the result:
 
 - The transmittance table stores the *optical length* ∫ρ_c ds [m] of each constituent c
@@ -23,13 +23,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mie_core import geometry as geo
-from mie_core.geometry import NUMPY, TableShape
-from mie_core.optics import ConstituentOptics, compute_optics, theta_grid
-from mie_core.settings import BakeSettings
-from mie_core.spec import AtmosphereSpec
-from mie_core.spectrum import solar_irradiance
-from mie_core.texture import sample_bilinear
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere.parametrisation import (TableShape, scattering_coordinates, sun_visibility,
+                                                 transmittance_r_mu)
+from mie_core.atmosphere.settings import BakeSettings
+from mie_core.atmosphere.spec import AtmosphereSpec
+from mie_core.color.spectrum import solar_irradiance
+from mie_core.lut.texture import sample_bilinear
+from mie_core.ops import NUMPY
+from mie_core.optics.base import ConstituentOptics, theta_grid
+from mie_core.optics.registry import compute_optics
 
 
 @dataclass(frozen=True)
@@ -116,51 +119,6 @@ def build_optics(spec: AtmosphereSpec, settings: BakeSettings, optics=None) -> A
     return AtmosphereOptics(spec, table_shape(spec, settings), lam_nm, solar, tuple(optics))
 
 
-# --- inverse parametrisations (texel centre → physical coordinates) ----------------------
-
-def transmittance_r_mu(shape: TableShape, u, v):
-    """(r [m], μ) at transmittance-table coordinates (u, v) (Bruneton's
-    GetRMuFromTransmittanceTextureUv)."""
-    width, height = shape.transmittance
-    x_mu, x_r = geo.unit_range(u, width), geo.unit_range(v, height)
-    H = shape.horizon_length
-    rho = H * x_r
-    r = np.sqrt(rho * rho + shape.bottom_radius ** 2)
-    d_min = shape.top_radius - r
-    d_max = rho + H
-    d = d_min + x_mu * (d_max - d_min)
-    mu = np.where(d == 0.0, 1.0, NUMPY.div(H * H - rho * rho - d * d, 2.0 * r * d))
-    return r, np.clip(mu, -1.0, 1.0)
-
-
-def scattering_coordinates(shape: TableShape):
-    """(r, μ, μ_s, ν, hits_ground) at every texel centre of the 4D tables, each of shape
-    (n_r, n_μ, n_μs, n_ν) (Bruneton's GetRMuMuSNuFromScatteringTextureFragCoord)."""
-    n_r, n_mu, n_mu_s, n_nu = shape.scattering
-    R0 = shape.bottom_radius
-    u_r = (np.arange(n_r) + 0.5) / n_r
-    u_mu = (np.arange(n_mu) + 0.5) / n_mu
-    u_mu_s = (np.arange(n_mu_s) + 0.5) / n_mu_s
-    u_nu = np.arange(n_nu) / (n_nu - 1)  # ν samples include both ends
-
-    rho_lo, rho_hi = shape.rho_bounds
-    rho = rho_lo + (rho_hi - rho_lo) * geo.unit_range(u_r, n_r)
-    r = np.sqrt(rho * rho + R0 * R0)
-    mu, ground = geo.mu_from_view_coord(shape, r[:, None], u_mu[None, :], n_mu)  # (n_r, n_μ)
-    ground = ground[0]
-    mu_s = geo.mu_s_from_unit(shape, geo.unit_range(u_mu_s, n_mu_s))
-    nu = np.clip(u_nu * 2.0 - 1.0, -1.0, 1.0)
-
-    r4 = np.broadcast_to(r[:, None, None, None], (n_r, n_mu, n_mu_s, n_nu))
-    mu4 = np.broadcast_to(mu[:, :, None, None], r4.shape)
-    mu_s4 = np.broadcast_to(mu_s[None, None, :, None], r4.shape)
-    # ν is limited by μ and μ_s: cos(θ_v + θ_s) ≤ ν ≤ cos(θ_v − θ_s).
-    s = np.sqrt((1.0 - mu4 ** 2) * (1.0 - mu_s4 ** 2))
-    nu4 = np.clip(nu[None, None, None, :], mu4 * mu_s4 - s, mu4 * mu_s4 + s)
-    ground4 = np.broadcast_to(ground[None, :, None, None], r4.shape)
-    return r4, mu4, mu_s4, nu4, ground4
-
-
 # --- transmittance (optical length) --------------------------------------------------------
 
 def optical_length_to_top(shape: TableShape, densities, r, mu, steps: int) -> np.ndarray:
@@ -196,16 +154,6 @@ def transmittance_from_optical_length(optical_length: np.ndarray, beta_ext: np.n
     """T(λ) = exp(−Σ_c β_ext,c(λ) ℓ_c): (..., C) optical lengths [m] and (C, L) β [1/m]
     give (..., L)."""
     return np.exp(-(optical_length @ beta_ext))
-
-
-def sun_visibility(shape: TableShape, r, mu_s, sun_angular_radius: float):
-    """Fraction of the sun's disc above the horizon seen from radius r (Bruneton's
-    smoothstep approximation in GetTransmittanceToSun)."""
-    sin_h = shape.bottom_radius / r
-    cos_h = -np.sqrt(np.maximum(1.0 - sin_h * sin_h, 0.0))
-    e = sin_h * sun_angular_radius
-    x = np.clip((mu_s - cos_h + e) / (2.0 * e), 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
 # --- ray marching -------------------------------------------------------------------------

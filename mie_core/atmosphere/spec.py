@@ -2,7 +2,7 @@
 
 A preset is a TOML file in ``presets/`` (data only, never executed). It describes the
 planet and each constituent: the optics model that gives β_sca(λ), β_abs(λ) and P(θ, λ)
-(see :mod:`mie_core.optics`) and the density profile ρ(h) (see :mod:`mie_core.density`).
+(see :mod:`mie_core.optics.base`) and the density profile ρ(h) (see :mod:`mie_core.atmosphere.density`).
 Loading validates everything before any computation, and every error names the file, the
 key and what is allowed.
 
@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from mie_core import PRESETS_DIR
-from mie_core.density import KINDS, DensityMode, DensityProfile
+from mie_core.atmosphere.density import KINDS, DensityMode, DensityProfile
 from mie_core.errors import PresetError
-from mie_core.optics import MODELS
+from mie_core.optics.registry import MODELS
 
 #: The preset used when none is named.
 DEFAULT_PRESET = "earth-clear"

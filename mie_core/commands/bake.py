@@ -9,8 +9,8 @@ HELP = "bake a preset's tables into a LUT bundle folder (EXR tables + metadata.j
 
 
 def add_arguments(parser) -> None:
-    from mie_core.settings import DEFAULT_TIER, TIERS
-    from mie_core.spec import DEFAULT_PRESET
+    from mie_core.atmosphere.settings import DEFAULT_TIER, TIERS
+    from mie_core.atmosphere.spec import DEFAULT_PRESET
 
     parser.add_argument("--preset", default=DEFAULT_PRESET,
                         help=f"preset name in presets/ or path to a .toml file (default {DEFAULT_PRESET})")
@@ -31,9 +31,9 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from mie_core.bake import bake
-    from mie_core.settings import parse_wavelengths, resolve_settings
-    from mie_core.spec import load_preset
+    from mie_core.atmosphere.bake import bake
+    from mie_core.atmosphere.settings import parse_wavelengths, resolve_settings
+    from mie_core.atmosphere.spec import load_preset
 
     spec = load_preset(args.preset)
     wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
@@ -48,7 +48,7 @@ def run(args) -> int:
     path = bake(spec, settings, out, progress)
     if not args.quiet:
         print(file=sys.stderr)
-    from mie_core.bundle import read_metadata
+    from mie_core.lut.bundle import read_metadata
 
     meta = read_metadata(path)
     if args.json:

@@ -44,9 +44,9 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from mie_core import cosmoscout as cs
+    from mie_core.interop import cosmoscout as cs
     from mie_core.errors import MieSkyError
-    from mie_core.particles import default_wavelengths, mie_bulk_optics
+    from mie_core.optics.particles import default_wavelengths, mie_bulk_optics
 
     if not args.mie_settings and not args.density_settings:
         raise MieSkyError("give --mie-settings FILE.json and/or --density-settings FILE.json")

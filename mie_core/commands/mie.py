@@ -40,7 +40,7 @@ def run(args) -> int:
     import numpy as np
 
     from mie_core.errors import MieSkyError
-    from mie_core.mie import mie_sphere
+    from mie_core.optics.mie import mie_sphere
 
     try:
         angles = [float(a) for a in str(args.angles).split(",") if a.strip()]

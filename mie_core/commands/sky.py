@@ -10,8 +10,8 @@ HELP = "sky radiance, transmittance and irradiance for view rays (bakes or reuse
 
 
 def add_arguments(parser) -> None:
-    from mie_core.settings import DEFAULT_TIER, TIERS
-    from mie_core.spec import DEFAULT_PRESET
+    from mie_core.atmosphere.settings import DEFAULT_TIER, TIERS
+    from mie_core.atmosphere.spec import DEFAULT_PRESET
 
     parser.add_argument("--preset", default=DEFAULT_PRESET, help="preset name or .toml path")
     for opt, unit in (("--altitude", "observer altitude above the ground, m"),
@@ -53,9 +53,9 @@ def run(args) -> int:
 
     import numpy as np
 
-    from mie_core.settings import parse_wavelengths, resolve_settings
-    from mie_core.spec import load_preset
-    from mie_core.spectral_sky import SpectralSky
+    from mie_core.atmosphere.settings import parse_wavelengths, resolve_settings
+    from mie_core.atmosphere.spec import load_preset
+    from mie_core.runtime.spectral_sky import SpectralSky
 
     altitudes = _values("--altitude", args.altitude, 0.0, 1e9)
     sun_z = _values("--sun-zenith", args.sun_zenith, 0.0, 180.0)

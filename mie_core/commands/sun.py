@@ -78,8 +78,8 @@ def _iso(unix_s: float) -> str:
 
 def compute(args: argparse.Namespace) -> dict:
     """The result of the ``sun`` subcommand as a dict of plain numbers and strings."""
-    from mie_core import sites as _sites
-    from mie_core import sun_earth, sun_mars
+    from mie_core.ephemeris import sites as _sites
+    from mie_core.ephemeris import sun_earth, sun_mars, time_scales
     from mie_core.errors import MieSkyError
 
     site = None
@@ -106,12 +106,12 @@ def compute(args: argparse.Namespace) -> dict:
         elev = args.elevation if args.elevation is not None else (
             site.elevation_m if site and site.elevation_m is not None else 0.0)
         if args.utc:
-            t = sun_earth.parse_utc(args.utc)
+            t = time_scales.parse_utc(args.utc)
         elif args.time:
             tz = args.tz or (site.tz if site else None)
             if tz is None:
                 raise MieSkyError("--time needs --tz (or a --site with a time zone)")
-            t = sun_earth.local_to_utc(args.time, tz)
+            t = time_scales.local_to_utc(args.time, tz)
             out["tz"] = str(tz)
         else:
             raise MieSkyError("give the time: --utc ISO or --time ISO with --tz")
@@ -147,7 +147,7 @@ def compute(args: argparse.Namespace) -> dict:
         t = float(sun_mars.utc_from_mission_sol(mission, args.sol, _parse_ltst(args.ltst)))
         out.update(mission=_sites.get_site(mission, body="mars").name, sol=args.sol)
     elif args.utc:
-        t = float(sun_earth.parse_utc(args.utc))
+        t = float(time_scales.parse_utc(args.utc))
     else:
         raise MieSkyError("give the time: --utc ISO, or --sol N --ltst HH:MM --mission NAME")
     p = sun_mars.mars_sun_position(t, lat, lon)

@@ -4,7 +4,7 @@ The list lives in ``presets/sites.toml`` (data only). Each site has a body (``"e
 ``"mars"``), a name with aliases, latitude and longitude in **degrees** (east positive; on
 Mars planetocentric latitude), an optional elevation [m], an IANA time zone (Earth) and its
 source. Mars missions with a published sol epoch also carry ``landing_utc``, ``landing_sol``
-and ``sol_clock`` (see :func:`mie_core.sun_mars.utc_from_mission_sol`).
+and ``sol_clock`` (see :func:`mie_core.ephemeris.sun_mars.utc_from_mission_sol`).
 
 Look-ups ignore case, spaces, hyphens and underscores; an unknown name raises
 :class:`~mie_core.errors.MieSkyError` listing the names that exist.
@@ -18,12 +18,13 @@ import re
 import tomllib
 from pathlib import Path
 
+from mie_core import PRESETS_DIR
 from mie_core.errors import MieSkyError, PresetError
 
 __all__ = ["Site", "DEFAULT_SITES_PATH", "load_sites", "get_site", "site_names",
            "missions_with_sol_epochs"]
 
-DEFAULT_SITES_PATH = Path(__file__).resolve().parent.parent / "presets" / "sites.toml"
+DEFAULT_SITES_PATH = PRESETS_DIR / "sites.toml"
 BODIES = ("earth", "mars")
 
 _REQUIRED = {"name", "latitude_deg", "longitude_deg", "source"}

@@ -16,7 +16,7 @@ Conventions (astronomical, so angles are in **degrees** in the public API):
   elevation = 90° − zenith (no refraction: Mars' thin atmosphere bends light by < 0.01°);
 - ``subsolar_lon_deg`` is **east** longitude (Mars24's west-positive value is
   ``subsolar_lon_west_deg``); times of day in hours 0…24 of a Mars solar day (sol);
-- instants are UTC as Unix seconds (see :func:`mie_core.sun_earth.parse_utc`); TT − UTC from
+- instants are UTC as Unix seconds (see :func:`mie_core.ephemeris.time_scales.parse_utc`); TT − UTC from
   the leap-second table (before 1972: ΔT), as Mars24 does (A-4).
 
 Everything is vectorised with numpy.
@@ -27,8 +27,11 @@ import dataclasses
 
 import numpy as np
 
+from mie_core.checks import check_range
+from mie_core.ephemeris import sites as _sites
+from mie_core.ephemeris.sun_earth import sun_direction_enu
+from mie_core.ephemeris.time_scales import parse_utc, tt_minus_utc_seconds
 from mie_core.errors import MieSkyError
-from mie_core.sun_earth import _check_range, parse_utc, tt_minus_utc_seconds
 
 __all__ = [
     "MarsTime",
@@ -190,14 +193,12 @@ class MarsSunPosition(MarsTime):
 
     def direction_enu(self) -> np.ndarray:
         """Unit vectors (east, north, up) towards the sun, shape (..., 3)."""
-        from mie_core.sun_earth import sun_direction_enu
-
         return sun_direction_enu(self.zenith_deg, self.azimuth_deg)
 
 
 def _site_geometry(mt: MarsTime, lat_c, lon_e) -> dict:
-    lat = _check_range("Mars latitude", lat_c, -90.0, 90.0, "deg (planetocentric)")
-    lon = _check_range("Mars longitude", lon_e, -180.0, 360.0, "deg (east)")
+    lat = check_range("Mars latitude", lat_c, -90.0, 90.0, "deg (planetocentric)")
+    lon = check_range("Mars longitude", lon_e, -180.0, 360.0, "deg (east)")
     lon = np.mod(lon, 360.0)
     lon_w = np.mod(360.0 - lon, 360.0)
     lat_g = planetographic_latitude(lat)
@@ -269,19 +270,17 @@ def utc_from_mission_sol(mission: str, sol, ltst_hours, sites=None) -> np.ndarra
     """UTC Unix seconds of a mission sol and local true solar time at its landing site.
 
     Args:
-        mission: a Mars site name with a published sol epoch (see :mod:`mie_core.sites`,
+        mission: a Mars site name with a published sol epoch (see :mod:`mie_core.ephemeris.sites`,
             e.g. ``"Curiosity"``); matched case-insensitively.
         sol: mission sol number(s); must not precede the landing sol.
         ltst_hours: local true solar time [h], 0 ≤ t < 24.
-        sites: a site mapping as returned by :func:`mie_core.sites.load_sites` (default: the
+        sites: a site mapping as returned by :func:`mie_core.ephemeris.sites.load_sites` (default: the
             shipped ``presets/sites.toml``).
 
     The sol count starts at the landing sol (numbered 0 or 1 by each mission) at the mission
     clock's longitude; missions counting in mean solar days (``sol_clock = "LMST"``) start a
     sol at local mean midnight, those counting true solar days (MER) at true midnight.
     """
-    from mie_core import sites as _sites
-
     site = _sites.get_site(mission, body="mars", sites=sites)
     if site.landing_utc is None or site.landing_sol is None:
         raise MieSkyError(
@@ -297,7 +296,7 @@ def utc_from_mission_sol(mission: str, sol, ltst_hours, sites=None) -> np.ndarra
             f"sol {first:g} is before {site.name}'s landing on sol {site.landing_sol} "
             f"({site.landing_utc}); allowed: sol ≥ {site.landing_sol}"
         )
-    ltst = _check_range("LTST", ltst_hours, 0.0, 24.0, "h")
+    ltst = check_range("LTST", ltst_hours, 0.0, 24.0, "h")
     if np.any(ltst >= 24.0):
         raise MieSkyError(f"LTST {float(np.max(ltst)):g} h is not below 24 h")
     lon = site.sol_clock_lon_east_deg

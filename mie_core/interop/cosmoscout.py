@@ -62,7 +62,7 @@ def _load_json(path) -> dict:
 
 def _ior_table(entries, where):
     """A CosmoScout ``ior`` list -> callable m(λ) (linear, clamped, like the original)."""
-    from mie_core.refractive_index import ConstantIndex, TabulatedIndex
+    from mie_core.optics.refractive_index import ConstantIndex, TabulatedIndex
     if not isinstance(entries, list) or len(entries) == 0:
         raise MieSkyError(f"{where}: 'ior' must be a non-empty list of [wavelength_m, [n, k]]")
     try:
@@ -85,8 +85,8 @@ def read_mie_settings(path):
     index : callable
         m(λ [m]) -> complex ndarray.
     """
-    from mie_core.refractive_index import MaxwellGarnettIndex
-    from mie_core.size_distribution import LogNormal, ModifiedGamma, Multimodal, \
+    from mie_core.optics.refractive_index import MaxwellGarnettIndex
+    from mie_core.optics.size_distribution import LogNormal, ModifiedGamma, Multimodal, \
         modified_lognormal
     data = _load_json(path)
     where = str(path)
@@ -259,7 +259,7 @@ def read_tables(prefix):
     wavelengths (L,) [m], theta (T,) [rad], phase (L, T) [1/sr], beta_sca (L,) [1/m],
     beta_abs (L,) [1/m]
     """
-    from mie_core.refractive_index import data_dir
+    from mie_core.optics.refractive_index import data_dir
     pre = str(prefix)
     if not Path(pre + "_phase.csv").is_file() and (data_dir() / Path(pre).name).parent.is_dir():
         cand = data_dir() / Path(pre).name
@@ -285,7 +285,7 @@ def read_tables(prefix):
 def tables_model(params, wavelengths, theta):
     """Model ``cosmoscout_tables``: tables interpolated linearly in λ (no extrapolation
     beyond 1e-9 relative) and θ, the phase renormalised to 1 over the sphere."""
-    from mie_core.particles import phase_integral
+    from mie_core.optics.particles import phase_integral
     lam0, th0, ph0, bs0, ba0 = read_tables(params["prefix"])
     lam = np.atleast_1d(np.asarray(wavelengths, dtype=float))
     order = np.argsort(lam0)

@@ -5,7 +5,7 @@ A bundle is a folder::
     metadata.json          format version, every input, wavelengths, sizes, hashes, timings
     transmittance.exr      RGB transmittance to the top of the atmosphere (sun-weighted)
     optical_length.exr     one channel per constituent: ∫ρ ds [m] (spectral transmittance)
-    scattering.exr         4D scattering packed in 2D (see mie_core.texture.pack_4d), RGB
+    scattering.exr         4D scattering packed in 2D (see mie_core.lut.texture.pack_4d), RGB
 
 Images are stored with their first scanline at the *top* (OpenEXR's order), so Blender,
 whose texture coordinate v = 0 is the bottom row, sees row 0 of our arrays at v = 0.

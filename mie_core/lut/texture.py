@@ -1,7 +1,7 @@
 """Texture sampling and packing, exactly as the renderer sees the tables.
 
 Arrays are stored ``[row, column, channel]`` with row 0 at texture coordinate v = 0 (the
-bottom of the image, Blender's convention; :mod:`mie_core.bundle` flips rows when writing
+bottom of the image, Blender's convention; :mod:`mie_core.lut.bundle` flips rows when writing
 OpenEXR, whose first scanline is the top). :func:`sample_bilinear` reproduces Cycles' "Linear"
 interpolation with "Extend" extension, so the numpy evaluator reads the same values as the
 world shader's Image Texture nodes.
@@ -49,7 +49,7 @@ def pack_4d(table: np.ndarray) -> np.ndarray:
     """Pack a 4D table ``[r, μ, μ_s, ν, C]`` into a 2D image ``[r·μ, ν·μ_s, C]``.
 
     Tile (i_ν, i_r) holds the (μ_s across, μ up) slice; see
-    :func:`mie_core.geometry.packed_scattering_coords` for the lookup.
+    :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords` for the lookup.
     """
     n_r, n_mu, n_mu_s, n_nu, c = table.shape
     return table.transpose(0, 1, 3, 2, 4).reshape(n_r * n_mu, n_nu * n_mu_s, c)
@@ -63,7 +63,7 @@ def unpack_4d(image: np.ndarray, n_r: int, n_mu: int, n_mu_s: int, n_nu: int) ->
 
 def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
     """Quadrilinear lookup in an unpacked 4D table ``[r, μ, μ_s, ν, C]`` at Bruneton texture
-    coordinates ``(u_ν, u_μs, u_μ, u_r)`` (as :func:`mie_core.geometry.scattering_uvwz`
+    coordinates ``(u_ν, u_μs, u_μ, u_r)`` (as :func:`mie_core.atmosphere.parametrisation.scattering_uvwz`
     returns them: texel centres for r, μ, μ_s; ν samples at both ends).
 
     The μ coordinate of a ray stays inside its half of the table (ground or sky), because the

@@ -8,15 +8,18 @@ Sec. 3 and Fig. 5):
   constituent's density profile equals 1;
 - ``phase(λ, θ)`` [1/sr]: the phase function on an even grid of scattering angles θ from 0 to
   π, normalised so that its integral over the sphere is 1;
-- a density profile ρ(h) (see :mod:`mie_core.density`), applied by the precompute.
+- a density profile ρ(h) (see :mod:`mie_core.atmosphere.density`), applied by the precompute.
 
 How these are computed (Mie theory, a Rayleigh gas, a Henyey-Greenstein fit, measured
 coefficients) is the business of a *model*. A model is a function
 
     model(params: dict, wavelengths: ndarray [m], theta: ndarray [rad]) -> (beta_sca, beta_abs, phase)
 
-registered in :data:`MODELS` with the parameter names it accepts, so that presets can be
-validated before anything is computed.
+described by a :class:`ModelSpec` with the parameter names it accepts, so that presets can
+be validated before anything is computed. The models are in :mod:`mie_core.optics.models`,
+the table of them that presets name (``MODELS``) and :func:`compute_optics` in
+:mod:`mie_core.optics.registry`. This module imports no other module of the package but
+:mod:`mie_core.errors`: the models import it, and it never imports them.
 """
 from __future__ import annotations
 
@@ -84,16 +87,23 @@ def theta_grid(samples: int) -> np.ndarray:
     return np.linspace(0.0, np.pi, int(samples))
 
 
-def rayleigh_phase(cos_theta: np.ndarray, depolarization: float = 0.0) -> np.ndarray:
-    """Rayleigh phase function [1/sr] with depolarisation factor δ.
+def rayleigh_phase(cos_theta, depolarization: float = 0.0):
+    """Rayleigh phase function [1/sr] with depolarisation factor δ: the one home of it.
 
     With δ = 0 this is 3/(16π)(1 + cos²θ). For δ > 0 (anisotropic molecules) the
     Chandrasekhar form is used: 3/(16π) · 2/(2+γ') ... written here through
     γ = δ/(2 − δ): P = 3/(16π(1 + 2γ)) · ((1 + 3γ) + (1 − γ) cos²θ); it integrates to 1
     for every δ (Chandrasekhar 1950; Penndorf 1957).
+
+    ``cos_theta`` is a number, a sequence, an array or a value of an ops back end
+    (:mod:`mie_core.ops`: shader-node sockets, OSL expressions): only + and × are used.
     """
+    if isinstance(cos_theta, (list, tuple)):
+        cos_theta = np.asarray(cos_theta, dtype=float)
+    c2 = cos_theta * cos_theta
+    if np.ndim(depolarization) == 0 and depolarization == 0.0:
+        return 3.0 / (16.0 * np.pi) * (1.0 + c2)
     gamma = depolarization / (2.0 - depolarization)
-    c2 = np.asarray(cos_theta) ** 2
     return 3.0 / (16.0 * np.pi * (1.0 + 2.0 * gamma)) * ((1.0 + 3.0 * gamma) + (1.0 - gamma) * c2)
 
 
@@ -118,86 +128,3 @@ class ModelSpec:
             return self.function
         module, _, name = self.function.partition(":")
         return getattr(importlib.import_module(module), name)
-
-
-def _rayleigh_power_law(params: dict, wavelengths: np.ndarray, theta: np.ndarray):
-    # Bruneton's demo: β_R(λ) = k · λ[µm]^-4 (a fit to Penndorf's air), no absorption.
-    lam_um = wavelengths * 1e6
-    beta = params["coefficient"] * lam_um ** (-float(params["exponent"]))
-    phase = np.broadcast_to(rayleigh_phase(np.cos(theta), params["depolarization"]),
-                            (wavelengths.size, theta.size)).copy()
-    return beta, np.zeros_like(beta), phase
-
-
-def _gas_absorption(params: dict, wavelengths: np.ndarray, theta: np.ndarray):
-    # A purely absorbing gas (ozone): β_abs(λ) = N σ(λ), σ from a cross-section table
-    # [m², ``lambda_m,sigma_m2`` rows, linear interpolation; Bruneton's demo does the same
-    # with the IUP Bremen cross-sections] and N the number density [1/m³] where ρ = 1.
-    from mie_core import PRESETS_DIR
-    from mie_core.spectrum import read_data_table
-
-    path = PRESETS_DIR / "data" / params["cross_section_file"]
-    if not path.is_file():
-        raise MieSkyError(f"cross_section_file {params['cross_section_file']!r} not found in "
-                          f"{PRESETS_DIR / 'data'}")
-    table = read_data_table(path)
-    sigma = np.interp(wavelengths, table[:, 0], table[:, 1])
-    beta_abs = float(params["number_density"]) * sigma
-    phase = np.full((wavelengths.size, theta.size), 1.0 / (4.0 * np.pi))
-    return np.zeros_like(beta_abs), beta_abs, phase
-
-
-#: The models a preset can name in ``optics.model``. Further models (Mie theory, parametric
-#: phase functions of prior works) are added by :mod:`mie_core.constituent_models`.
-MODELS: dict[str, ModelSpec] = {
-    "rayleigh_power_law": ModelSpec(
-        _rayleigh_power_law,
-        required=("coefficient",),
-        optional={"exponent": 4.0, "depolarization": 0.0},
-        molecular=True,
-        doc="β_sca = coefficient · (λ/µm)^-exponent [1/m]; Rayleigh phase with depolarization",
-    ),
-    "gas_absorption": ModelSpec(
-        _gas_absorption,
-        required=("cross_section_file", "number_density"),
-        doc="pure absorber: β_abs = number_density [1/m³] × σ(λ) from cross_section_file "
-            "(lambda_m,sigma_m2 rows in presets/data)",
-    ),
-}
-
-try:  # models of the Mie core and of prior works, when present
-    from mie_core.constituent_models import MODELS as _MORE_MODELS
-except ImportError:  # pragma: no cover - only while that module does not exist yet
-    _MORE_MODELS = {}
-MODELS.update(_MORE_MODELS)
-
-
-def compute_optics(name: str, model: str, params: dict, wavelengths: np.ndarray,
-                   theta: np.ndarray) -> ConstituentOptics:
-    """Evaluate a registered model into :class:`ConstituentOptics`.
-
-    Parameters
-    ----------
-    name : str
-        Constituent name (for messages and the result).
-    model : str
-        A key of :data:`MODELS`.
-    params : dict
-        Model parameters, already validated against the model's ``required``/``optional``.
-    wavelengths : ndarray
-        Wavelengths [m].
-    theta : ndarray
-        Scattering angles [rad], from :func:`theta_grid`.
-    """
-    spec = MODELS[model]
-    full = {**spec.optional, **params}
-    beta_sca, beta_abs, phase = spec.resolve()(full, np.asarray(wavelengths, float), theta)
-    beta_sca = np.asarray(beta_sca, float)
-    beta_abs = np.asarray(beta_abs, float)
-    phase = np.asarray(phase, float)
-    for label, arr in (("beta_sca", beta_sca), ("beta_abs", beta_abs), ("phase", phase)):
-        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-            raise MieSkyError(f"constituent {name!r} (model {model!r}) produced a non-finite "
-                              f"or negative {label}; check its parameters {params}")
-    return ConstituentOptics(name, np.asarray(wavelengths, float), beta_sca, beta_abs,
-                             theta, phase, molecular=spec.molecular)

@@ -24,9 +24,9 @@ import csv
 import numpy as np
 
 from mie_core.errors import MieSkyError
-from mie_core.optics import rayleigh_phase
-from mie_core.phase_functions import penndorf_phase
-from mie_core.refractive_index import find_data_file
+from mie_core.optics.base import rayleigh_phase
+from mie_core.optics.phase_functions import penndorf_phase
+from mie_core.optics.refractive_index import find_data_file
 
 __all__ = [
     "king_factor",

@@ -1,22 +1,36 @@
-"""Constituent optics models of the Mie core and of prior works, for :mod:`mie_core.optics`.
+"""Constituent optics models of the Mie core and of prior works.
 
 Each model is ``model(params, wavelengths [m], theta [rad]) -> (beta_sca [1/m] (L,),
 beta_abs [1/m] (L,), phase [1/sr] (L, T))`` at relative density 1; ``params`` arrive with
 the optional defaults merged. Per-wavelength parameters accept a number, a list with one
 value per wavelength, or ``{wavelengths = [m...], values = [...]}`` (linear
-interpolation, see :func:`mie_core.parametric.per_wavelength`).
+interpolation, see :func:`mie_core.optics.parametric.per_wavelength`).
 
-Models: ``mie``, ``rayleigh_gas``, ``henyey_greenstein``, ``double_henyey_greenstein``,
-``cornette_shanks``, ``angstrom``, ``costa``, ``manual``, ``cosmoscout_tables``.
+Models: ``rayleigh_power_law``, ``gas_absorption``, ``mie``, ``rayleigh_gas``, ``henyey_greenstein``, ``double_henyey_greenstein``,
+``cornette_shanks``, ``angstrom``, ``costa``, ``manual``, ``cosmoscout_tables``. Each
+is registered in :data:`MODELS` with a :class:`~mie_core.optics.base.ModelSpec`; presets
+look them up through :mod:`mie_core.optics.registry`.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from mie_core import PRESETS_DIR
+from mie_core.color.spectrum import read_data_table
 from mie_core.errors import MieSkyError
-from mie_core.optics import ModelSpec
+from mie_core.optics import phase_functions as pf
+from mie_core.optics.base import ModelSpec, rayleigh_phase
+from mie_core.optics.gas import rayleigh_gas_optics
+from mie_core.optics.parametric import angstrom_extinction, costa_optics, per_wavelength
+from mie_core.optics.particles import mie_bulk_optics
+from mie_core.optics.phase_functions import (cornette_shanks, double_henyey_greenstein,
+                                             henyey_greenstein)
+from mie_core.optics.refractive_index import (ConstantIndex, MaxwellGarnettIndex,
+                                              read_index_table)
+from mie_core.optics.size_distribution import (LogNormal, ModifiedGamma, Multimodal,
+                                               modified_lognormal)
 
-__all__ = ["MODELS", "build_distribution", "build_index"]
+__all__ = ["MODELS", "build_distribution", "build_index", "mie_model"]
 
 
 # ------------------------------------------------------------------------------------------
@@ -24,7 +38,6 @@ __all__ = ["MODELS", "build_distribution", "build_index"]
 # ------------------------------------------------------------------------------------------
 
 def _mode(spec: dict, i: int):
-    from mie_core.size_distribution import LogNormal, ModifiedGamma, modified_lognormal
     if not isinstance(spec, dict):
         raise MieSkyError(f"size_modes[{i}] must be a table with a 'type', got {spec!r}")
     kind = spec.get("type")
@@ -50,13 +63,12 @@ def _mode(spec: dict, i: int):
 
 
 def build_distribution(size_modes):
-    """A :class:`~mie_core.size_distribution.Multimodal` from a preset's ``size_modes``.
+    """A :class:`~mie_core.optics.size_distribution.Multimodal` from a preset's ``size_modes``.
 
     Each entry: ``{type = "lognormal", mean_ln_r, sigma_ln_r}`` (ln of r in metres) or
     ``{type = "modified_lognormal" | "modified_gamma", effective_radius [m],
     effective_variance}``, with optional ``relative_number_density`` (default 1).
     """
-    from mie_core.size_distribution import Multimodal
     if isinstance(size_modes, dict):
         size_modes = [size_modes]
     if not isinstance(size_modes, (list, tuple)) or len(size_modes) == 0:
@@ -69,7 +81,6 @@ def build_distribution(size_modes):
 
 def _index_source(value, what):
     """ConstantIndex for [n, k] / complex / number, TabulatedIndex for a data file name."""
-    from mie_core.refractive_index import ConstantIndex, read_index_table
     if isinstance(value, str):
         return read_index_table(value)
     if isinstance(value, dict) and "file" in value:
@@ -88,7 +99,6 @@ def build_index(params: dict):
     ``inclusion.host_real_only`` (default false) uses only the host's real part, as
     CosmoScout VR does when an inclusion is present.
     """
-    from mie_core.refractive_index import MaxwellGarnettIndex
     if "refractive_index" not in params:
         raise MieSkyError("the mie model needs refractive_index ([n, k] or a data file name)")
     host = _index_source(params["refractive_index"], "refractive_index")
@@ -108,8 +118,25 @@ def build_index(params: dict):
 # models
 # ------------------------------------------------------------------------------------------
 
+def mie_model(params: dict, wavelengths: np.ndarray, theta: np.ndarray):
+    """Constituent model ``"mie"``: :func:`~mie_core.optics.particles.mie_bulk_optics` of
+    the preset's size distribution and refractive index."""
+    dist = build_distribution(params["size_modes"])
+    index = build_index(params)
+    rs = params.get("radius_samples")
+    out = mie_bulk_optics(dist, index, params["number_density"], wavelengths, theta,
+                          radius_samples=None if rs in (None, "auto") else int(rs),
+                          tolerance=float(params.get("tolerance", 2e-3)),
+                          phase_tolerance=float(params.get("phase_tolerance", 1e-2)),
+                          forward_peak=params.get("forward_peak", "energy"))
+    flat = float(params.get("phase_flattening", 0.0))
+    if not 0 <= flat <= 1:
+        raise MieSkyError(f"phase_flattening = {flat!r} must be in [0, 1]")
+    phase = (1 - flat) * out.phase + flat / (4 * np.pi)
+    return out.beta_sca, out.beta_abs, phase
+
+
 def _coeffs(params, wavelengths, names=("beta_sca", "beta_abs")):
-    from mie_core.parametric import per_wavelength
     out = []
     for n in names:
         v = per_wavelength(n, params[n], wavelengths)
@@ -124,10 +151,8 @@ def _table(p, L, T):
 
 
 def _rayleigh_gas(params, wavelengths, theta):
-    from mie_core.gas import rayleigh_gas_optics
     nm1 = params.get("refractivity")
     if nm1 is not None:
-        from mie_core.parametric import per_wavelength
         nm1 = per_wavelength("refractivity", nm1, wavelengths)
     return rayleigh_gas_optics(wavelengths, theta, params["number_density"], nm1,
                                params["depolarization"], params.get("phase_depolarization"),
@@ -135,16 +160,12 @@ def _rayleigh_gas(params, wavelengths, theta):
 
 
 def _hg(params, wavelengths, theta):
-    from mie_core.parametric import per_wavelength
-    from mie_core.phase_functions import henyey_greenstein
     bs, ba = _coeffs(params, wavelengths)
     g = per_wavelength("g", params["g"], wavelengths)
     return bs, ba, henyey_greenstein(np.cos(theta)[None, :], g[:, None])
 
 
 def _dhg(params, wavelengths, theta):
-    from mie_core.parametric import per_wavelength
-    from mie_core.phase_functions import double_henyey_greenstein
     bs, ba = _coeffs(params, wavelengths)
     g1 = per_wavelength("g1", params["g1"], wavelengths)[:, None]
     g2 = per_wavelength("g2", params["g2"], wavelengths)[:, None]
@@ -153,8 +174,6 @@ def _dhg(params, wavelengths, theta):
 
 
 def _cs(params, wavelengths, theta):
-    from mie_core.parametric import per_wavelength
-    from mie_core.phase_functions import cornette_shanks
     bs, ba = _coeffs(params, wavelengths)
     g = per_wavelength("g", params["g"], wavelengths)
     return bs, ba, cornette_shanks(np.cos(theta)[None, :], g[:, None])
@@ -162,8 +181,6 @@ def _cs(params, wavelengths, theta):
 
 def _phase_by_name(params, wavelengths, theta):
     """Phase table for the angstrom/costa/manual models: their ``phase`` parameter."""
-    from mie_core import phase_functions as pf
-    from mie_core.parametric import per_wavelength
     kind = params.get("phase", "isotropic")
     mu = np.cos(theta)[None, :]
     L = wavelengths.size
@@ -191,14 +208,12 @@ def _phase_by_name(params, wavelengths, theta):
 
 
 def _angstrom(params, wavelengths, theta):
-    from mie_core.parametric import angstrom_extinction
     bs, ba = angstrom_extinction(wavelengths, params["alpha"], params["beta"],
                                  params["scale_height"], params["single_scattering_albedo"])
     return bs, ba, _phase_by_name(params, wavelengths, theta)
 
 
 def _costa(params, wavelengths, theta):
-    from mie_core.parametric import costa_optics, per_wavelength
     kappa = per_wavelength("kappa", params["kappa"], wavelengths)
     n = per_wavelength("n", params["n"], wavelengths)
     k = per_wavelength("k", params["k"], wavelengths)
@@ -219,19 +234,53 @@ def _manual(params, wavelengths, theta):
     return bs, ba, _phase_by_name(params, wavelengths, theta)
 
 
-def _cosmoscout_tables(params, wavelengths, theta):
-    from mie_core.cosmoscout import tables_model
-    return tables_model(params, wavelengths, theta)
+def _rayleigh_power_law(params: dict, wavelengths: np.ndarray, theta: np.ndarray):
+    # Bruneton's demo: β_R(λ) = k · λ[µm]^-4 (a fit to Penndorf's air), no absorption.
+    lam_um = wavelengths * 1e6
+    beta = params["coefficient"] * lam_um ** (-float(params["exponent"]))
+    phase = np.broadcast_to(rayleigh_phase(np.cos(theta), params["depolarization"]),
+                            (wavelengths.size, theta.size)).copy()
+    return beta, np.zeros_like(beta), phase
+
+
+def _gas_absorption(params: dict, wavelengths: np.ndarray, theta: np.ndarray):
+    # A purely absorbing gas (ozone): β_abs(λ) = N σ(λ), σ from a cross-section table
+    # [m², ``lambda_m,sigma_m2`` rows, linear interpolation; Bruneton's demo does the same
+    # with the IUP Bremen cross-sections] and N the number density [1/m³] where ρ = 1.
+
+    path = PRESETS_DIR / "data" / params["cross_section_file"]
+    if not path.is_file():
+        raise MieSkyError(f"cross_section_file {params['cross_section_file']!r} not found in "
+                          f"{PRESETS_DIR / 'data'}")
+    table = read_data_table(path)
+    sigma = np.interp(wavelengths, table[:, 0], table[:, 1])
+    beta_abs = float(params["number_density"]) * sigma
+    phase = np.full((wavelengths.size, theta.size), 1.0 / (4.0 * np.pi))
+    return np.zeros_like(beta_abs), beta_abs, phase
 
 
 _PHASE_DOC = ("phase: isotropic (default) | rayleigh (depolarization) | penndorf | "
               "henyey_greenstein (g) | cornette_shanks (g) | double_henyey_greenstein "
               "(g1, g2, alpha)")
 
-#: The models of this module, merged into :data:`mie_core.optics.MODELS`.
+#: Every model a preset can name in ``optics.model`` (looked up through
+#: :data:`mie_core.optics.registry.MODELS`).
 MODELS: dict[str, ModelSpec] = {
+    "rayleigh_power_law": ModelSpec(
+        _rayleigh_power_law,
+        required=("coefficient",),
+        optional={"exponent": 4.0, "depolarization": 0.0},
+        molecular=True,
+        doc="β_sca = coefficient · (λ/µm)^-exponent [1/m]; Rayleigh phase with depolarization",
+    ),
+    "gas_absorption": ModelSpec(
+        _gas_absorption,
+        required=("cross_section_file", "number_density"),
+        doc="pure absorber: β_abs = number_density [1/m³] × σ(λ) from cross_section_file "
+            "(lambda_m,sigma_m2 rows in presets/data)",
+    ),
     "mie": ModelSpec(
-        "mie_core.particles:mie_model",
+        mie_model,
         required=("size_modes", "refractive_index", "number_density"),
         optional={"inclusion": None, "radius_samples": "auto", "tolerance": 2e-3, "phase_tolerance": 1e-2,
                   "forward_peak": "energy", "phase_flattening": 0.0},
@@ -298,7 +347,9 @@ MODELS: dict[str, ModelSpec] = {
             + _PHASE_DOC + ".",
     ),
     "cosmoscout_tables": ModelSpec(
-        _cosmoscout_tables, required=("prefix",), optional={},
+        # resolved when first used: the reader of CosmoScout's files lives in the interop
+        # layer above (a model by name, not an import: see docs/ARCHITECTURE.md)
+        "mie_core.interop.cosmoscout:tables_model", required=("prefix",), optional={},
         doc="Import CosmoScout VR CSV tables PREFIX_phase.csv, PREFIX_scattering.csv, "
             "PREFIX_absorption.csv (path, or a name in presets/data); interpolated "
             "linearly in λ and θ, phase renormalised to 1.",

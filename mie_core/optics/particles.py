@@ -8,9 +8,9 @@ For N particles per m³ with size distribution n(r) and refractive index m(λ)
 
 with x = k r, k = 2π/λ, i = (|S1|² + |S2|²)/2 and C_sca = π r² Q_sca; P integrates to 1
 over the sphere because ∫ i dΩ = k² C_sca for every radius. The radius integrals use the
-trapezoid rule on even ln r nodes of :func:`mie_core.size_distribution.ln_r_nodes`
+trapezoid rule on even ln r nodes of :func:`mie_core.optics.size_distribution.ln_r_nodes`
 (nested, so the automatic refinement reuses every radius computed); all radii of all
-modes and all wavelengths go through :func:`mie_core.mie.mie_batch` at once.
+modes and all wavelengths go through :func:`mie_core.optics.mie.mie_batch` at once.
 
 The forward peak. A table on an even θ grid interpolated linearly (what the shader
 does) cannot hold the diffraction peak of large particles: for a 0.1 mm drop it is
@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mie_core.errors import MieSkyError
-from mie_core.mie import mie_batch
-from mie_core.size_distribution import OPTICS_MOMENTS, _modes_and_fractions, ln_r_nodes
+from mie_core.optics.mie import mie_batch
+from mie_core.optics.size_distribution import OPTICS_MOMENTS, _modes_and_fractions, ln_r_nodes
 
 __all__ = [
     "BulkOptics",
@@ -242,7 +242,7 @@ def mie_bulk_optics(distribution, index, number_density: float, wavelengths=None
     distribution : LogNormal, ModifiedGamma or Multimodal
         Size distribution (radii in metres).
     index : callable
-        ``index(wavelengths [m]) -> complex ndarray`` (see :mod:`mie_core.refractive_index`).
+        ``index(wavelengths [m]) -> complex ndarray`` (see :mod:`mie_core.optics.refractive_index`).
     number_density : float
         Particles per m³ [1/m³] (at relative density 1).
     wavelengths : array_like, optional
@@ -304,21 +304,3 @@ def mie_bulk_optics(distribution, index, number_density: float, wavelengths=None
         prev = cur
     bs, ba, ph, g = cur
     return BulkOptics(lam, th, bs, ba, ph, g, np.concatenate(acc.radii), intervals + 1)
-
-
-def mie_model(params: dict, wavelengths: np.ndarray, theta: np.ndarray):
-    """Constituent model ``"mie"`` (see :mod:`mie_core.constituent_models`)."""
-    from mie_core.constituent_models import build_distribution, build_index
-    dist = build_distribution(params["size_modes"])
-    index = build_index(params)
-    rs = params.get("radius_samples")
-    out = mie_bulk_optics(dist, index, params["number_density"], wavelengths, theta,
-                          radius_samples=None if rs in (None, "auto") else int(rs),
-                          tolerance=float(params.get("tolerance", 2e-3)),
-                          phase_tolerance=float(params.get("phase_tolerance", 1e-2)),
-                          forward_peak=params.get("forward_peak", "energy"))
-    flat = float(params.get("phase_flattening", 0.0))
-    if not 0 <= flat <= 1:
-        raise MieSkyError(f"phase_flattening = {flat!r} must be in [0, 1]")
-    phase = (1 - flat) * out.phase + flat / (4 * np.pi)
-    return out.beta_sca, out.beta_abs, phase

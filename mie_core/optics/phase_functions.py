@@ -14,14 +14,14 @@ parameters against it, so ``g`` of shape (L, 1) with ``cos_theta`` of shape (T,)
 - Penndorf (1957) phase function of air as used by Costa et al. (2021) (paper Table 1):
   P = 0.7629/(4π) (1 + 0.932 cos²θ).
 - Rayleigh with depolarisation δ (Chandrasekhar 1950; paper eq. 2), re-exported from
-  :func:`mie_core.optics.rayleigh_phase`.
+  :func:`mie_core.optics.base.rayleigh_phase`.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from mie_core.errors import MieSkyError
-from mie_core.optics import rayleigh_phase
+from mie_core.optics.base import rayleigh_phase
 
 __all__ = [
     "henyey_greenstein",

@@ -1,7 +1,7 @@
 """Complex refractive indices m(λ) = n + ik: constant, tabulated, and mixed.
 
 Wavelengths in metres; n and k dimensionless, k ≥ 0 absorbs (Bohren & Huffman 1983
-convention, as in :mod:`mie_core.mie`).
+convention, as in :mod:`mie_core.optics.mie`).
 
 - :class:`ConstantIndex`: one value at every wavelength.
 - :class:`TabulatedIndex`: measured n(λ), k(λ) interpolated linearly in λ (as the
@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mie_core import PRESETS_DIR
 from mie_core.errors import MieSkyError
 
 __all__ = [
@@ -36,7 +37,7 @@ __all__ = [
 
 def data_dir() -> Path:
     """The shipped measured-data folder ``presets/data`` beside the package."""
-    return Path(__file__).resolve().parent.parent / "presets" / "data"
+    return PRESETS_DIR / "data"
 
 
 def find_data_file(name: str | Path) -> Path:

@@ -1,15 +1,15 @@
 """The run-time sky, written once for the numpy evaluator and the world shader.
 
 :func:`sky_radiance` is what the world shader computes: the formulas of
-:mod:`mie_core.geometry` plus texture lookups, through an ``ops`` back end. With
-:class:`mie_core.geometry.NumpyOps` (as :func:`sky_rgb` uses it) it is the numpy evaluator,
+:mod:`mie_core.atmosphere.parametrisation` plus texture lookups, through an ``ops`` back end. With
+:class:`mie_core.ops.NumpyOps` (as :func:`sky_rgb` uses it) it is the numpy evaluator,
 the reference the renders are tested against; :mod:`shader_nodes` runs the same function
 with a back end whose values are shader-node sockets. Texture filtering is the one part
-done differently (Cycles' Image Texture nodes vs :mod:`mie_core.texture`, which reproduces
+done differently (Cycles' Image Texture nodes vs :mod:`mie_core.lut.texture`, which reproduces
 them).
 
 Directions are unit vectors in the observer's frame (x east, y north, z up; Blender's world
-axes). Radiance is in Blender RGB units (see :mod:`mie_core.spectrum`).
+axes). Radiance is in Blender RGB units (see :mod:`mie_core.color.spectrum`).
 """
 from __future__ import annotations
 
@@ -17,10 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mie_core import geometry as geo
-from mie_core.bundle import Bundle
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere.parametrisation import TableShape
 from mie_core.errors import MieSkyError
-from mie_core.geometry import NumpyOps, TableShape
+from mie_core.lut.bundle import Bundle
+from mie_core.ops import NumpyOps
 
 #: Ground modes of :func:`sky_radiance`: "lit" shades rays that hit the planet with the sun
 #: and sky light reflected by a Lambertian ground of the preset's albedo; "transparent" gives
@@ -74,7 +75,7 @@ def observer_radius(shape: TableShape, altitude: float) -> float:
 
 def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits):
     """A 2D-packed 4D table at rays (r, μ, μ_s, ν): four filtered lookups blended in ν and r
-    (see :func:`mie_core.geometry.packed_scattering_coords`)."""
+    (see :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords`)."""
     uvwz = geo.scattering_uvwz(shape, r, mu, mu_s, nu, hits, ops)
     u0, u1, f_nu, v0, v1, f_r = geo.packed_scattering_coords(shape, uvwz, ops)
 
@@ -133,7 +134,7 @@ def ground_light(model: SkyModel, ops, r, mu, mu_s, nu):
     """Light reflected by the Lambertian ground where the rays (r, μ) hit it, as it reaches
     the observer: (sun + sky irradiance at the ground point) × albedo/π × the transmittance
     observer → ground (Bruneton's GetSkyRadiance… ground shading in his demo)."""
-    from mie_core.multiple_scattering import irradiance_uv
+    from mie_core.atmosphere.parametrisation import irradiance_uv
 
     shape = model.shape
     R0 = shape.bottom_radius
@@ -243,7 +244,7 @@ def sun_irradiance_rgb(bundle: Bundle, sun_dir, altitude: float = 0.0) -> np.nda
     """RGB irradiance of the sun's disc on a surface facing the sun at the observer [Blender
     W/m²]: the solar irradiance times the transmittance to the top of the atmosphere and the
     fraction of the disc above the horizon. This is the Sun lamp's colour × strength."""
-    from mie_core.precompute import sun_visibility
+    from mie_core.atmosphere.parametrisation import sun_visibility
 
     model = SkyModel.from_bundle(bundle)
     shape = model.shape

@@ -16,7 +16,7 @@ resamples the bundle's tables, through the numpy evaluator, onto
   yet a third of the texels for the upper sky, which Bruneton's distance mapping squeezes
   into a few texels), rays that hit the ground and rays that do not in separate halves, so
   the filter never crosses the horizon;
-- tiles over the sun's μ_s unit coordinate (:func:`mie_core.geometry.mu_s_unit`), laid out
+- tiles over the sun's μ_s unit coordinate (:func:`mie_core.atmosphere.parametrisation.mu_s_unit`), laid out
   about square in one image and blended by hand.
 
 Everything that varies smoothly with direction (molecular and multiple scattering with the
@@ -51,7 +51,7 @@ the filter's error): one lookup, where Blender's own Sky Texture does one. The w
 the two by the Light Path node in a Mix Shader, whose zero-weight branch Cycles skips.
 
 Run-time formulas (:func:`sky_view_radiance`) are written once for numpy and shader nodes,
-as in :mod:`mie_core.evaluate`; radiance in Blender RGB units.
+as in :mod:`mie_core.runtime.evaluate`; radiance in Blender RGB units.
 """
 from __future__ import annotations
 
@@ -65,12 +65,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mie_core import geometry as geo
-from mie_core.bundle import Bundle, read_exr, sha256_file, write_exr
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.lut.bundle import Bundle, read_exr, sha256_file, write_exr
 from mie_core.errors import BundleError, MieSkyError
-from mie_core.evaluate import (GROUND_MODES, SkyModel, bundle_shape, ground_light, lookup_4d,
+from mie_core.runtime.evaluate import (GROUND_MODES, SkyModel, bundle_shape, ground_light, lookup_4d,
                                observer_radius, particle_phase)
-from mie_core.geometry import NumpyOps, TableShape
+from mie_core.atmosphere.parametrisation import TableShape
+from mie_core.ops import NumpyOps
 
 #: Image of everything but the particles' single scattering (phase functions applied).
 BASE = "skyview_base"
@@ -115,7 +116,7 @@ class SkyViewLayout:
     particles : tuple
         (sky-view image, bundle phase image, phase samples) per particle constituent.
     ground : str
-        One of :data:`mie_core.evaluate.GROUND_MODES`.
+        One of :data:`mie_core.runtime.evaluate.GROUND_MODES`.
     anchor_sun : tuple
         Unit direction (x east, y north, z up) of the sun the anchor images are made for.
     anchor_size : (int, int)
@@ -533,7 +534,7 @@ def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs,
     anchor sun, the tiles for any other. ``lighting``: what the rays that light the scene
     see (diffuse bounces, light sampling): at the anchor sun the :data:`LIGHTING` image, at
     any other the tiles, as for every ray."""
-    from mie_core.texture import sample_bilinear
+    from mie_core.lut.texture import sample_bilinear
 
     v = np.asarray(view_dirs, float)
     s = np.asarray(sun_dir, float)

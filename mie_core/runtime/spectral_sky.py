@@ -2,7 +2,7 @@
 radiance, transmittance, sun and sky irradiance at a point, radiance to a point.
 
 These are the reference values of the ``sky`` command. The world shader uses the RGB
-tables of the bundle instead (:mod:`mie_core.evaluate`); both read the same stages.
+tables of the bundle instead (:mod:`mie_core.runtime.evaluate`); both read the same stages.
 
 Units: radiance W·m⁻²·sr⁻¹·nm⁻¹, irradiance W·m⁻²·nm⁻¹ on a horizontal surface, lengths m.
 """
@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from mie_core import geometry as geo
-from mie_core import multiple_scattering as ms
-from mie_core.bake import compute_stages, fine_multiple_scattering
-from mie_core.precompute import scattering_coordinates
-from mie_core.texture import sample_4d, sample_bilinear
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere import multiple_scattering as ms
+from mie_core.atmosphere.bake import compute_stages, fine_multiple_scattering
+from mie_core.atmosphere.precompute import scattering_coordinates
+from mie_core.lut.texture import sample_4d, sample_bilinear
 
 
 class SpectralSky:
@@ -37,7 +37,7 @@ class SpectralSky:
             combined = combined + multiple / geo.rayleigh_phase(nu)[..., None]
         self.combined = combined
         self.xyz_weights = stages["xyz_weights"]
-        from mie_core.spectrum import spectral_to_rgb_weights
+        from mie_core.color.spectrum import spectral_to_rgb_weights
 
         planet = spec.planet
         self.rgb_weights = spectral_to_rgb_weights(atm.wavelengths_nm, planet.solar_irradiance,

@@ -1,0 +1,1 @@
+"""Colour: ``spectrum`` (CIE colour matching, solar spectra, spectral → RGB and XYZ)."""

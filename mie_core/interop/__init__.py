@@ -1,0 +1,1 @@
+"""Other programs' formats: ``cosmoscout`` (CosmoScout VR's scattering-table generator)."""
