@@ -47,7 +47,10 @@ _unpack_wheels_for_legacy_install()
 if _VENDOR.is_dir() and str(_VENDOR) not in sys.path:
     sys.path.insert(0, str(_VENDOR))
 
-from . import animation, handlers, operators, place_time, properties, ui  # noqa: E402,F401
+from mie_core.atmosphere.spec import set_user_presets_dir  # noqa: E402
+
+from . import handlers, operators, properties, ui  # noqa: E402
+from .cache import user_presets_dir  # noqa: E402
 
 _MODULES = (properties, handlers, operators, ui)
 
@@ -55,16 +58,10 @@ _MODULES = (properties, handlers, operators, ui)
 def register():
     for module in _MODULES:
         module.register()
-    from mie_core.atmosphere.spec import set_user_presets_dir
-
-    from .api import user_presets_dir
-
     set_user_presets_dir(user_presets_dir())  # the user's own presets join the list
 
 
 def unregister():
-    from mie_core.atmosphere.spec import set_user_presets_dir
-
     set_user_presets_dir(None)
     for module in reversed(_MODULES):
         module.unregister()

@@ -9,12 +9,45 @@
 - ``bpy.ops.world.mie_sky_make_portable``: pack the tables or copy them next to the .blend;
 - ``bpy.ops.world.mie_sky_save_preset``: save the preset with its knobs as a user preset.
 """
+import functools
 import threading
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from mie_core.errors import MieSkyError
+from mie_core.atmosphere.bake import BakeCancelled
+from mie_core.atmosphere.settings import resolve_settings
+from mie_core.atmosphere.spec import apply_overrides, load_preset
+from mie_core.errors import BundleError, MieSkyError
+from mie_core.lut.bundle import verify_bundle
+
+from . import sun
+from .build import bake_sun_animation, bake_world, save_preset
+from .cache import bake_locked, bundle_path
+from .portable import make_portable
+from .world_state import request_from_world
+
+
+def _reports_errors(method):
+    """An operator's ``execute`` or ``invoke`` that reports a :class:`MieSkyError` (one
+    line, in the status bar and the info log) and cancels instead of raising it. (Blender
+    checks the number of arguments of these methods: the wrapper keeps it.)"""
+    def call(self, *args):
+        try:
+            return method(self, *args)
+        except MieSkyError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+
+    if method.__code__.co_argcount == 3:  # invoke(self, context, event)
+        @functools.wraps(method)
+        def wrapper(self, context, event):
+            return call(self, context, event)
+    else:  # execute(self, context)
+        @functools.wraps(method)
+        def wrapper(self, context):
+            return call(self, context)
+    return wrapper
 
 
 def _world(context):
@@ -34,42 +67,25 @@ class WORLD_OT_mie_sky_bake(bpy.types.Operator):
     _timer = None
     _thread = None
 
+    @_reports_errors
     def execute(self, context):
         # Synchronous path: background mode, the bpy module, scripts.
-        from .api import bake_world
-
         world = _world(context)
-        try:
-            bake_world(context.scene, world)
-        except MieSkyError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        bake_world(context.scene, world)
         self.report({"INFO"}, f"Mie Sky: baked {world.mie_sky.preset} ({world.mie_sky.tier})")
         return {"FINISHED"}
 
+    @_reports_errors
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
-        from mie_core.atmosphere.bake import BakeCancelled
-        from mie_core.lut.bundle import verify_bundle
-        from mie_core.errors import BundleError
-        from mie_core.atmosphere.settings import resolve_settings
-        from mie_core.atmosphere.spec import load_preset
-        from mie_core.atmosphere.spec import apply_overrides
-
-        from .api import bake_locked, bundle_path, request_from_world
-
         world = _world(context)
         s = world.mie_sky
-        try:
-            req = request_from_world(world)
-            req.sun()  # a bad place or time: say so before baking
-            spec = apply_overrides(load_preset(s.preset), req.overrides)
-            settings = resolve_settings(s.tier, **req.needs(context.scene).settings)
-            path = bundle_path(s.preset, s.tier, settings, req.overrides)
-        except MieSkyError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        req = request_from_world(world, context.scene)  # with the camera height, as the build
+        req.sun()  # a bad place or time: say so before baking
+        spec = apply_overrides(load_preset(s.preset), req.overrides)
+        settings = resolve_settings(s.tier, **req.needs(context.scene).settings)
+        path = bundle_path(s.preset, s.tier, settings, req.overrides)
         try:
             verify_bundle(path)
             return self.execute(context)  # cached: nothing to bake
@@ -141,17 +157,12 @@ class WORLD_OT_mie_sky_bake_sun_animation(bpy.types.Operator):
     step: IntProperty(name="Step", description="Frames between keys (linear in between)",
                       default=1, min=1)
 
+    @_reports_errors
     def execute(self, context):
-        from .api import bake_sun_animation
-
         scene = context.scene
         start = self.frame_start if self.frame_start >= 0 else scene.frame_start
         end = self.frame_end if self.frame_end >= 0 else scene.frame_end
-        try:
-            n = bake_sun_animation(scene, start, end, self.step)
-        except MieSkyError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        n = bake_sun_animation(scene, start, end, self.step)
         self.report({"INFO"}, f"Mie Sky: sun keyed on {n} frames ({start}–{end})")
         return {"FINISHED"}
 
@@ -164,11 +175,9 @@ class WORLD_OT_mie_sky_clear_sun_animation(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from . import animation
-
         if context.scene.world is None:
             return {"CANCELLED"}
-        animation.clear_sun_path(context.scene, context.scene.world)
+        sun.clear_sun_path(context.scene, context.scene.world)
         return {"FINISHED"}
 
 
@@ -187,18 +196,12 @@ class WORLD_OT_mie_sky_make_portable(bpy.types.Operator):
                             ("CACHE", "Use Cache", "Unpack: use the cache files on this machine")],
         default="PACKED")
 
+    @_reports_errors
     def execute(self, context):
-        from .api import make_portable
-
         world = context.scene.world
         if world is None:
-            self.report({"ERROR"}, "the scene has no world")
-            return {"CANCELLED"}
-        try:
-            images = make_portable(world, self.mode)
-        except MieSkyError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+            raise MieSkyError("the scene has no world")
+        images = make_portable(world, self.mode)
         self.report({"INFO"}, f"Mie Sky: {len(images)} tables {self.mode.lower()}")
         return {"FINISHED"}
 
@@ -221,14 +224,9 @@ class WORLD_OT_mie_sky_save_preset(bpy.types.Operator):
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)
 
+    @_reports_errors
     def execute(self, context):
-        from .api import save_preset
-
-        try:
-            path = save_preset(_world(context), self.name, self.description, self.overwrite)
-        except MieSkyError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        path = save_preset(_world(context), self.name, self.description, self.overwrite)
         self.report({"INFO"}, f"Mie Sky: saved preset {self.name!r} to {path}")
         return {"FINISHED"}
 

@@ -16,6 +16,10 @@ import math
 
 import numpy as np
 
+from mie_core.ephemeris import sites as _sites
+from mie_core.ephemeris.sun_earth import spa
+from mie_core.ephemeris.sun_mars import mars_sun_position, utc_from_mission_sol, utc_from_msd
+from mie_core.ephemeris.time_scales import local_to_utc, parse_tz
 from mie_core.errors import MieSkyError
 
 BODIES = ("earth", "mars")
@@ -87,7 +91,6 @@ def utc_of_clock(p: PlaceTime, strict: bool = True) -> float:
     ``strict`` raises for a local time skipped by a daylight-saving change; otherwise (for
     animation, where a key may run through the gap) the offset before the change is used.
     """
-    from mie_core.ephemeris.time_scales import local_to_utc, parse_tz
 
     local = _local_datetime(p)
     try:
@@ -100,8 +103,6 @@ def utc_of_clock(p: PlaceTime, strict: bool = True) -> float:
 
 
 def _mars_utc(p: PlaceTime) -> float:
-    from mie_core.ephemeris import sites as _sites
-    from mie_core.ephemeris.sun_mars import mars_sun_position, utc_from_mission_sol, utc_from_msd
 
     if p.mars_mode == "UTC":
         return utc_of_clock(p, strict=False)
@@ -138,13 +139,11 @@ def sun_info(p: PlaceTime, strict: bool = True) -> SunInfo:
     if not -90.0 <= p.latitude_deg <= 90.0:
         raise MieSkyError(f"latitude {p.latitude_deg:g}° is outside −90…90°")
     if p.body == "earth":
-        from mie_core.ephemeris.sun_earth import spa
 
         t = utc_of_clock(p, strict)
         elev = min(max(p.elevation_m, -6500.0), 8000.0)  # SPA's allowed range
         pos = spa(t, p.latitude_deg, ((p.longitude_deg + 180.0) % 360.0) - 180.0, elev)
         return SunInfo(float(pos.elevation_deg), float(pos.azimuth_deg), t)
-    from mie_core.ephemeris.sun_mars import mars_sun_position
 
     t = _mars_utc(p)
     pos = mars_sun_position(t, p.latitude_deg, p.longitude_deg)

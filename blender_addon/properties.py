@@ -1,19 +1,28 @@
-"""Properties of a Mie Sky world (``world.mie_sky``), undo-safe and animatable.
+"""Properties of a Mie Sky world (``world.mie_sky``), undo-safe and animatable, and the
+add-on's preferences.
 
 Angles are stored in radians with ``subtype="ANGLE"``, so the UI shows degrees and follows
 the scene's unit settings. Changing what the tables (or the node group) depend on marks the
 bake stale; moving the sun — manual angles, place or time — only updates the world's
 sun-direction node and the Sun lamp (no re-bake). Keyframed place and time properties move
-the sun on frame change (see :mod:`.animation`).
+the sun on frame change (see :mod:`.sun`).
 """
-import os
+import math
 
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
 from mie_core.atmosphere.settings import DEFAULT_TIER, TIERS
-from mie_core.atmosphere.spec import list_presets, load_preset
+from mie_core.atmosphere.spec import load_preset
+from mie_core.ephemeris.sites import get_site, load_sites, missions_with_sol_epochs
+
+from . import sun
+from .cache import ADDON_PACKAGE, preset_items
+from .world_state import sun_covered
+
+__all__ = ["MieSkyWorldSettings", "MieSkyPreferences", "preference",
+           "register", "unregister"]
 
 _TIER_HELP = {
     "preview": "3 wavelengths, small tables: seconds",
@@ -21,33 +30,8 @@ _TIER_HELP = {
     "reference": "the paper's table sizes: slow, for comparisons",
 }
 
-#: Properties that move the sun (animating them animates the sun without a re-bake).
-SUN_PROPERTIES = ("sun_elevation", "sun_azimuth", "north_offset", "latitude", "longitude",
-                  "elevation", "year", "month", "day", "time_of_day", "sol", "ltst")
-
-_PRESET_CACHE: dict = {}
-
-
-def forget_preset_items() -> None:
-    """Drop the cached preset descriptions (a user preset was saved or changed)."""
-    _PRESET_CACHE.clear()
-
-
 def _preset_items(self, context):
-    from mie_core.atmosphere.spec import preset_path
-
-    items = []
-    for i, name in enumerate(list_presets()):
-        try:
-            path = preset_path(name)
-            key = (name, os.stat(path).st_mtime_ns)
-            if key not in _PRESET_CACHE:
-                spec = load_preset(name)
-                _PRESET_CACHE[key] = f"{spec.description or name} ({spec.body.capitalize()})"
-            desc = _PRESET_CACHE[key]
-        except Exception as exc:  # a broken user preset must not break the panel
-            desc = f"invalid preset: {exc}"
-        items.append((name, name, desc, i))
+    items = preset_items()
     _preset_items.cache = items  # Blender needs the strings to stay alive
     return items
 
@@ -55,8 +39,6 @@ def _preset_items(self, context):
 # --- sites and missions: enums over a stored name, so the choice survives list changes ---
 
 def _site_list(body):
-    from mie_core.ephemeris.sites import load_sites
-
     try:
         return load_sites().get(body, [])
     except Exception:  # a broken site list must not break the panel
@@ -91,10 +73,6 @@ def _set_site(self, value):
 def _site_update(self, context):
     if self.suppress_updates or not self.site_name:
         return
-    from mie_core.ephemeris.sites import get_site
-
-    import math
-
     try:
         site = get_site(self.site_name, self.body)
     except Exception:
@@ -115,8 +93,6 @@ def _site_update(self, context):
 
 
 def _mission_items(self, context):
-    from mie_core.ephemeris.sites import missions_with_sol_epochs
-
     try:
         names = missions_with_sol_epochs()
     except Exception:
@@ -151,12 +127,8 @@ def _move_sun(self, context):
     if self.suppress_updates:
         return
     self.enabled = True
-    from . import animation
-
-    animation.apply_sun(context.scene if context else None, self.id_data)
+    sun.apply_sun(context.scene if context else None, self.id_data)
     # A bake narrowed to a high sun does not hold a sun moved below it: say so in the panel.
-    from .handlers import sun_covered
-
     if self.bundle and not sun_covered(self.id_data):
         self.stale = True
 
@@ -401,7 +373,41 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
     suppress_updates: BoolProperty(options={"HIDDEN", "SKIP_SAVE"}, default=False)
 
 
-CLASSES = (MieSkyWorldSettings,)
+# --- the add-on's preferences ---------------------------------------------------------------
+
+class MieSkyPreferences(bpy.types.AddonPreferences):
+    bl_idname = ADDON_PACKAGE
+
+    bake_before_render: BoolProperty(
+        name="Bake Before Render", description="A render of a Mie Sky world whose tables are "
+        "stale or missing bakes them first (synchronously)", default=True)
+    reanchor_animation: BoolProperty(
+        name="Re-anchor Animated Suns", description="While an animation with a keyframed sun "
+        "renders, rebuild the sky view's anchor images for each frame's sun (about 0.3 s a "
+        "frame at the production tier, no bake): every frame then renders as fast as a "
+        "still, instead of blending tiles (about 1.5x the sky's cost)", default=True)
+    sun_keys_on_save: BoolProperty(
+        name="Sun Keyframes on Save", description="When the place or time is animated, write "
+        "(or refresh) the sun's path as plain keyframes before saving, so the .blend "
+        "animates on machines without the add-on", default=True)
+
+    def draw(self, context):
+        col = self.layout.column()
+        col.prop(self, "bake_before_render")
+        col.prop(self, "reanchor_animation")
+        col.prop(self, "sun_keys_on_save")
+
+
+def preference(name: str) -> bool:
+    """A preference of the add-on; its default when the add-on was registered directly
+    (``blender_addon.register()``) rather than enabled in the preferences."""
+    addon = bpy.context.preferences.addons.get(ADDON_PACKAGE)
+    if addon is not None and addon.preferences is not None:
+        return bool(getattr(addon.preferences, name))
+    return bool(MieSkyPreferences.__annotations__[name].keywords["default"])
+
+
+CLASSES = (MieSkyWorldSettings, MieSkyPreferences)
 
 
 def register():

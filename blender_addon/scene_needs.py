@@ -23,12 +23,16 @@ No bpy-free logic lives here beyond reading the scene: the settings it returns a
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from mie_core.optics.registry import MODELS
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere.precompute import sun_elevation_margin, table_shape
 from mie_core.atmosphere.settings import resolve_settings
 from mie_core.atmosphere.spec import apply_overrides, load_preset
+from mie_core.optics.registry import MODELS
+from shader_nodes.aerial import AERIAL_GROUP
 
 #: θ samples for atmospheres whose only scatterers are molecules.
 MOLECULAR_THETA_SAMPLES = 64
@@ -49,8 +53,6 @@ class SceneNeeds:
 
 def uses_aerial_perspective(scene) -> bool:
     """Whether any material of the scene contains the aerial-perspective node group."""
-    from shader_nodes.aerial import AERIAL_GROUP
-
     for obj in scene.objects:
         for slot in getattr(obj, "material_slots", []):
             mat = slot.material
@@ -67,11 +69,6 @@ def sun_crop(spec, settings, lowest_elevation_deg: float):
     elevation is the one the kept texels start at (plus the margin), not the sun's own: a
     sun moved within the same texel interval bakes (and caches) the same tables. The crop
     itself is :func:`mie_core.atmosphere.precompute.table_shape`'s."""
-    import dataclasses
-
-    from mie_core.atmosphere import parametrisation as geo
-    from mie_core.atmosphere.precompute import sun_elevation_margin, table_shape
-
     shape = table_shape(spec, dataclasses.replace(
         settings, min_sun_elevation=math.radians(lowest_elevation_deg)))
     if shape.mu_s_start == 0.0:

@@ -1,6 +1,11 @@
 """The World-properties panel of Mie Sky (the only UI of the project)."""
 import bpy
 
+from mie_core.atmosphere.spec import load_preset
+
+from . import sun
+from .world_state import eevee_warning, is_sun_animated
+
 
 class WORLD_PT_mie_sky(bpy.types.Panel):
     bl_label = "Mie Sky"
@@ -81,15 +86,11 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         if s.sun_source == "PLACE_TIME":
             col.prop(s, "use_site_elevation")
         try:
-            from mie_core.atmosphere.spec import load_preset
-
             if s.sun_source == "PLACE_TIME" and load_preset(s.preset).body != s.body:
                 layout.label(text=f"The preset is for {load_preset(s.preset).body.capitalize()}, "
                              f"the place on {s.body.capitalize()}", icon="INFO")
         except Exception:
             pass
-
-        from .handlers import eevee_warning
 
         warning = eevee_warning(context.scene, context.world) if s.bundle else ""
         if warning:
@@ -104,18 +105,16 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
                          icon="CHECKMARK")
 
         col = layout.column(heading="Animation")
-        from . import animation
-
-        state = animation.sun_path_state(context.scene, context.world)
+        state = sun.sun_path_state(context.scene, context.world)
         row = col.row(align=True)
         row.operator("world.mie_sky_bake_sun_animation", icon="KEYFRAME")
         row.operator("world.mie_sky_clear_sun_animation", text="", icon="X")
         if state == "current":
-            info = context.world[animation.SUN_PATH_PROPERTY]
+            info = context.world[sun.SUN_PATH_PROPERTY]
             col.label(text=f"Sun keyed on frames {info['start']}–{info['end']}", icon="CHECKMARK")
         elif state == "stale":
             col.label(text="Sun keys are out of date (refreshed on save)", icon="ERROR")
-        elif animation.is_sun_animated(context.world):
+        elif is_sun_animated(context.world):
             col.label(text="Time is animated: sun keys are written on save", icon="INFO")
 
         col = layout.column()

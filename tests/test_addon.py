@@ -425,7 +425,7 @@ def test_camera_height_adds_to_the_observer_altitude(bpy_module, addon, tmp_path
     """With Add Camera Height the sky is built for the camera's z; moving the camera makes
     the next render re-bake for the new height."""
     from blender_addon import api
-    from blender_addon.handlers import needs_bake
+    from blender_addon.world_state import needs_bake
 
     bpy = bpy_module
     scene = bpy.context.scene

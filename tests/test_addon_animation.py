@@ -14,7 +14,7 @@ pytestmark = pytest.mark.render
 
 @pytest.fixture()
 def count_bakes(monkeypatch):
-    from blender_addon import api
+    from blender_addon import cache as api
 
     calls = []
     real = api.bake
@@ -104,7 +104,7 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
 
     # plain keyframes: the same frames with the add-on gone
     assert bpy.ops.world.mie_sky_bake_sun_animation() == {"FINISHED"}
-    from blender_addon import animation
+    from blender_addon import sun as animation
 
     assert animation.sun_path_state(scene, world) == "current"
     addon.unregister()
@@ -125,7 +125,8 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
 def test_save_writes_sun_keys_and_refreshes_them_when_time_keys_change(bpy_module, addon,
                                                                       tmp_path):
     bpy = bpy_module
-    from blender_addon import animation, api
+    from blender_addon import api
+    from blender_addon import sun as animation
 
     scene, world = _sunset_scene(bpy, api)
     assert animation.sun_path_state(scene, world) == "none"

@@ -27,9 +27,9 @@ def own_cache(tmp_path, monkeypatch):
 _BAKER = textwrap.dedent("""
     import sys, time
     import bpy
-    from blender_addon import api
+    from blender_addon import cache
     t0 = time.time()
-    bundle, baked = api._ensure_bundle("earth-rayleigh", "preview")
+    bundle, baked = cache.load_or_bake("earth-rayleigh", "preview")
     print("BAKED" if baked else "REUSED", bundle.path, f"{time.time() - t0:.2f}")
 """)
 
@@ -62,7 +62,7 @@ def test_two_processes_baking_into_one_cache(bpy_module, tmp_path):
 def test_truncated_cache_file_is_rebaked_and_reloaded(bpy_module, addon, own_cache, tmp_path):
     bpy = bpy_module
     from blender_addon import api
-    from blender_addon.handlers import needs_bake
+    from blender_addon.world_state import needs_bake
     from mie_core.lut.bundle import verify_bundle
     from mie_core.errors import BundleError
 
@@ -173,7 +173,7 @@ def test_bake_before_render_preference_off(bpy_module, own_cache, tmp_path):
 
 def test_failed_bake_keeps_the_last_good_sky(bpy_module, addon, own_cache, monkeypatch):
     bpy = bpy_module
-    from blender_addon import api
+    from blender_addon import api, cache
     from mie_core.errors import MieSkyError
 
     scene = bpy.context.scene
@@ -184,7 +184,7 @@ def test_failed_bake_keeps_the_last_good_sky(bpy_module, addon, own_cache, monke
     def broken(*args, **kwargs):
         raise MieSkyError("simulated bake failure")
 
-    monkeypatch.setattr(api, "bake", broken)
+    monkeypatch.setattr(cache, "bake", broken)  # the cache bakes (blender_addon.cache)
     world.mie_sky.tier = "production"  # not cached: would need a bake
     with pytest.raises(RuntimeError, match="simulated bake failure"):
         bpy.ops.world.mie_sky_bake()
@@ -198,7 +198,7 @@ def test_still_with_a_moved_sun_gets_its_sky_view_rebuilt(bpy_module, addon, own
     or a sun set by a script behind the panel's back, is left alone."""
     bpy = bpy_module
     from blender_addon import api
-    from blender_addon.handlers import needs_reanchor
+    from blender_addon.world_state import needs_reanchor
 
     scene = bpy.context.scene
     world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)

@@ -63,7 +63,7 @@ def test_a_sun_moved_below_the_narrowed_bake_marks_it_stale(bpy_module, addon):
     records (≤ 35°): moving the sun within that keeps it; below, marks it stale (and the
     render would re-bake first); the bake for the new sun holds it again."""
     from blender_addon import api
-    from blender_addon.handlers import needs_bake
+    from blender_addon.world_state import needs_bake
 
     scene = bpy_module.context.scene
     world = api.setup_sky(scene, "earth-haze", "preview", 35.0, 120.0, fixed_sun=True)
@@ -85,7 +85,7 @@ def test_a_keyframed_sun_narrows_to_its_range_and_a_free_one_not(bpy_module, add
     sun. A sun keyframed from 60° to 40° narrows the bake to that range: every frame is
     covered; moving a key down to 2° marks the bake stale."""
     from blender_addon import api
-    from blender_addon.handlers import needs_bake
+    from blender_addon.world_state import needs_bake
 
     scene = bpy_module.context.scene
     world = api.setup_sky(scene, "earth-haze", "preview", 60.0, 120.0)
@@ -99,7 +99,7 @@ def test_a_keyframed_sun_narrows_to_its_range_and_a_free_one_not(bpy_module, add
     api.bake_world(scene, world)
     assert "sun above 40.0°" in s.needs_report.replace("stays above", "sun above")
     assert not needs_bake(world)
-    from blender_addon.animation import fcurves
+    from blender_addon.world_state import fcurves
 
     key = next(fc for fc in fcurves(world) if fc.data_path == "mie_sky.sun_elevation").keyframe_points[1]
     key.co[1] = math.radians(2.0)

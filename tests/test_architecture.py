@@ -91,6 +91,6 @@ def _cycles(package: str) -> list[list[str]]:
     return found
 
 
-@pytest.mark.parametrize("package", ["mie_core", "shader_nodes"])
+@pytest.mark.parametrize("package", ["mie_core", "shader_nodes", "blender_addon"])
 def test_no_import_cycles(package):
     assert _cycles(package) == []

@@ -262,7 +262,7 @@ def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
     irradiance_atlas_tx … while merging eevee_surf_world") and our worlds use 6–13, so it
     renders black; there the add-on says so (the panel and the render's log), and the
     test is an expected failure."""
-    from blender_addon.handlers import eevee_warning
+    from blender_addon.world_state import eevee_warning
     from shader_nodes import build_world
     from shader_nodes.sky_view import build_sky_view_world
 

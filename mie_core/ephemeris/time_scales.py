@@ -18,7 +18,7 @@ import numpy as np
 from mie_core.errors import MieSkyError
 
 __all__ = ["decimal_year", "tt_minus_utc_seconds", "delta_t_seconds", "julian_day", "parse_tz",
-           "local_to_utc", "parse_utc"]
+           "parse_datetime", "local_clock_time", "local_to_utc", "parse_utc"]
 
 # --- time --------------------------------------------------------------------------------
 
@@ -109,7 +109,11 @@ def delta_t_seconds(unix_s) -> np.ndarray:
 
 
 def julian_day(unix_s) -> np.ndarray:
-    """Julian day (UT) of UTC instants given as Unix seconds: 2440587.5 + s / 86400."""
+    """Julian day (UT) of UTC instants given as Unix seconds: 2440587.5 + s / 86400.
+
+    >>> print(julian_day(parse_utc("2000-01-01T12:00:00")))  # J2000.0
+    2451545.0
+    """
     return 2440587.5 + np.asarray(unix_s, dtype=float) / 86400.0
 
 
@@ -160,7 +164,13 @@ def parse_tz(tz) -> _dt.tzinfo:
         ) from exc
 
 
-def _parse_datetime_text(text: str, what: str) -> _dt.datetime:
+def parse_datetime(text: str, what: str = "time") -> _dt.datetime:
+    """A :class:`datetime.datetime` from ISO 8601 text (a trailing ``Z`` is UTC; naive
+    without an offset); ``what`` names the value in the error.
+
+    >>> parse_datetime("2003-10-17T19:30:30Z")
+    datetime.datetime(2003, 10, 17, 19, 30, 30, tzinfo=datetime.timezone.utc)
+    """
     s = text.strip()
     if s.endswith(("Z", "z")):
         s = s[:-1] + "+00:00"
@@ -171,6 +181,25 @@ def _parse_datetime_text(text: str, what: str) -> _dt.datetime:
             f"{what} {text!r} is not an ISO 8601 date-time; expected e.g. "
             "'2003-10-17T19:30:30' (optionally with fractional seconds and 'Z' or '+HH:MM')"
         ) from None
+
+
+def local_clock_time(time, tz=None) -> _dt.datetime:
+    """The naive local clock time in ``tz`` (see :func:`parse_tz`) of ``time``: ISO text
+    (see :func:`parse_datetime`), a datetime or a date (noon); an aware time (or text with
+    an offset) is converted to the local clock of ``tz``, a naive one is that clock.
+
+    >>> local_clock_time("2024-06-21T19:30Z", "+02:00")
+    datetime.datetime(2024, 6, 21, 21, 30)
+    """
+    if isinstance(time, str):
+        time = parse_datetime(time, "time")
+    elif isinstance(time, _dt.date) and not isinstance(time, _dt.datetime):
+        time = _dt.datetime(time.year, time.month, time.day, 12)
+    if not isinstance(time, _dt.datetime):
+        raise MieSkyError(f"time {time!r} is not a date-time (ISO text or datetime)")
+    if time.tzinfo is not None:
+        time = time.astimezone(parse_tz(tz)).replace(tzinfo=None)
+    return time
 
 
 def _datetime_to_unix(d: _dt.datetime) -> float:
@@ -204,7 +233,7 @@ def local_to_utc(local, tz=None, fold: int = 0) -> np.ndarray:
         if isinstance(item, np.datetime64):
             item = item.astype("datetime64[us]").item()
         if isinstance(item, str):
-            item = _parse_datetime_text(item, "local time")
+            item = parse_datetime(item, "local time")
         if not isinstance(item, _dt.datetime):
             raise MieSkyError(f"local time {item!r} is not a date-time")
         if item.tzinfo is not None:
@@ -240,7 +269,7 @@ def parse_utc(when) -> np.ndarray:
     if isinstance(when, np.datetime64):
         return when.astype("datetime64[us]").astype(np.int64) * 1e-6
     if isinstance(when, str):
-        when = _parse_datetime_text(when, "UTC time")
+        when = parse_datetime(when, "UTC time")
     if isinstance(when, _dt.datetime):
         if when.tzinfo is None:
             when = when.replace(tzinfo=_dt.timezone.utc)

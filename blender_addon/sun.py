@@ -1,5 +1,6 @@
-"""The sun of a Mie Sky world: from the panel's settings to the world's sun-direction node
-and the Sun lamp, live (on property change and frame change) and as plain keyframes.
+"""The sun of a Mie Sky world: from the panel's settings (:func:`~blender_addon.world_state.sun_at`)
+to the world's sun-direction node and the Sun lamp, live (on property change and frame
+change) and as plain keyframes.
 
 Keyframing place or time (``world.mie_sky.time_of_day``, ``sol``, ``ltst``, …) moves the
 sun without a re-bake: a frame-change handler evaluates the keyframes and sets the sun.
@@ -12,37 +13,25 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 
 import bpy
 import numpy as np
 
+from bpy_extras import anim_utils
+
 from mie_core.errors import MieSkyError
+from shader_nodes.aerial import set_aerial_sun
+from shader_nodes.sun_lamp import update_sun_lamp
 
 from . import place_time
-from .properties import SUN_PROPERTIES
+from .cache import world_bundle
+from .world_state import (SUN_NODE, SUN_PROPERTIES, fcurves, observer_altitude, sun_at,
+                          sun_fcurves)
 
-SUN_NODE = "Mie Sky Sun"
 SUN_LAMP_NAME = "Mie Sky Sun Lamp"
 SUN_LAMP_PROPERTY = "mie_sky_sun_lamp"
 SUN_PATH_PROPERTY = "mie_sky_sun_path"
 _LAMP_PATHS = ("rotation_euler", "energy", "color")
-
-
-# --- F-curves across Blender versions (4.2: Action.fcurves; 4.4+: layered actions) --------
-
-def fcurves(id_data):
-    """The F-curves animating ``id_data`` (empty when it has no action)."""
-    ad = getattr(id_data, "animation_data", None)
-    action = ad.action if ad is not None else None
-    if action is None:
-        return []
-    if hasattr(action, "layers") and getattr(ad, "action_slot", None) is not None:
-        from bpy_extras import anim_utils
-
-        bag = anim_utils.action_get_channelbag_for_slot(action, ad.action_slot)
-        return list(bag.fcurves) if bag is not None else []
-    return list(getattr(action, "fcurves", []))
 
 
 def _remove_fcurves(id_data, keep) -> None:
@@ -52,8 +41,6 @@ def _remove_fcurves(id_data, keep) -> None:
     if action is None:
         return
     if hasattr(action, "layers") and getattr(ad, "action_slot", None) is not None:
-        from bpy_extras import anim_utils
-
         collection = anim_utils.action_get_channelbag_for_slot(action, ad.action_slot)
         if collection is None:
             return
@@ -62,84 +49,6 @@ def _remove_fcurves(id_data, keep) -> None:
         collection = action.fcurves
     for fc in [f for f in collection if not keep(f)]:
         collection.remove(fc)
-
-
-def _sun_fcurves(world) -> dict:
-    out = {}
-    for fc in fcurves(world):
-        if fc.data_path.startswith("mie_sky."):
-            name = fc.data_path[len("mie_sky."):]
-            if name in SUN_PROPERTIES:
-                out[name] = fc
-    return out
-
-
-def is_sun_animated(world) -> bool:
-    """Whether any property that moves the sun is keyframed."""
-    return bool(_sun_fcurves(world))
-
-
-def sun_elevations(scene, world, max_samples: int = 250) -> list[float]:
-    """Sun elevations [deg] of a Mie Sky world over the scene's frame range, where its sun
-    is keyframed (at most ``max_samples`` frames, always the first and last); [] where it
-    is not, or where a frame's place or time is invalid."""
-    if getattr(world, "mie_sky", None) is None or not is_sun_animated(world):
-        return []
-    first, last = scene.frame_start, scene.frame_end
-    step = max(1, (last - first) // max(1, max_samples - 1))
-    frames = sorted(set(range(first, last + 1, step)) | {last})
-    try:
-        return [sun_at(world, f, strict=False)[1] for f in frames]
-    except Exception:  # an invalid frame: no narrowing rather than a failed bake
-        return []
-
-
-# --- settings → place and time → direction ----------------------------------------------
-
-def _values(world, frame=None) -> dict:
-    """The sun-moving properties of ``world.mie_sky``, evaluated at ``frame`` from their
-    F-curves where keyframed (the stored values otherwise)."""
-    s = world.mie_sky
-    values = {name: getattr(s, name) for name in SUN_PROPERTIES}
-    if frame is not None:
-        for name, fc in _sun_fcurves(world).items():
-            v = fc.evaluate(frame)
-            values[name] = int(math.floor(v + 0.5)) if isinstance(values[name], int) else v
-    return values
-
-
-def place_time_of(world, frame=None) -> place_time.PlaceTime:
-    s, v = world.mie_sky, _values(world, frame)
-    return place_time.PlaceTime(
-        body=s.body, latitude_deg=math.degrees(v["latitude"]),
-        longitude_deg=math.degrees(v["longitude"]), elevation_m=v["elevation"],
-        year=v["year"], month=v["month"], day=v["day"], hours=v["time_of_day"],
-        tz=s.timezone, mars_mode=s.mars_mode, mission=s.mission_name, sol=v["sol"],
-        ltst_hours=v["ltst"], north_offset_deg=math.degrees(v["north_offset"]),
-        site_name=s.site_name)
-
-
-def sun_at(world, frame=None, strict: bool = True):
-    """(direction, elevation_deg, azimuth_deg, SunInfo or None) of the world's sun."""
-    s = world.mie_sky
-    if s.sun_source == "PLACE_TIME":
-        pt = place_time_of(world, frame)
-        info = place_time.sun_info(pt, strict=strict)
-        elev, az, north = info.elevation_deg, info.azimuth_deg, pt.north_offset_deg
-    else:
-        v = _values(world, frame)
-        elev, az = math.degrees(v["sun_elevation"]), math.degrees(v["sun_azimuth"])
-        north, info = math.degrees(v["north_offset"]), None
-    return place_time.direction(elev, az, north), elev, az, info
-
-
-def observer_altitude(world) -> float:
-    """Camera altitude plus (with a place) the site's elevation, never below the ground."""
-    s = world.mie_sky
-    alt = s.altitude
-    if s.sun_source == "PLACE_TIME" and s.use_site_elevation:
-        alt += s.elevation
-    return max(0.0, alt)
 
 
 def describe(elev, az, info) -> str:
@@ -173,66 +82,25 @@ def _sun_node(world):
     return tree.nodes.get(SUN_NODE) if tree is not None else None
 
 
-_BUNDLES: dict = {}
-
-
-def world_bundle(world):
-    """The loaded bundle the world was built from (cached per folder and metadata mtime);
-    None when its files are not on this machine (e.g. a packed .blend from elsewhere)."""
-    import os
-
-    from mie_core.lut.bundle import load_bundle
-    from mie_core.errors import BundleError
-
-    path = world.get("mie_sky_bundle") or ""
-    if not path:
-        return None
-    try:
-        key = (path, os.stat(os.path.join(path, "metadata.json")).st_mtime_ns)
-    except OSError:
-        return None
-    if key not in _BUNDLES:
-        try:
-            bundle = load_bundle(path)
-        except BundleError:
-            return None
-        _BUNDLES.clear()
-        _BUNDLES[key] = bundle
-    return _BUNDLES[key]
-
-
-def observer_altitude_of(world) -> float:
-    s = getattr(world, "mie_sky", None)
-    if s is None:
-        return 0.0
-    return observer_altitude(world)
-
-
-def write_sun(scene, world, direction, create_lamp: bool = False):
+def write_sun(scene, world, direction, create_lamp: bool = False, altitude=None):
     """Set the world's sun-direction node and the Sun lamp to ``direction``: the lamp's
-    strength, colour and size come from the model (:mod:`shader_nodes.sun_lamp`) when the
+    strength, colour and size come from the model (:mod:`shader_nodes.sun_lamp`) at the
+    observer altitude of the sky (``altitude``, default
+    :func:`~blender_addon.world_state.observer_altitude`, camera height included) when the
     world's tables are available. ``create_lamp`` adds the lamp if the scene has none.
     Returns the lamp object or None."""
     node = _sun_node(world)
     if node is not None:
         for i in range(3):
             node.inputs[i].default_value = float(direction[i])
-    try:
-        from shader_nodes.aerial import set_aerial_sun
-    except ImportError:  # a farm without the add-on never gets here
-        set_aerial_sun = None
-    if set_aerial_sun is not None:
-        set_aerial_sun(direction)
+    set_aerial_sun(direction)
     lamp = find_sun_lamp(scene)
     if scene is not None and (lamp is not None or create_lamp):
         bundle = world_bundle(world)
-        try:
-            from shader_nodes.sun_lamp import update_sun_lamp
-        except ImportError:
-            update_sun_lamp = None
-        if bundle is not None and update_sun_lamp is not None:
-            lamp = update_sun_lamp(scene, bundle, np.asarray(direction, float),
-                                   observer_altitude_of(world))
+        if bundle is not None:
+            if altitude is None:
+                altitude = observer_altitude(world, scene)
+            lamp = update_sun_lamp(scene, bundle, np.asarray(direction, float), altitude)
     if lamp is not None:
         lamp.rotation_mode = "XYZ"
         lamp.rotation_euler = place_time.lamp_rotation(direction)
@@ -258,7 +126,7 @@ def apply_sun(scene, world, frame=None, strict: bool = True):
 def _path_hash(world, frame_start, frame_end, step) -> str:
     """Hash of everything the sun path depends on (keys included)."""
     s = world.mie_sky
-    animated = _sun_fcurves(world)
+    animated = sun_fcurves(world)
     # keyed properties count by their keys (their current value changes with the frame)
     state = {n: getattr(s, n) for n in SUN_PROPERTIES if n not in animated}
     state.update(source=s.sun_source, body=s.body, tz=s.timezone, mode=s.mars_mode,

@@ -1,0 +1,176 @@
+"""What the add-on keeps on disk and in memory between calls: the cache of baked LUT bundles
+(named by the content hash of their inputs, guarded by a lock file so that two processes
+sharing a cache bake a bundle once, verified on load), the loaded bundle of a world, the
+user's preset folder and the preset descriptions the panel lists."""
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+
+import bpy
+
+from mie_core.atmosphere.bake import bake, stage_hashes
+from mie_core.atmosphere.settings import DEFAULT_TIER, resolve_settings
+from mie_core.atmosphere.spec import (DEFAULT_PRESET, apply_overrides, list_presets,
+                                      load_preset, preset_path)
+from mie_core.errors import BundleError
+from mie_core.lut.bundle import load_bundle, verify_bundle
+
+ADDON_PACKAGE = __package__ or "blender_addon"
+
+
+def _user_folder(env: str, sub: str) -> Path:
+    """``$env`` if set, else ``sub`` in the extension's user directory (Blender 4.2+), else
+    in Blender's user data folder."""
+    if os.environ.get(env):
+        return Path(os.environ[env])
+    try:
+        return Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path=sub, create=True))
+    except (ValueError, AttributeError):  # not installed as an extension
+        return Path(bpy.utils.user_resource("DATAFILES", path=f"mie_sky/{sub}", create=True))
+
+
+def cache_dir() -> Path:
+    """Folder of cached LUT bundles: ``$MIE_SKY_CACHE`` if set, else the extension's user
+    directory (Blender 4.2+), else Blender's user data folder."""
+    return _user_folder("MIE_SKY_CACHE", "bundles")
+
+
+def user_presets_dir() -> Path:
+    """Folder of the user's own presets: ``$MIE_SKY_USER_PRESETS`` if set, else the
+    extension's user directory (Blender 4.2+), else Blender's user data folder."""
+    return _user_folder("MIE_SKY_USER_PRESETS", "presets")
+
+
+def bundle_path(preset: str, tier: str, settings=None, overrides=None) -> Path:
+    """Where the bundle of ``preset`` at ``tier`` (with the artist's ``overrides``, see
+    :func:`mie_core.atmosphere.spec.apply_overrides`) lives in the cache, named by the hash
+    of its last stage, which covers every input."""
+    spec = apply_overrides(load_preset(preset), overrides)
+    settings = settings or resolve_settings(tier)
+    h = stage_hashes(spec, settings)["multiple_scattering"]
+    return cache_dir() / f"{spec.name}-{tier}-{h}"
+
+
+@contextlib.contextmanager
+def _cache_lock(path: Path):
+    """An exclusive lock on ``path``'s bundle across processes (a lock file beside it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lock = open(path.parent / f".{path.name}.lock", "a+b")
+    try:
+        if os.name == "nt":
+            import msvcrt
+
+            lock.seek(0)
+            while True:
+                try:
+                    msvcrt.locking(lock.fileno(), msvcrt.LK_LOCK, 1)
+                    break
+                except OSError:  # LK_LOCK gives up after 10 s: keep waiting
+                    continue
+        else:
+            import fcntl
+
+            fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+        yield
+    finally:
+        if os.name == "nt":
+            import msvcrt
+
+            with contextlib.suppress(OSError):
+                lock.seek(0)
+                msvcrt.locking(lock.fileno(), msvcrt.LK_UNLCK, 1)
+        lock.close()  # closing releases a flock
+
+
+def bake_locked(spec, settings, path: Path, progress=None) -> bool:
+    """Bake ``spec`` into ``path`` unless a valid bundle is there (also after waiting for
+    another process that bakes the same bundle). Thread-safe, no bpy. Returns whether this
+    call baked."""
+    try:
+        verify_bundle(path)
+        return False
+    except BundleError:
+        pass
+    with _cache_lock(path):
+        try:
+            verify_bundle(path)  # baked by someone else while we waited
+            return False
+        except BundleError:
+            pass
+        bake(spec, settings, path, progress)
+    return True
+
+
+def load_or_bake(preset, tier, progress=None, overrides=None, narrowing=None):
+    """(bundle, baked): the cached bundle of ``preset``/``tier`` with ``overrides`` and the
+    settings ``narrowing`` (see :mod:`blender_addon.scene_needs`), baked first if it is
+    missing or fails verification."""
+    spec = apply_overrides(load_preset(preset), overrides)
+    settings = resolve_settings(tier, **(narrowing or {}))
+    path = bundle_path(preset, tier, settings, overrides)
+    baked = bake_locked(spec, settings, path, progress)
+    try:
+        return load_bundle(path), baked
+    except BundleError:  # damaged between the check and the load: bake once more
+        with _cache_lock(path):
+            bake(spec, settings, path, progress)
+        return load_bundle(path), True
+
+
+def ensure_bundle(preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER, progress=None):
+    """Load the cached bundle of ``preset``/``tier``, baking it first if it is missing or
+    fails verification. Returns the loaded :class:`mie_core.lut.bundle.Bundle`."""
+    return load_or_bake(preset, tier, progress)[0]
+
+
+_BUNDLES: dict = {}
+
+
+def world_bundle(world):
+    """The loaded bundle the world was built from (cached per folder and metadata mtime);
+    None when its files are not on this machine (e.g. a packed .blend from elsewhere)."""
+    path = world.get("mie_sky_bundle") or ""
+    if not path:
+        return None
+    try:
+        key = (path, os.stat(os.path.join(path, "metadata.json")).st_mtime_ns)
+    except OSError:
+        return None
+    if key not in _BUNDLES:
+        try:
+            bundle = load_bundle(path)
+        except BundleError:
+            return None
+        _BUNDLES.clear()
+        _BUNDLES[key] = bundle
+    return _BUNDLES[key]
+
+
+# --- preset descriptions for the panel's list ----------------------------------------------
+
+_PRESET_CACHE: dict = {}
+
+
+def forget_preset_items() -> None:
+    """Drop the cached preset descriptions (a user preset was saved or changed)."""
+    _PRESET_CACHE.clear()
+
+
+def preset_items() -> list[tuple[str, str, str, int]]:
+    """(name, name, description, index) of every preset, for an enum property; a broken
+    user preset is listed with why (cached per file and mtime)."""
+    items = []
+    for i, name in enumerate(list_presets()):
+        try:
+            path = preset_path(name)
+            key = (name, os.stat(path).st_mtime_ns)
+            if key not in _PRESET_CACHE:
+                spec = load_preset(name)
+                _PRESET_CACHE[key] = f"{spec.description or name} ({spec.body.capitalize()})"
+            desc = _PRESET_CACHE[key]
+        except Exception as exc:  # a broken user preset must not break the panel
+            desc = f"invalid preset: {exc}"
+        items.append((name, name, desc, i))
+    return items
