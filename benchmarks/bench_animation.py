@@ -12,12 +12,8 @@ machine's speed hit all alike; the table gives the mean time per frame.
 """
 from __future__ import annotations
 
-import argparse
 import math
-import os
-import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -27,27 +23,15 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--resolution", default="320x180")
-    ap.add_argument("--samples", type=int, default=64)
-    ap.add_argument("--frames", type=int, default=5)
-    ap.add_argument("--preset", default="earth-bruneton")
-    args = ap.parse_args()
-    width, height = (int(v) for v in args.resolution.split("x"))
-    os.environ.setdefault("MIE_SKY_CACHE", tempfile.mkdtemp(prefix="bench_animation_"))
-    import bpy
+    from bench_scene import bench_setup
 
+    args, width, height, bpy, bundle, tmp = bench_setup(__doc__, "bench_animation", "frames", 5)
     from bench_scene import bench_scene, builtin_sky, new_world
-    from blender_addon.api import ensure_bundle, reanchor_sky_view, sun_direction
+    from blender_addon.api import reanchor_sky_view, sun_direction
     from render_helpers import render_exr
     from shader_nodes import set_sun_direction
     from shader_nodes.sky_view import build_sky_view_world
 
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Blender {bpy.app.version_string}, "
-          f"Cycles CPU, {width}x{height}, {args.samples} spp, {args.frames} frames, "
-          f"{args.preset} production")
-    bundle = ensure_bundle(args.preset, "production")
-    tmp = Path(tempfile.mkdtemp(prefix="bench_animation_out_"))
     scene = bench_scene(bpy, width, height, args.samples)
     builtin, sky = builtin_sky(bpy)
     first = sun_direction(20.0, 180.0)

@@ -18,12 +18,8 @@ renders with different seeds; σ(a − b)/√2 relative to the mean pixel value.
 """
 from __future__ import annotations
 
-import argparse
 import math
-import os
-import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -37,30 +33,18 @@ BUILTIN = "built-in Sky Texture (multiple scattering)"
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--resolution", default="320x180")
-    ap.add_argument("--samples", type=int, default=64)
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--preset", default="earth-bruneton")
-    args = ap.parse_args()
-    width, height = (int(v) for v in args.resolution.split("x"))
-    os.environ.setdefault("MIE_SKY_CACHE", tempfile.mkdtemp(prefix="bench_render_"))
-    import bpy
+    from bench_scene import bench_setup
 
+    args, width, height, bpy, bundle, tmp = bench_setup(__doc__, "bench_render", "rounds", 5)
     from bench_scene import bench_scene, builtin_sky, new_world
-    from blender_addon.api import ensure_bundle, sun_direction
+    from blender_addon.api import sun_direction
     from render_helpers import render_exr
     from shader_nodes import build_world, set_sun_direction
     from shader_nodes.osl import build_osl_world
     from shader_nodes.sky_view import build_sky_view_world
     from shader_nodes.world import _ensure_oslquery
 
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Blender {bpy.app.version_string}, "
-          f"Cycles CPU, {width}x{height}, {args.samples} spp, {args.rounds} rounds, "
-          f"{args.preset} production")
-    bundle = ensure_bundle(args.preset, "production")
     sun = sun_direction(20.0, 180.0)
-    tmp = Path(tempfile.mkdtemp(prefix="bench_render_out_"))
 
     scene = bench_scene(bpy, width, height, args.samples)
 

@@ -4,7 +4,36 @@ matters), Cycles CPU at the given resolution and samples; and Blender's built-in
 Texture (Multiple Scattering, no sun disc) as the world to compare with."""
 from __future__ import annotations
 
+import argparse
 import math
+import os
+import platform
+import tempfile
+from pathlib import Path
+
+
+def bench_setup(doc: str, name: str, count: str, count_default: int):
+    """The set-up the render benchmarks share: their options (``--resolution``,
+    ``--samples``, ``--preset`` and ``--<count>``), a fresh bundle cache and output folder,
+    Blender, the machine line, and the preset's production bundle. Returns ``(args, width,
+    height, bpy, bundle, out_folder)``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--resolution", default="320x180")
+    ap.add_argument("--samples", type=int, default=64)
+    ap.add_argument(f"--{count}", type=int, default=count_default)
+    ap.add_argument("--preset", default="earth-bruneton")
+    args = ap.parse_args()
+    width, height = (int(v) for v in args.resolution.split("x"))
+    os.environ.setdefault("MIE_SKY_CACHE", tempfile.mkdtemp(prefix=f"{name}_"))
+    import bpy
+
+    from blender_addon.api import ensure_bundle
+
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Blender {bpy.app.version_string}, "
+          f"Cycles CPU, {width}x{height}, {args.samples} spp, {getattr(args, count)} {count}, "
+          f"{args.preset} production")
+    bundle = ensure_bundle(args.preset, "production")
+    return args, width, height, bpy, bundle, Path(tempfile.mkdtemp(prefix=f"{name}_out_"))
 
 
 def bench_scene(bpy, width: int, height: int, samples: int):

@@ -12,8 +12,8 @@ __all__ = ["check_range"]
 def check_range(name: str, value, lo: float, hi: float, unit: str) -> np.ndarray:
     """``value`` as a float array, if every element lies in [lo, hi] (NaN does not).
 
-    >>> check_range("latitude", 45.0, -90.0, 90.0, "deg")
-    array(45.)
+    >>> float(check_range("latitude", 45.0, -90.0, 90.0, "deg"))
+    45.0
     >>> check_range("latitude", [10, 95], -90.0, 90.0, "deg")
     Traceback (most recent call last):
     ...

@@ -22,7 +22,7 @@ import numpy as np
 
 from mie_core.lut.texture import sample_bilinear
 
-__all__ = ["Ops", "NumpyOps", "NUMPY"]
+__all__ = ["Ops", "OpsValue", "NumpyOps", "NUMPY"]
 
 
 @runtime_checkable
@@ -79,6 +79,42 @@ class Ops(Protocol):
 
     def branch(self, cond, if_false, if_true) -> Any:
         """Colour ``if_true`` where cond is 1, else ``if_false``."""
+
+
+class OpsValue:
+    """The arithmetic of a back end's scalar values (a node socket, an OSL variable): ``+``,
+    ``−``, ``×``, ``/`` and unary ``−`` each call ``self.ops.arithmetic(op, a, b)`` with
+    ``op`` one of ``"+"``, ``"-"``, ``"*"``, ``"/"``, so the formulas' plain operators build
+    nodes or code. Subclasses set ``self.ops``."""
+
+    ops: Any
+
+    def __add__(self, o):
+        return self.ops.arithmetic("+", self, o)
+
+    def __radd__(self, o):
+        return self.ops.arithmetic("+", o, self)
+
+    def __sub__(self, o):
+        return self.ops.arithmetic("-", self, o)
+
+    def __rsub__(self, o):
+        return self.ops.arithmetic("-", o, self)
+
+    def __mul__(self, o):
+        return self.ops.arithmetic("*", self, o)
+
+    def __rmul__(self, o):
+        return self.ops.arithmetic("*", o, self)
+
+    def __truediv__(self, o):
+        return self.ops.arithmetic("/", self, o)
+
+    def __rtruediv__(self, o):
+        return self.ops.arithmetic("/", o, self)
+
+    def __neg__(self):
+        return self.ops.arithmetic("*", self, -1.0)
 
 
 class NumpyOps:

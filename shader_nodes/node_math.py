@@ -12,42 +12,18 @@ from __future__ import annotations
 import math
 from numbers import Real
 
+from mie_core.ops import OpsValue
 
-class Value:
-    """A float-valued output socket in a node tree under construction."""
+
+class Value(OpsValue):
+    """A float-valued output socket in a node tree under construction (its operators add
+    Math nodes, see :class:`mie_core.ops.OpsValue`)."""
 
     __array_priority__ = 1000  # keep numpy scalars from swallowing the operators
 
     def __init__(self, ops: "NodeOps", socket):
         self.ops = ops
         self.socket = socket
-
-    def __add__(self, o):
-        return self.ops.math("ADD", self, o)
-
-    def __radd__(self, o):
-        return self.ops.math("ADD", o, self)
-
-    def __sub__(self, o):
-        return self.ops.math("SUBTRACT", self, o)
-
-    def __rsub__(self, o):
-        return self.ops.math("SUBTRACT", o, self)
-
-    def __mul__(self, o):
-        return self.ops.math("MULTIPLY", self, o)
-
-    def __rmul__(self, o):
-        return self.ops.math("MULTIPLY", o, self)
-
-    def __truediv__(self, o):
-        return self.ops.math("DIVIDE", self, o)
-
-    def __rtruediv__(self, o):
-        return self.ops.math("DIVIDE", o, self)
-
-    def __neg__(self):
-        return self.ops.math("MULTIPLY", self, -1.0)
 
 
 class Color:
@@ -110,6 +86,12 @@ class NodeOps:
             socket.default_value = float(value)
         else:
             self.tree.links.new(value.socket, socket)
+
+    _ARITHMETIC = {"+": "ADD", "-": "SUBTRACT", "*": "MULTIPLY", "/": "DIVIDE"}
+
+    def arithmetic(self, op: str, a, b):
+        """a op b for ``op`` in + − * / (the operators of :class:`Value`): one Math node."""
+        return self.math(self._ARITHMETIC[op], a, b)
 
     def math(self, op: str, a, b=None, c=None):
         """A Math node ``op`` on up to three inputs; folds when all inputs are numbers.

@@ -19,6 +19,7 @@ from numbers import Real
 from pathlib import Path
 
 from mie_core.lut.bundle import Bundle
+from mie_core.ops import OpsValue
 from mie_core.errors import BundleError
 from mie_core.runtime.evaluate import SkyModel, observer_radius, sky_radiance
 
@@ -36,41 +37,12 @@ def _lit(x) -> str:
     return repr(float(x)) if math.isfinite(float(x)) else "0.0"
 
 
-class OslValue:
-    """A float OSL variable (or literal) in the script being generated."""
+class OslValue(OpsValue):
+    """A float OSL variable (or literal) in the script being generated (its operators write
+    OSL expressions, see :class:`mie_core.ops.OpsValue`)."""
 
     def __init__(self, ops: "OslOps", code: str):
         self.ops, self.code = ops, code
-
-    def _bin(self, op, a, b):
-        return self.ops.binary(op, a, b)
-
-    def __add__(self, o):
-        return self._bin("+", self, o)
-
-    def __radd__(self, o):
-        return self._bin("+", o, self)
-
-    def __sub__(self, o):
-        return self._bin("-", self, o)
-
-    def __rsub__(self, o):
-        return self._bin("-", o, self)
-
-    def __mul__(self, o):
-        return self._bin("*", self, o)
-
-    def __rmul__(self, o):
-        return self._bin("*", o, self)
-
-    def __truediv__(self, o):
-        return self.ops.div(self, o)
-
-    def __rtruediv__(self, o):
-        return self.ops.div(o, self)
-
-    def __neg__(self):
-        return self._bin("*", self, -1.0)
 
 
 class OslColor:
@@ -101,6 +73,10 @@ class OslOps:
         name = f"c{self.count}"
         self.lines.append(f"color {name} = {expr};")
         return OslColor(name)
+
+    def arithmetic(self, op: str, a, b):
+        """a op b for ``op`` in + − * / (the operators of :class:`OslValue`); / is safe."""
+        return self.div(a, b) if op == "/" else self.binary(op, a, b)
 
     def binary(self, op, a, b):
         if isinstance(a, Real) and isinstance(b, Real):
@@ -161,6 +137,11 @@ class OslOps:
 
     def cmul(self, a, b):
         return self._color(f"{_ccode(a)} * {_ccode(b)}")
+
+    def cmuladd(self, a, b, c):
+        """a · b + c, per channel (b a colour or a scalar)."""
+        b_code = b.code if isinstance(b, OslColor) else _code(b)
+        return self._color(f"{_ccode(a)} * {b_code} + {_ccode(c)}")
 
     def cblend(self, a, b, f):
         return self._color(f"mix({_ccode(a)}, {_ccode(b)}, {_code(f)})")

@@ -41,7 +41,7 @@ def test_density_matches_cosmoscout_output(tmp_path):
 
 
 def test_double_exponential_profile():
-    # DESIGN.md: ρ ∝ exp(1 - exp(h/H)), weighted 3 : 1, normalised so ρ(0) = 1.
+    # docs/ARCHITECTURE.md: ρ ∝ exp(1 - exp(h/H)), weighted 3 : 1, normalised so ρ(0) = 1.
     h = np.array([0.0, 4000.0])
     d = cs.sample_density(MARS_DENSITY["densityModes"], h)
     ref = (3 * np.exp(1 - np.exp(h / 4000)) + np.exp(1 - np.exp(h / 20000))) / 4

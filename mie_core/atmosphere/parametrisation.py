@@ -81,7 +81,11 @@ class TableShape:
 
 def tex_coord(x, size):
     """Map x in [0, 1] to the texture coordinate between the centres of the first and last
-    texels of a table of ``size`` texels (Bruneton's GetTextureCoordFromUnitRange)."""
+    texels of a table of ``size`` texels (Bruneton's GetTextureCoordFromUnitRange).
+
+    >>> tex_coord(0.0, 4), tex_coord(1.0, 4), unit_range(tex_coord(0.3, 4), 4)
+    (0.125, 0.875, 0.3)
+    """
     return 0.5 / size + x * (1.0 - 1.0 / size)
 
 

@@ -1,6 +1,6 @@
 """Interoperability with CosmoScout VR's csp-atmospheres scattering-table generator.
 
-Formats (DESIGN.md, "Interoperability with CosmoScout VR"; CosmoScout VR's
+Formats (docs/ARCHITECTURE.md, "Interoperability with CosmoScout VR"; CosmoScout VR's
 ``plugins/csp-atmospheres/scattering-table-generator``):
 
 - Mie settings JSON: ``sizeModes`` (``logNormal`` with ``mean``/``sigma`` of ln r in

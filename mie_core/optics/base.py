@@ -81,7 +81,11 @@ class ConstituentOptics:
 
 
 def theta_grid(samples: int) -> np.ndarray:
-    """Even grid of scattering angles [rad] from 0 to π with ``samples`` points (≥ 2)."""
+    """Even grid of scattering angles [rad] from 0 to π with ``samples`` points (≥ 2).
+
+    >>> [round(float(t), 6) for t in theta_grid(3)]
+    [0.0, 1.570796, 3.141593]
+    """
     if int(samples) < 2:
         raise MieSkyError(f"theta samples must be an integer >= 2, got {samples!r}")
     return np.linspace(0.0, np.pi, int(samples))
@@ -97,6 +101,11 @@ def rayleigh_phase(cos_theta, depolarization: float = 0.0):
 
     ``cos_theta`` is a number, a sequence, an array or a value of an ops back end
     (:mod:`mie_core.ops`: shader-node sockets, OSL expressions): only + and × are used.
+
+    >>> print(f"{rayleigh_phase(1.0):.6f} {rayleigh_phase(0.0):.6f}")  # 3/(8π), 3/(16π)
+    0.119366 0.059683
+    >>> print(f"{rayleigh_phase(0.0, depolarization=0.0279):.6f}")  # air: flatter
+    0.060504
     """
     if isinstance(cos_theta, (list, tuple)):
         cos_theta = np.asarray(cos_theta, dtype=float)

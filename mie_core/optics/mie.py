@@ -513,6 +513,8 @@ def mie_efficiencies(m, x):
     Examples
     --------
     >>> qext, qsca, qabs, qback, g = mie_efficiencies(1.55, 5.213)   # BH Appendix A
+    >>> print(f"Qext {float(qext):.4f}, Qback {float(qback):.4f}, g {float(g):.4f}")
+    Qext 3.1050, Qback 2.9242, g 0.6331
     """
     r = mie_sphere(m, x)
     return r.qext, r.qsca, r.qabs, r.qback, r.g
