@@ -13,7 +13,7 @@ import numpy as np
 from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere import multiple_scattering as ms
 from mie_core.atmosphere.bake import compute_stages, fine_multiple_scattering
-from mie_core.atmosphere.precompute import scattering_coordinates
+from mie_core.atmosphere.parametrisation import scattering_coordinates
 from mie_core.lut.texture import sample_4d, sample_bilinear
 
 
