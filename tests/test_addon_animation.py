@@ -14,7 +14,7 @@ pytestmark = pytest.mark.render
 
 @pytest.fixture()
 def count_bakes(monkeypatch):
-    from blender_addon import api
+    from blender_addon import cache as api
 
     calls = []
     real = api.bake
@@ -45,7 +45,7 @@ def _sunset_scene(bpy, api):
 
 
 def _render_frames(bpy, scene, out_dir):
-    from mie_core.bundle import read_exr
+    from mie_core.lut.bundle import read_exr
 
     s = scene.render.image_settings
     s.file_format, s.color_depth = "OPEN_EXR", "32"
@@ -68,7 +68,7 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
                                                              cache_dir, count_bakes):
     bpy = bpy_module
     from blender_addon import api
-    from mie_core.sun_earth import sun_position
+    from mie_core.ephemeris.sun_earth import sun_position
 
     scene, world = _sunset_scene(bpy, api)
     cache_before = {p.name: (p / "metadata.json").stat().st_mtime_ns
@@ -104,7 +104,7 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
 
     # plain keyframes: the same frames with the add-on gone
     assert bpy.ops.world.mie_sky_bake_sun_animation() == {"FINISHED"}
-    from blender_addon import animation
+    from blender_addon import sun as animation
 
     assert animation.sun_path_state(scene, world) == "current"
     addon.unregister()
@@ -125,7 +125,8 @@ def test_animated_sunset_renders_three_frames_without_rebake(bpy_module, addon, 
 def test_save_writes_sun_keys_and_refreshes_them_when_time_keys_change(bpy_module, addon,
                                                                       tmp_path):
     bpy = bpy_module
-    from blender_addon import animation, api
+    from blender_addon import api
+    from blender_addon import sun as animation
 
     scene, world = _sunset_scene(bpy, api)
     assert animation.sun_path_state(scene, world) == "none"

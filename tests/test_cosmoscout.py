@@ -6,10 +6,11 @@ import sys
 import numpy as np
 import pytest
 
-from mie_core import cosmoscout as cs
+from mie_core.interop import cosmoscout as cs
 from mie_core.errors import MieSkyError
-from mie_core.optics import compute_optics, theta_grid
-from mie_core.particles import phase_integral
+from mie_core.optics.base import theta_grid
+from mie_core.optics.registry import compute_optics
+from mie_core.optics.particles import phase_integral
 
 # CosmoScout VR mie-settings/earth_haze.json and density-settings/mars_cosmoscout_aerosols_
 # realistic.json (values as listed in presets/data/preset_*_modes.csv).
@@ -40,7 +41,7 @@ def test_density_matches_cosmoscout_output(tmp_path):
 
 
 def test_double_exponential_profile():
-    # DESIGN.md: ρ ∝ exp(1 - exp(h/H)), weighted 3 : 1, normalised so ρ(0) = 1.
+    # docs/ARCHITECTURE.md: ρ ∝ exp(1 - exp(h/H)), weighted 3 : 1, normalised so ρ(0) = 1.
     h = np.array([0.0, 4000.0])
     d = cs.sample_density(MARS_DENSITY["densityModes"], h)
     ref = (3 * np.exp(1 - np.exp(h / 4000)) + np.exp(1 - np.exp(h / 20000))) / 4

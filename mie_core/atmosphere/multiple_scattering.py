@@ -1,0 +1,549 @@
+"""Multiple scattering and ground irradiance: Bruneton's iteration over scattering orders.
+
+For each order n ≥ 2 (Bruneton & Neyret 2008, Sec. 4; Bruneton 2017, "Multiple
+scattering"):
+
+1. the *scattering density* J_n(r, μ, μ_s, ν) = Σ_c β_sca,c ρ_c(r) ∫ P_c(ω·ω') L_{n−1}(ω') dω',
+   where L_{n−1} is the radiance of order n−1 arriving from ω' (for n = 2 the single
+   scattering with its phase functions) plus, for directions that hit the ground, the light
+   the ground reflects (albedo/π × irradiance of order n−2 there);
+2. the *indirect irradiance* ΔE_{n−1}(r, μ_s) = ∫_{up} L_{n−1}(ω) ω_z dω;
+3. the *radiance* ΔS_n(r, μ, μ_s, ν) = ∫ T(x, x_s) J_n(x_s) ds along the view ray.
+
+How the work is shared (what makes it fast in numpy):
+
+- Orders ≥ 2 are smooth, so they are computed on a coarser 4D grid of the same
+  parametrisation (``settings.multiple_scattering_size``) and interpolated to the full grid
+  at the end; the single scattering that renders the sharp detail keeps the full grid.
+- J is computed by a fixed quadrature (Gauss-Legendre in μ × even azimuths). The sphere of
+  quadrature directions is the same at every point, so the phase-function kernel
+  K_c[λ, p, q] = P_c,λ(ω_p·ω_q) w_q is built once per bake and J at all quadrature
+  directions is one matrix product per (r, μ_s); J at the table's directions is then
+  interpolated in (μ, azimuth). Each row of K is normalised to sum to 1, so the quadrature
+  conserves energy even for phase functions whose forward peak is narrower than the
+  quadrature spacing: the unresolved part of the peak stays in its own direction, which is
+  what the δ-M method of Wiscombe (1977) does on purpose.
+- All wavelengths go through every step at once (the last array axis).
+
+Units: radiance W·m⁻²·sr⁻¹·nm⁻¹, irradiance W·m⁻²·nm⁻¹, lengths m.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere.parametrisation import (TableShape, irradiance_coordinates, irradiance_uv,
+                                                 scattering_coordinates, sun_visibility)
+from mie_core.atmosphere.precompute import AtmosphereOptics
+from mie_core.lut.texture import sample_4d, sample_bilinear
+from mie_core.ops import NUMPY
+
+
+# --- helpers over the optical-length table ---------------------------------------------
+
+def transmittance_to_top(atm: AtmosphereOptics, optical_length, r, mu):
+    """T(λ) from (r, μ) to the top of the atmosphere, shape (..., L)."""
+    u, v = geo.transmittance_uv(atm.shape, r, mu)
+    return np.exp(-(sample_bilinear(optical_length, u, v) @ atm.beta_ext))
+
+
+def transmittance_to_ground(atm: AtmosphereOptics, optical_length, r, mu, d):
+    """T(λ) from (r, μ) over the distance d [m] to the ground (Bruneton's GetTransmittance
+    for rays that hit the ground: the reversed ray's optical length difference)."""
+    shape = atm.shape
+    r_d = np.clip(np.sqrt(d * d + 2.0 * r * mu * d + r * r), shape.bottom_radius, shape.top_radius)
+    mu_d = np.clip(NUMPY.div(r * mu + d, r_d), -1.0, 1.0)
+    u1, v1 = geo.transmittance_uv(shape, r_d, -mu_d)
+    u0, v0 = geo.transmittance_uv(shape, r, -mu)
+    ell = np.maximum(sample_bilinear(optical_length, u1, v1) - sample_bilinear(optical_length, u0, v0), 0.0)
+    return np.exp(-(ell @ atm.beta_ext))
+
+
+def direct_irradiance(atm: AtmosphereOptics, optical_length, r, mu_s):
+    """Direct solar irradiance [W·m⁻²·nm⁻¹] on a horizontal surface at radius r, with the
+    fraction of the sun's disc above the horizon (Bruneton's ComputeDirectIrradiance)."""
+    alpha = atm.spec.planet.sun_angular_radius
+    mu_s = np.asarray(mu_s, float)
+    avg_cos = np.where(mu_s < -alpha, 0.0, np.where(mu_s > alpha, mu_s,
+                                                    (mu_s + alpha) ** 2 / (4.0 * alpha)))
+    return atm.solar * transmittance_to_top(atm, optical_length, r, mu_s) * avg_cos[..., None]
+
+
+# --- quadrature ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SphereQuadrature:
+    """Directions ω_q = (sinθ cos φ, sinθ sin φ, μ) with weights w_q [sr] summing to 4π."""
+
+    mu: np.ndarray
+    phi: np.ndarray
+    weight: np.ndarray
+
+    @property
+    def vectors(self) -> np.ndarray:
+        s = np.sqrt(1.0 - self.mu ** 2)
+        return np.stack([s * np.cos(self.phi), s * np.sin(self.phi), self.mu], axis=-1)
+
+
+def sphere_quadrature(n_mu: int, n_phi: int, hemisphere: bool = False) -> SphereQuadrature:
+    """Gauss-Legendre in μ over [−1, 1] (or [0, 1] for the upper hemisphere) times
+    ``n_phi`` even azimuths (midpoints), flattened."""
+    x, w = np.polynomial.legendre.leggauss(n_mu)
+    if hemisphere:
+        x, w = 0.5 * (x + 1.0), 0.5 * w
+    phi = (np.arange(n_phi) + 0.5) * (2.0 * np.pi / n_phi)
+    mu2, phi2 = np.meshgrid(x, phi, indexing="ij")
+    w2 = np.broadcast_to(w[:, None] * (2.0 * np.pi / n_phi), mu2.shape)
+    return SphereQuadrature(mu2.ravel(), phi2.ravel(), w2.ravel().copy())
+
+
+def _cell_subsamples(quad: SphereQuadrature, n_mu: int, n_phi: int, sub: int = 3) -> np.ndarray:
+    """``sub`` × ``sub`` equal-area sub-directions inside each quadrature cell (bounded by
+    the midpoints between Gauss nodes in μ and by ±Δφ/2), shape (Q, sub², 3)."""
+    mu_nodes = quad.mu.reshape(n_mu, n_phi)[:, 0]
+    edges = np.concatenate([[-1.0], 0.5 * (mu_nodes[1:] + mu_nodes[:-1]), [1.0]])
+    frac = (np.arange(sub) + 0.5) / sub
+    mu_sub = edges[:-1, None] + (edges[1:] - edges[:-1])[:, None] * frac          # (M, sub)
+    dphi = 2.0 * np.pi / n_phi
+    phi = quad.phi.reshape(n_mu, n_phi)
+    phi_sub = phi[:, :, None] + (frac - 0.5) * dphi                               # (M, F, sub)
+    m = np.broadcast_to(mu_sub[:, None, :, None], (n_mu, n_phi, sub, sub))
+    f = np.broadcast_to(phi_sub[:, :, None, :], (n_mu, n_phi, sub, sub))
+    s = np.sqrt(1.0 - m * m)
+    vec = np.stack([s * np.cos(f), s * np.sin(f), m], axis=-1)
+    return vec.reshape(n_mu * n_phi, sub * sub, 3)
+
+
+def sun_quadrature(n_theta: int, n_psi: int) -> SphereQuadrature:
+    """Directions around the sun: θ' (angle from the sun) = π t² with Gauss-Legendre nodes in
+    t over [0, 1], times ``n_psi`` even azimuths ψ about the sun (midpoints), flattened. In
+    this frame ``mu`` holds cos θ' and ``phi`` holds ψ; the weights [sr] sum to 4π.
+
+    Why around the sun: the light of order n − 1 (the single scattering above all) of
+    forward-peaked particles has a sharp aureole centred on the sun, a few degrees wide for
+    Martian dust; a quadrature in the local vertical frame samples it with nodes ~5° apart
+    and misses it by tens of per cent. Crowding the nodes towards the sun (dΩ = sin θ' ·
+    2πt dt dψ) resolves it, and J interpolated in (θ', ψ) keeps its sharp shape too.
+    """
+    x, w = np.polynomial.legendre.leggauss(n_theta)
+    t, w = 0.5 * (x + 1.0), 0.5 * w
+    theta = np.pi * t * t
+    psi = (np.arange(n_psi) + 0.5) * (2.0 * np.pi / n_psi)
+    th2, psi2 = np.meshgrid(theta, psi, indexing="ij")
+    w2 = np.broadcast_to((w * np.sin(theta) * 2.0 * np.pi * t)[:, None] * (2.0 * np.pi / n_psi),
+                         th2.shape)
+    return SphereQuadrature(np.cos(th2).ravel(), psi2.ravel(), w2.ravel().copy())
+
+
+def _sun_cell_subsamples(n_theta: int, n_psi: int, sub: int = 3):
+    """``sub`` × ``sub`` sub-directions inside each cell of :func:`sun_quadrature` (bounded by
+    the midpoints between the t nodes and by ±Δψ/2) and their solid-angle weights normalised
+    per cell: (Q, sub², 3) vectors, (Q, sub²) weights."""
+    x, _ = np.polynomial.legendre.leggauss(n_theta)
+    t = 0.5 * (x + 1.0)
+    edges = np.concatenate([[0.0], 0.5 * (t[1:] + t[:-1]), [1.0]])
+    frac = (np.arange(sub) + 0.5) / sub
+    t_sub = edges[:-1, None] + (edges[1:] - edges[:-1])[:, None] * frac            # (M, sub)
+    th_sub = np.pi * t_sub * t_sub
+    area = np.sin(th_sub) * t_sub                                                   # dΩ ∝ sin θ' t dt
+    area = area / area.sum(axis=1, keepdims=True)
+    dpsi = 2.0 * np.pi / n_psi
+    psi = (np.arange(n_psi) + 0.5) * dpsi
+    psi_sub = psi[:, None] + (frac - 0.5) * dpsi                                    # (F, sub)
+    th = np.broadcast_to(th_sub[:, None, :, None], (n_theta, n_psi, sub, sub))
+    ps = np.broadcast_to(psi_sub[None, :, None, :], (n_theta, n_psi, sub, sub))
+    vec = np.stack([np.sin(th) * np.cos(ps), np.sin(th) * np.sin(ps), np.cos(th)], axis=-1)
+    wts = np.broadcast_to(area[:, None, :, None] / sub, (n_theta, n_psi, sub, sub))
+    return vec.reshape(n_theta * n_psi, sub * sub, 3), wts.reshape(n_theta * n_psi, sub * sub)
+
+
+def sun_frame_directions(quad: SphereQuadrature, mu_s):
+    """(μ, ν) in the local vertical frame of the directions of :func:`sun_quadrature` for
+    suns of zenith cosine ``mu_s`` (S,): each (S, Q). The sun-frame axes are the sun s, e1 =
+    the horizontal-ward unit vector in the sun's vertical plane (away from the zenith) and
+    e2 = s × e1; μ = cos θ' μ_s − sin θ' cos ψ sin θ_s."""
+    mu_s = np.asarray(mu_s, float)[:, None]
+    sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
+    sin_t = np.sqrt(np.maximum(1.0 - quad.mu * quad.mu, 0.0))[None, :]
+    mu = quad.mu[None, :] * mu_s - sin_t * np.cos(quad.phi)[None, :] * sin_s
+    return np.clip(mu, -1.0, 1.0), np.broadcast_to(quad.mu[None, :], mu.shape)
+
+
+def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions,
+                  cells=None) -> np.ndarray:
+    """K[c, λ, p, q]: the share of light scattered at direction ω_p that comes from the
+    quadrature cell of ω_q — the phase function *averaged over the cell* (3 × 3 sub-samples)
+    times its solid angle, each row normalised to sum to 1 (see module doc). Averaging over
+    the cell, instead of sampling at its centre, gives a forward peak narrower than a cell its
+    true weight whatever the quadrature's resolution."""
+    vec = quad.vectors
+    if cells is None:
+        sub = _cell_subsamples(quad, *directions)                                   # (Q, S, 3)
+        sub_w = np.full(sub.shape[:2], 1.0 / sub.shape[1])
+    else:
+        sub, sub_w = cells
+    sub_w = sub_w.astype(np.float32)
+    n = vec.shape[0]
+    n_theta = atm.optics[0].theta.size  # every constituent shares the bake's θ grid
+    n_lambda = atm.optics[0].phase.shape[0]
+    # Constituents that do not scatter need no kernel; a phase function that is the same at
+    # every wavelength (molecules, a fixed-g Henyey-Greenstein) is evaluated once.
+    tables = [None if not np.any(o.beta_sca > 0) else
+              (o.phase[:1] if np.allclose(o.phase, o.phase[:1]) else o.phase).astype(np.float32)
+              for o in atm.optics]
+    kernels = np.zeros((len(tables), n_lambda, n, n))
+    rows = max(1, 2_000_000 // (n * sub.shape[1]))
+    for i in range(0, n, rows):
+        # Where each (p, sub-sample of q) angle falls on the θ grid: shared by all constituents.
+        cos = np.clip(np.einsum("pk,qsk->pqs", vec[i:i + rows], sub), -1.0, 1.0)
+        t = np.arccos(cos) * ((n_theta - 1) / np.pi)
+        i0 = np.minimum(t.astype(np.intp), n_theta - 2)
+        w = (t - i0).astype(np.float32)
+        for c, table in enumerate(tables):
+            if table is None:
+                continue
+            p = np.take(table, i0, axis=1) * (1 - w) + np.take(table, i0 + 1, axis=1) * w
+            kernels[c, :, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
+    norm = kernels.sum(axis=-1, keepdims=True)
+    return np.divide(kernels, norm, out=np.zeros_like(kernels), where=norm > 0)
+
+
+# --- radiance of an order at arbitrary rays ----------------------------------------------
+
+@dataclass
+class OrderTables:
+    """What the radiance of one order is looked up from (on the coarse grid)."""
+
+    shape: TableShape
+    order: int
+    single_molecular: np.ndarray | None = None   # order 1: per unit phase function
+    single_particles: tuple = ()
+    particle_optics: tuple = ()
+    delta_scattering: np.ndarray | None = None    # order ≥ 2: radiance
+
+
+def order_radiance(t: OrderTables, r, mu, mu_s, nu):
+    """Radiance of order ``t.order`` arriving along rays (r, μ, μ_s, ν), shape (..., L)."""
+    ground = geo.ray_hits_ground(t.shape, r, mu)
+    uvwz = geo.scattering_uvwz(t.shape, r, mu, mu_s, nu, ground)
+    if t.order >= 2:
+        return sample_4d(t.delta_scattering, uvwz)
+    out = sample_4d(t.single_molecular, uvwz) * geo.rayleigh_phase(nu)[..., None]
+    for table, optics in zip(t.single_particles, t.particle_optics):
+        out = out + sample_4d(table, uvwz) * np.moveaxis(optics.phase_at(nu), 0, -1)
+    return out
+
+
+# --- the iteration -----------------------------------------------------------------------
+
+@dataclass
+class MultipleScatteringResult:
+    """Sum of the orders ≥ 2 (coarse 4D grid), indirect ground irradiance and diagnostics.
+
+    scattering : (n_r, n_μ, n_μs, n_ν, L) radiance of orders 2..N, coarse grid
+    irradiance : (n_r, n_μs, L) indirect irradiance of orders 1..N−1 on the irradiance grid
+    order_energy : list of the mean radiance added by each order n ≥ 2 (all wavelengths)
+    """
+
+    shape: TableShape
+    scattering: np.ndarray
+    irradiance: np.ndarray
+    order_energy: list
+    orders: int
+
+
+def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_coarse,
+                                settings, luminance_weights=None, progress=None):
+    """Iterate scattering orders 2..``settings.orders`` on the coarse grid.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        Whose ``shape`` is the coarse grid (``settings.multiple_scattering_size``).
+    optical_length : ndarray
+        The transmittance table as optical lengths.
+    single_coarse : (ndarray, list)
+        :func:`mie_core.atmosphere.precompute.compute_single_scattering` on the coarse grid.
+    settings : BakeSettings
+    luminance_weights : ndarray (L,), optional
+        ȳ weights for the early stop (``settings.order_threshold``); without them the mean
+        over wavelengths is used.
+    progress : callable(fraction), optional
+    """
+    shape = atm.shape
+    R0 = shape.bottom_radius
+    albedo = atm.spec.planet.ground_albedo
+    n_lambda = atm.wavelengths_nm.size
+    lum = np.full(n_lambda, 1.0 / n_lambda) if luminance_weights is None else luminance_weights
+    prev = OrderTables(shape, 1, single_coarse[0], tuple(single_coarse[1]), atm.particles)
+
+    r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
+    n_r = shape.scattering[0]
+    # J is gathered and interpolated on a quadrature centred on the sun (see
+    # :func:`sun_quadrature`), and the irradiance integrated on the same directions.
+    quad = sun_quadrature(*settings.directions)
+    kernels = phase_kernels(atm, quad, settings.directions,
+                            _sun_cell_subsamples(*settings.directions))  # (C, L, Q, Q)
+    beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
+    r_irr, mu_s_irr = irradiance_coordinates(shape)
+
+    # Irradiance at the ground that the ground reflects into order n: direct for n = 2.
+    def ground_irradiance_direct(mu_s_g):
+        return direct_irradiance(atm, optical_length, np.full_like(mu_s_g, R0), mu_s_g)
+
+    ground_irradiance = ground_irradiance_direct
+    total_s = np.zeros(r4.shape + (n_lambda,))
+    total_e = np.zeros(r_irr.shape + (n_lambda,))
+    single_energy = float(np.mean(single_coarse[0] @ lum))
+    energies = []
+    n_orders = settings.orders
+    steps_total = max(n_orders - 1, 1)
+    order = 1
+    for order in range(2, n_orders + 1):
+        # 1. scattering density J_n on the coarse grid.
+        J = np.zeros_like(total_s)
+        for i in range(n_r):
+            r = r4[i, 0, 0, 0]
+            mu_s_axis = mu_s4[i, 0, :, 0]                                  # (S,)
+            mu_q, nu_q = sun_frame_directions(quad, mu_s_axis)             # (S, Q)
+            r_q = np.full(nu_q.shape, r)
+            mu_s_q = np.broadcast_to(mu_s_axis[:, None], nu_q.shape)
+            incident = order_radiance(prev, r_q, mu_q, mu_s_q, nu_q)
+            hits = geo.ray_hits_ground(shape, r_q, mu_q) > 0.5
+            if albedo > 0 and hits.any():
+                d = geo.distance_to_bottom(shape, r_q[hits], mu_q[hits])
+                mu_s_g = np.clip((r * mu_s_q[hits] + d * nu_q[hits]) / R0, -1.0, 1.0)
+                incident[hits] += (transmittance_to_ground(atm, optical_length, r_q[hits],
+                                                           mu_q[hits], d)
+                                   * ground_irradiance(mu_s_g) * (albedo / np.pi))
+            h = r - R0
+            coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
+            # J at the quadrature directions: Σ_c coef_c(λ) Σ_q K_c[λ,p,q] L_q(λ).
+            # One combined kernel per wavelength, then a batched matrix product (BLAS).
+            k = kernels[0] * coef[0][:, None, None]
+            for c in range(1, coef.shape[0]):
+                k += kernels[c] * coef[c][:, None, None]
+            j_quad = np.matmul(k, incident.transpose(2, 1, 0)).transpose(2, 1, 0)  # (S, Q, L)
+            J[i] = _interpolate_sun_frame(j_quad, settings.directions, mu4[i], mu_s4[i], nu4[i])
+        # 2. indirect irradiance of order n − 1 on the irradiance grid.
+        # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
+        # horizon, so the quadrature needs no node on it, and the aureole is resolved.
+        mu_h, nu_h = sun_frame_directions(quad, mu_s_irr.ravel())
+        mu_h, nu_h = mu_h.reshape(mu_s_irr.shape + (-1,)), nu_h.reshape(mu_s_irr.shape + (-1,))
+        l_h = order_radiance(prev, np.broadcast_to(r_irr[..., None], nu_h.shape), mu_h,
+                             np.broadcast_to(mu_s_irr[..., None], nu_h.shape), nu_h)
+        delta_e = np.einsum("...q,...ql->...l", quad.weight * np.maximum(mu_h, 0.0), l_h)
+        total_e += delta_e
+        # 3. radiance of order n: integrate J along the view rays.
+        delta_s = _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4,
+                                     settings.multiple_scattering_steps)
+        total_s += delta_s
+        energies.append(float(np.mean(delta_s @ lum)))
+        # The next order reflects this order's irradiance at the ground.
+        ground_irradiance = _ground_lookup(shape, r_irr, mu_s_irr, delta_e)
+        prev = OrderTables(shape, order, delta_scattering=delta_s)
+        if progress is not None:
+            progress((order - 1) / steps_total)
+        accumulated = single_energy + sum(energies)
+        if settings.order_threshold > 0 and energies[-1] < settings.order_threshold * accumulated:
+            break
+    return MultipleScatteringResult(shape, total_s, total_e, energies, order)
+
+
+def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, settings,
+                     progress=None):
+    """All orders ≥ 2 at once after Hillaire (2020, "A Scalable and Production Ready Sky and
+    Atmosphere Rendering Technique", Sec. 5.5).
+
+    At each (r, μ_s) of a 2D grid, with isotropic scattering assumed for every order ≥ 2:
+    L₂(x) = (1/4π) ∮ [∫ T σ_s (E_sun T_sun /4π) dt + ground light] dω is the mean radiance of
+    order 2, f_ms(x) = (1/4π) ∮ ∫ T σ_s dt dω the fraction of it scattered back to x, and
+    Ψ_ms = L₂ / (1 − f_ms) sums the geometric series of the higher orders. The radiance of
+    orders ≥ 2 along a view ray is then ∫ T σ_s(x) Ψ_ms(x) ds, integrated like the
+    Bruneton orders (same coarse grid) with J = σ_s Ψ_ms. The ground irradiance is the
+    hemispherical integral of single plus multiple scattering.
+    """
+    from mie_core.atmosphere.precompute import march, segment_transmittance
+
+    shape = atm.shape
+    R0 = shape.bottom_radius
+    albedo = atm.spec.planet.ground_albedo
+    n_lambda = atm.wavelengths_nm.size
+    beta_sca = np.array([o.beta_sca for o in atm.optics])
+    r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
+    r_axis = r4[:, 0, 0, 0]
+    mu_s_axis = mu_s4[0, 0, :, 0]
+    quad = sphere_quadrature(*settings.directions)
+    steps = settings.multiple_scattering_steps
+    sun_radius = atm.spec.planet.sun_angular_radius
+    # Rays from every (r, μ_s) grid point along every quadrature direction.
+    R = r_axis[:, None, None, None]
+    MS = mu_s_axis[None, :, None, None]
+    MU = quad.mu[None, None, :, None]
+    NU = (quad.mu * 0 + MS[..., 0] * quad.mu[None, None, :]
+          + np.sqrt((1 - MS[..., 0] ** 2) * (1 - quad.mu[None, None, :] ** 2)) * np.cos(quad.phi))[..., None]
+    NU = np.clip(NU, -1.0, 1.0)
+    shp = np.broadcast_shapes(R.shape, MS.shape, MU.shape)
+    R, MS, MU = (np.broadcast_to(a, shp) for a in (R, MS, MU))
+    G = geo.ray_hits_ground(shape, R, MU) > 0.5
+    m = march(shape, atm.densities, R, MU, MS, NU, G, steps)
+    t_view, f = segment_transmittance(m.ell, atm.beta_ext)             # (..., S, L)
+    sigma_len = m.ell @ beta_sca                                         # (..., S, L): ∫σ_s ds per segment
+    transfer = sigma_len * t_view * f
+    u, v = geo.transmittance_uv(shape, m.r, m.mu_s)
+    t_sun = np.exp(-(sample_bilinear(optical_length, u, v) @ atm.beta_ext))
+    t_sun *= sun_visibility(shape, m.r, m.mu_s, sun_radius)[..., None]
+    t_sun_seg = 0.5 * (t_sun[..., 1:, :] + t_sun[..., :-1, :])
+    l2 = (transfer * t_sun_seg).sum(axis=-2) * atm.solar / (4.0 * np.pi)   # (..., Q, L)
+    if albedo > 0:
+        # Sunlight reflected by the ground where the ray ends on it (direct light only).
+        t_ground = np.exp(-(m.ell.sum(axis=-2) @ atm.beta_ext))
+        mu_s_g = m.mu_s[..., -1]
+        e_direct = direct_irradiance(atm, optical_length, np.full_like(mu_s_g, R0), mu_s_g)
+        l2 = l2 + np.where(G[..., 0, None], t_ground * e_direct * (albedo / np.pi), 0.0)
+    w = quad.weight / (4.0 * np.pi)
+    l2_mean = np.einsum("q,...ql->...l", w, l2)                          # (n_r, n_μs, L)
+    f_ms = np.einsum("q,...ql->...l", w, transfer.sum(axis=-2))
+    psi = l2_mean / np.maximum(1.0 - f_ms, 1e-3)
+    if progress is not None:
+        progress(0.5)
+    # J = σ_s(r) Ψ_ms(r, μ_s): isotropic, so the same for every μ and ν.
+    h = r_axis - R0
+    sigma = np.einsum("cr,cl->rl", np.array([dens(h) for dens in atm.densities]), beta_sca)
+    J = np.broadcast_to((sigma[:, None, :] * psi)[:, None, :, None, :], r4.shape + (n_lambda,))
+    total_s = _integrate_density(atm, np.ascontiguousarray(J), r4, mu4, mu_s4, nu4, ground4, steps)
+    # Ground and sky irradiance: hemisphere of single + multiple scattering.
+    single = OrderTables(shape, 1, single_coarse[0], tuple(single_coarse[1]), atm.particles)
+    multi = OrderTables(shape, 2, delta_scattering=total_s)
+    hemi = sphere_quadrature(max(settings.directions[0] // 2, 2), settings.directions[1], True)
+    r_irr, mu_s_irr = irradiance_coordinates(shape)
+    s_irr = np.sqrt(1.0 - mu_s_irr ** 2)[..., None]
+    nu_h = hemi.mu * mu_s_irr[..., None] + np.sqrt(1.0 - hemi.mu ** 2) * s_irr * np.cos(hemi.phi)
+    args = (np.broadcast_to(r_irr[..., None], nu_h.shape), np.broadcast_to(hemi.mu, nu_h.shape),
+            np.broadcast_to(mu_s_irr[..., None], nu_h.shape), nu_h)
+    l_h = order_radiance(single, *args) + order_radiance(multi, *args)
+    irradiance = np.einsum("...q,...ql->...l", hemi.weight * hemi.mu, l_h)
+    if progress is not None:
+        progress(1.0)
+    return MultipleScatteringResult(shape, total_s, irradiance, [], 0)
+
+
+def _ground_lookup(shape, r_irr, mu_s_irr, table):
+    """A function μ_s → irradiance at the ground from an irradiance-grid table."""
+    def lookup(mu_s_g):
+        u, v = irradiance_uv(shape, shape.bottom_radius, mu_s_g)
+        return sample_bilinear(table, u, v)
+    return lookup
+
+
+def _interpolate_directions(j_quad, quad, directions, mu, mu_s, nu):
+    """J known at quadrature directions (μ_q, φ_q) for each μ_s (axis 0 of ``j_quad``:
+    (S, Q, L)) → J at the table's (μ, μ_s, ν) texels (n_μ, S, n_ν, L), bilinear in μ
+    (between Gauss nodes) and in the azimuth φ from the sun's vertical plane (periodic)."""
+    n_mu_q, n_phi = directions
+    grid = j_quad.reshape(j_quad.shape[0], n_mu_q, n_phi, -1)          # (S, M, F, L)
+    mu_nodes = quad.mu.reshape(n_mu_q, n_phi)[:, 0]
+    s = np.sqrt(np.maximum((1.0 - mu ** 2) * (1.0 - mu_s ** 2), 1e-30))
+    phi = np.arccos(np.clip((nu - mu * mu_s) / s, -1.0, 1.0))          # (n_mu, S, n_nu)
+    x = np.interp(mu, mu_nodes, np.arange(n_mu_q))
+    i0 = np.clip(np.floor(x).astype(int), 0, n_mu_q - 2)
+    fx = (x - i0)[..., None]
+    y = phi / (2.0 * np.pi / n_phi) - 0.5
+    j0 = np.floor(y).astype(int)
+    fy = (y - j0)[..., None]
+    j0 %= n_phi
+    j1 = (j0 + 1) % n_phi
+    k = np.broadcast_to(np.arange(mu.shape[1])[None, :, None], mu.shape)
+    return ((grid[k, i0, j0] * (1 - fy) + grid[k, i0, j1] * fy) * (1 - fx)
+            + (grid[k, i0 + 1, j0] * (1 - fy) + grid[k, i0 + 1, j1] * fy) * fx)
+
+
+def _interpolate_sun_frame(j_quad, directions, mu, mu_s, nu):
+    """J known at the directions of :func:`sun_quadrature` for each μ_s (axis 0 of
+    ``j_quad``: (S, Q, L)) → J at the table's (μ, μ_s, ν) texels (n_μ, S, n_ν, L): linear in
+    t = √(θ'/π) between the nodes (θ' = arccos ν exactly, clamped at the end nodes) and in
+    the azimuth ψ about the sun (periodic)."""
+    n_t, n_psi = directions
+    grid = j_quad.reshape(j_quad.shape[0], n_t, n_psi, -1)             # (S, M, F, L)
+    x, _ = np.polynomial.legendre.leggauss(n_t)
+    t_nodes = 0.5 * (x + 1.0)
+    theta = np.arccos(np.clip(nu, -1.0, 1.0))
+    sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
+    cos_psi = NUMPY.div(nu * mu_s - mu, np.sin(theta) * sin_s)
+    psi = np.arccos(np.clip(cos_psi, -1.0, 1.0))                        # (n_mu, S, n_nu)
+    xt = np.interp(np.sqrt(theta / np.pi), t_nodes, np.arange(n_t))
+    i0 = np.clip(np.floor(xt).astype(int), 0, n_t - 2)
+    fx = (xt - i0)[..., None]
+    y = psi / (2.0 * np.pi / n_psi) - 0.5
+    j0 = np.floor(y).astype(int)
+    fy = (y - j0)[..., None]
+    j0 %= n_psi
+    j1 = (j0 + 1) % n_psi
+    k = np.broadcast_to(np.arange(mu.shape[1])[None, :, None], mu.shape)
+    return ((grid[k, i0, j0] * (1 - fy) + grid[k, i0, j1] * fy) * (1 - fx)
+            + (grid[k, i0 + 1, j0] * (1 - fy) + grid[k, i0 + 1, j1] * fy) * fx)
+
+
+def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
+    """ΔS_n at every coarse texel: ∫ T(observer → x) J(x) ds along the view ray, segment by
+    segment with the energy-conserving factor of :func:`mie_core.atmosphere.precompute.segment_transmittance`.
+    The view path depends on (r, μ) only, so it is marched once and shared over (μ_s, ν)."""
+    from mie_core.atmosphere.precompute import march, segment_transmittance
+
+    shape = atm.shape
+    n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    n_lambda = J.shape[-1]
+    # J is proportional to the local scattering coefficient σ_s(r), which falls
+    # exponentially with altitude (Martian dust: H = 4 km, the coarse grid's r texels lie
+    # 2 to 12 km apart), and a linear interpolation of an exponential between texels
+    # overestimates it (by 10 % and more on Mars). J/σ_s — the phase-weighted mean radiance
+    # — is smooth in r: interpolate that and multiply by σ_s at each sample point.
+    beta_sca = np.array([o.beta_sca for o in atm.optics])             # (C, L)
+
+    def sigma(r):
+        rho = np.stack([dens(r - shape.bottom_radius) for dens in atm.densities], axis=-1)
+        return np.maximum(rho @ beta_sca, 1e-30)
+
+    J32 = (J / sigma(r4[:, 0, 0, 0])[:, None, None, None, :]).astype(np.float32)
+    out = np.zeros_like(J)
+    mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
+    per_mu = max(1, 4_000_000 // (n_mu_s * n_nu * (steps + 1) * n_lambda))
+    for k in range(n_r):
+        for j0 in range(0, n_mu, per_mu):
+            js = slice(j0, min(j0 + per_mu, n_mu))
+            r = r4[k, js, 0, 0][:, None, None, None]
+            mu = mu4[k, js, 0, 0][:, None, None, None]
+            ground = ground4[k, js, 0, 0][:, None, None, None]
+            m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
+            t_view, f = segment_transmittance(m.ell, atm.beta_ext)       # (m, 1, 1, S, L)
+            g = (m.length[..., None] * t_view * f)
+            ends = np.zeros(g.shape[:-2] + (steps + 1, n_lambda), np.float32)
+            ends[..., 1:, :] += 0.5 * g
+            ends[..., :-1, :] += 0.5 * g
+            nu = nu4[k, js][..., None]                                   # (m, n_μs, n_ν, 1)
+            mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)
+            shp = mu_s.shape
+            hits = np.broadcast_to(ground, shp).astype(float)
+            uvwz = geo.scattering_uvwz(shape, np.broadcast_to(m.r, shp), np.broadcast_to(m.mu, shp),
+                                       mu_s, np.broadcast_to(nu, shp), hits)
+            ends = ends * sigma(m.r).astype(np.float32)                 # (m, 1, 1, S+1, L)
+            out[k, js] = np.einsum("...il,...il->...l", sample_4d(J32, uvwz), ends)
+    return out
+
+
+def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
+    """The same atmosphere on the coarse multiple-scattering grid."""
+    # Orders ≥ 2 need the light at every altitude, whatever band the observer stays in.
+    size = tuple(settings.multiple_scattering_size)
+    shape = dataclasses.replace(atm.shape, scattering=size, rho_range=None, mu_s_start=0.0)
+    if atm.shape.mu_s_start > 0.0:
+        # A cropped μ_s axis: the coarse grid's own texels from the last one at or below the
+        # fine axis's start, so they are the full bake's coarse texels (same light there).
+        start_mu_s = float(geo.mu_s_from_unit(atm.shape, 0.0))
+        start, n = geo.crop_mu_s(shape, start_mu_s, size[2])
+        shape = dataclasses.replace(shape, scattering=(size[0], size[1], n, size[3]),
+                                    mu_s_start=start)
+    return dataclasses.replace(atm, shape=shape)

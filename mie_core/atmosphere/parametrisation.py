@@ -1,0 +1,349 @@
+"""Bruneton's parametrisation of the precomputed tables: the one home of the table layout.
+
+The forward maps take the physical coordinates of a view ray — radius r [m], cosine of the
+view zenith angle μ, cosine of the sun zenith angle μ_s, cosine of the view–sun angle ν —
+to texture coordinates in [0, 1], following Bruneton's 2017 reference implementation
+(``functions.glsl``, including the post-2020 μ_s mapping with no horizon clamp): the
+transmittance table (:func:`transmittance_uv`), the 4D scattering tables
+(:func:`scattering_uvwz`, :func:`packed_scattering_coords`) and the ground irradiance table
+(:func:`irradiance_uv`). The inverse maps give the physical coordinates at every texel
+centre, which is where the bake evaluates the integrals (:func:`transmittance_r_mu`,
+:func:`scattering_coordinates`, :func:`irradiance_coordinates`, :func:`mu_from_view_coord`,
+:func:`mu_s_from_unit`); :func:`sun_visibility` is the fraction of the sun's disc above the
+horizon that both the bake and the evaluator apply.
+
+The forward maps take an ``ops`` argument that supplies the arithmetic that plain operators
+cannot express (square root, min/max, comparisons, selection; :mod:`mie_core.ops`).
+:data:`~mie_core.ops.NUMPY` evaluates them on arrays; :mod:`shader_nodes` passes an ops
+object whose values are shader-node sockets, so the world node tree is built from exactly
+the same formulas as the numpy evaluator. Both back
+ends use *safe* operations (square root of a negative is 0, division by 0 is 0), which is
+what Blender's Math node does, so the two agree everywhere, also exactly at the horizon.
+
+Units: radii and distances in metres; cosines and texture coordinates unitless.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from mie_core.ops import NUMPY
+from mie_core.optics.base import rayleigh_phase as _rayleigh_phase
+
+
+@dataclass(frozen=True)
+class TableShape:
+    """Sizes of the tables (texels) and the atmosphere bounds they are laid over.
+
+    bottom_radius, top_radius : float
+        Radii of the ground and the top of the atmosphere [m].
+    mu_s_min : float
+        Cosine of the largest sun zenith angle covered.
+    transmittance : (int, int)
+        (width over μ, height over r) of the transmittance table.
+    scattering : (int, int, int, int)
+        (r, μ, μ_s, ν) sizes of the 4D scattering tables; μ must be even (half of it for
+        rays that hit the ground).
+    irradiance : (int, int)
+        (width over μ_s, height over r) of the ground irradiance table.
+    rho_range : (float, float) or None
+        Range of ρ = √(r² − R0²) [m] that the 4D tables' r axis covers; None = the whole
+        atmosphere (0 to H). A bake for cameras that stay within an altitude band covers just
+        that band (:mod:`mie_core.atmosphere.settings`: ``observer_altitude_range``).
+    mu_s_start : float
+        Where the 4D tables' μ_s axis starts on the full axis's unit coordinate (0 = the
+        whole range down to μ_s,min). A bake for a sun that stays high drops the full axis's
+        texels below the sun's lowest elevation (:func:`crop_mu_s`); the texels it keeps are
+        the full bake's own, so it holds the same values there.
+    """
+
+    bottom_radius: float
+    top_radius: float
+    mu_s_min: float
+    transmittance: tuple[int, int]
+    scattering: tuple[int, int, int, int]
+    irradiance: tuple[int, int]
+    rho_range: tuple[float, float] | None = None
+    mu_s_start: float = 0.0
+
+    @property
+    def rho_bounds(self) -> tuple[float, float]:
+        """(ρ_min, ρ_max) [m] of the 4D tables' r axis."""
+        return tuple(self.rho_range) if self.rho_range is not None else (0.0, self.horizon_length)
+
+    @property
+    def horizon_length(self) -> float:
+        """H = √(top² − bottom²): distance to the top of the atmosphere along the horizon
+        from the ground [m]."""
+        return float(np.sqrt(self.top_radius ** 2 - self.bottom_radius ** 2))
+
+
+def tex_coord(x, size):
+    """Map x in [0, 1] to the texture coordinate between the centres of the first and last
+    texels of a table of ``size`` texels (Bruneton's GetTextureCoordFromUnitRange).
+
+    >>> tex_coord(0.0, 4), tex_coord(1.0, 4), unit_range(tex_coord(0.3, 4), 4)
+    (0.125, 0.875, 0.3)
+    """
+    return 0.5 / size + x * (1.0 - 1.0 / size)
+
+
+def unit_range(u, size):
+    """Inverse of :func:`tex_coord`."""
+    return (u - 0.5 / size) / (1.0 - 1.0 / size)
+
+
+def distance_to_top(shape: TableShape, r, mu, ops=NUMPY):
+    """Distance [m] from radius r along a ray of cosine μ to the top of the atmosphere."""
+    disc = r * r * (mu * mu - 1.0) + shape.top_radius ** 2
+    return ops.maximum(-r * mu + ops.sqrt(disc), 0.0)
+
+
+def distance_to_bottom(shape: TableShape, r, mu, ops=NUMPY):
+    """Distance [m] from radius r along a ray of cosine μ to the ground sphere."""
+    disc = r * r * (mu * mu - 1.0) + shape.bottom_radius ** 2
+    return ops.maximum(-r * mu - ops.sqrt(disc), 0.0)
+
+
+def ray_hits_ground(shape: TableShape, r, mu, ops=NUMPY):
+    """1.0 where the ray (r, μ) hits the ground, else 0.0."""
+    disc = r * r * (mu * mu - 1.0) + shape.bottom_radius ** 2
+    return ops.less(mu, 0.0) * (1.0 - ops.less(disc, 0.0))
+
+
+def transmittance_uv(shape: TableShape, r, mu, ops=NUMPY):
+    """Texture coordinates (u over μ, v over r) of the transmittance table."""
+    width, height = shape.transmittance
+    H = shape.horizon_length
+    rho = ops.sqrt(r * r - shape.bottom_radius ** 2)
+    d = distance_to_top(shape, r, mu, ops)
+    d_min = shape.top_radius - r
+    d_max = rho + H
+    x_mu = ops.div(d - d_min, d_max - d_min)
+    x_r = rho / H
+    return tex_coord(x_mu, width), tex_coord(x_r, height)
+
+
+def scattering_uvwz(shape: TableShape, r, mu, mu_s, nu, hits_ground, ops=NUMPY):
+    """Texture coordinates (u_ν, u_μs, u_μ, u_r) of the 4D scattering tables.
+
+    ``hits_ground`` is a 0/1 value from :func:`ray_hits_ground`; rays that hit the ground
+    use the lower half of the μ axis, rays that do not the upper half, so the table is
+    sharp at the horizon (Bruneton 2017, "Precomputation", scattering texture mapping).
+    """
+    n_r, n_mu, n_mu_s, _ = shape.scattering
+    R0 = shape.bottom_radius
+    rho = ops.sqrt(r * r - R0 * R0)
+    rho_lo, rho_hi = shape.rho_bounds
+    u_r = tex_coord(ops.clamp((rho - rho_lo) / (rho_hi - rho_lo), 0.0, 1.0), n_r)
+    u_mu = view_mu_coord(shape, r, mu, hits_ground, n_mu, ops)
+    u_mu_s = tex_coord(mu_s_unit(shape, mu_s, ops), n_mu_s)
+    return nu_unit(nu, ops), u_mu_s, u_mu, u_r
+
+
+def nu_unit(nu, ops=NUMPY):
+    """The scattering-angle cosine ν mapped to the table's [0, 1] axis: u = 1 − √(θ/π),
+    θ = arccos ν, so that the texels crowd towards the sun (θ = 0), where orders ≥ 2 of
+    forward-peaked particles (Martian dust, haze) keep a sharp aureole; linear in ν
+    (Bruneton's mapping) put the first texel 29° (16 texels) to 44° (8) from the sun and
+    smeared that aureole over the sky. With 16 texels they lie 0.8°, 3.2°, 7.2°, 12.8° …
+    from the sun. (Its inverse is :func:`nu_from_unit`.)"""
+    return 1.0 - ops.sqrt(ops.arccos(nu) * (1.0 / np.pi))
+
+
+def nu_from_unit(u):
+    """Inverse of :func:`nu_unit` (numpy): ν at axis coordinate u in [0, 1]."""
+    return np.cos(np.pi * (1.0 - np.asarray(u, float)) ** 2)
+
+
+def view_mu_coord(shape: TableShape, r, mu, hits_ground, n_mu: int, ops=NUMPY):
+    """Texture coordinate over μ of a table with ``n_mu`` texels (half of them for rays that
+    hit the ground, the lower half), for rays (r, μ) inside the atmosphere.
+
+    The coordinate is the distance to the ray's end rescaled between its extremes (Bruneton
+    2017, GetScatteringTextureUvwzFromRMuMuSNu): dense near the horizon, where the sky
+    changes fastest, and each half maps onto its own texel centres, so the filter never
+    blends a ground ray with a sky ray.
+    """
+    R0, R1 = shape.bottom_radius, shape.top_radius
+    H = shape.horizon_length
+    rho = ops.sqrt(r * r - R0 * R0)
+    r_mu = r * mu
+    disc = r_mu * r_mu - r * r + R0 * R0
+    # Ray to the ground: distance d in [r − R0, ρ].
+    d_ground = -r_mu - ops.sqrt(disc)
+    d_min_g = r - R0
+    x_g = ops.div(d_ground - d_min_g, rho - d_min_g)
+    u_mu_ground = 0.5 - 0.5 * tex_coord(x_g, n_mu / 2)
+    # Ray to the top of the atmosphere: d in [R1 − r, ρ + H].
+    d_sky = -r_mu + ops.sqrt(disc + H * H)
+    d_min_s = R1 - r
+    x_s = ops.div(d_sky - d_min_s, rho + H - d_min_s)
+    u_mu_sky = 0.5 + 0.5 * tex_coord(x_s, n_mu / 2)
+    return ops.select(hits_ground, u_mu_ground, u_mu_sky)
+
+
+def mu_from_view_coord(shape: TableShape, r, u_mu, n_mu: int):
+    """Inverse of :func:`view_mu_coord` (numpy): (μ, hits_ground) at coordinates ``u_mu``
+    for observers at radius ``r`` [m] (broadcast together)."""
+    R0, R1, H = shape.bottom_radius, shape.top_radius, shape.horizon_length
+    r, u_mu = np.broadcast_arrays(np.asarray(r, float), np.asarray(u_mu, float))
+    rho = np.sqrt(np.maximum(r * r - R0 * R0, 0.0))
+    ground = u_mu < 0.5
+    # Ground half: d from r − R0 to ρ.
+    d_min, d_max = r - R0, rho
+    d = d_min + (d_max - d_min) * unit_range(np.abs(1.0 - 2.0 * u_mu), n_mu / 2)
+    mu_g = np.where(d == 0.0, -1.0, NUMPY.div(-(rho * rho + d * d), 2.0 * r * d))
+    # Sky half: d from R1 − r to ρ + H.
+    d_min, d_max = R1 - r, rho + H
+    d = d_min + (d_max - d_min) * unit_range(np.abs(2.0 * u_mu - 1.0), n_mu / 2)
+    mu_s = np.where(d == 0.0, 1.0, NUMPY.div(H * H - rho * rho - d * d, 2.0 * r * d))
+    return np.clip(np.where(ground, mu_g, mu_s), -1.0, 1.0), ground
+
+
+def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
+    """The sun-zenith cosine μ_s mapped to [0, 1]: the distance to the top from the ground
+    along μ_s, rescaled so that μ_s,min maps to 0 (Bruneton's reference mapping since 2020,
+    without a horizon clamp); on a cropped axis (``shape.mu_s_start`` > 0) the part from
+    there to 1, suns below it clamped to 0."""
+    R0, R1 = shape.bottom_radius, shape.top_radius
+    d = distance_to_top(shape, R0, mu_s, ops)
+    d_min, d_max = R1 - R0, shape.horizon_length
+    a = (d - d_min) / (d_max - d_min)
+    D = float(distance_to_top(shape, R0, shape.mu_s_min))
+    A = (D - d_min) / (d_max - d_min)
+    x = ops.div(ops.maximum(1.0 - a / A, 0.0), 1.0 + a)
+    x0 = shape.mu_s_start
+    if x0 == 0.0:
+        return x
+    return ops.maximum((x - x0) * (1.0 / (1.0 - x0)), 0.0)
+
+
+def mu_s_from_unit(shape: TableShape, x):
+    """Inverse of :func:`mu_s_unit` (numpy) for x in [0, 1]."""
+    R0, R1, H = shape.bottom_radius, shape.top_radius, shape.horizon_length
+    x = shape.mu_s_start + np.asarray(x, float) * (1.0 - shape.mu_s_start)
+    d_min, d_max = R1 - R0, H
+    D = float(distance_to_top(shape, R0, shape.mu_s_min))
+    A = (D - d_min) / (d_max - d_min)
+    a = (A - x * A) / (1.0 + x * A)
+    d = d_min + np.minimum(a, A) * (d_max - d_min)
+    return np.clip(np.where(d == 0.0, 1.0, (H * H - d * d) / (2.0 * R0 * d)), -1.0, 1.0)
+
+
+def crop_mu_s(shape: TableShape, mu_s_lo: float, n_mu_s: int) -> tuple[float, int]:
+    """(mu_s_start, texels) of a μ_s axis of ``n_mu_s`` texels over the whole range (that
+    of ``shape`` with ``mu_s_start`` 0) cropped to cover suns of zenith cosine ≥ ``mu_s_lo``:
+    the full axis's texels from the last one at or below ``mu_s_lo`` up, at least 2."""
+    full = replace(shape, mu_s_start=0.0)
+    x = float(mu_s_unit(full, np.asarray(mu_s_lo, float)))
+    k = min(int(np.floor(x * (n_mu_s - 1) + 1e-9)), n_mu_s - 2)
+    return k / (n_mu_s - 1), n_mu_s - k
+
+
+def rayleigh_phase(nu, ops=NUMPY):
+    """The molecular phase function 3/(16π)(1 + ν²) [1/sr] at the tables' ν, in the
+    signature of the functions here: :func:`mie_core.optics.base.rayleigh_phase` with no
+    depolarisation (it is folded into the tables where it matters)."""
+    return _rayleigh_phase(nu)
+
+
+def packed_scattering_coords(shape: TableShape, uvwz, ops=NUMPY):
+    """Where a 4D lookup falls in the 2D-packed scattering image.
+
+    The 4D table (r, μ, μ_s, ν) is stored as a 2D image of ν·μ_s columns (ν-major) by
+    r·μ rows (r-major): tile (i_ν, i_r) holds the μ_s × μ slice. Texel-centred coordinates
+    keep bilinear filtering inside a tile, so the image filter interpolates μ_s and μ and
+    the caller blends two ν tiles and two r tiles by hand (four lookups).
+
+    Returns ``(u0, u1, f_nu, v0, v1, f_r)``: image u for the lower/upper ν tile and the
+    blend weight towards the upper one, likewise v for r.
+    """
+    n_r, _, _, n_nu = shape.scattering
+    u_nu, u_mu_s, u_mu, u_r = uvwz
+    x_nu = u_nu * (n_nu - 1)
+    i_nu = ops.clamp(ops.floor(x_nu), 0.0, n_nu - 2)
+    f_nu = x_nu - i_nu
+    x_r = unit_range(u_r, n_r) * (n_r - 1)
+    i_r = ops.clamp(ops.floor(x_r), 0.0, n_r - 2)
+    f_r = ops.clamp(x_r - i_r, 0.0, 1.0)
+    u0 = (i_nu + u_mu_s) / n_nu
+    v0 = (i_r + u_mu) / n_r
+    return u0, u0 + 1.0 / n_nu, f_nu, v0, v0 + 1.0 / n_r, f_r
+
+
+# --- ground irradiance table ----------------------------------------------------------
+
+def irradiance_uv(shape: TableShape, r, mu_s, ops=NUMPY):
+    """Texture coordinates (u over μ_s, v over r) of the irradiance table."""
+    width, height = shape.irradiance
+    x_r = (r - shape.bottom_radius) / (shape.top_radius - shape.bottom_radius)
+    return tex_coord(mu_s * 0.5 + 0.5, width), tex_coord(x_r, height)
+
+
+def irradiance_coordinates(shape: TableShape):
+    """(r, μ_s) at the irradiance table's texel centres, each (n_r, n_μs) (Bruneton's
+    GetRMuSFromIrradianceTextureUv: both axes linear)."""
+    width, height = shape.irradiance
+    x_mu_s = unit_range((np.arange(width) + 0.5) / width, width)
+    x_r = unit_range((np.arange(height) + 0.5) / height, height)
+    r = shape.bottom_radius + x_r * (shape.top_radius - shape.bottom_radius)
+    return np.broadcast_arrays(r[:, None], (2.0 * x_mu_s - 1.0)[None, :])
+
+
+# --- inverse maps (texel centre → physical coordinates) ---------------------------------
+
+def transmittance_r_mu(shape: TableShape, u, v):
+    """(r [m], μ) at transmittance-table coordinates (u, v) (Bruneton's
+    GetRMuFromTransmittanceTextureUv)."""
+    width, height = shape.transmittance
+    x_mu, x_r = unit_range(u, width), unit_range(v, height)
+    H = shape.horizon_length
+    rho = H * x_r
+    r = np.sqrt(rho * rho + shape.bottom_radius ** 2)
+    d_min = shape.top_radius - r
+    d_max = rho + H
+    d = d_min + x_mu * (d_max - d_min)
+    mu = np.where(d == 0.0, 1.0, NUMPY.div(H * H - rho * rho - d * d, 2.0 * r * d))
+    return r, np.clip(mu, -1.0, 1.0)
+
+
+def scattering_coordinates(shape: TableShape):
+    """(r, μ, μ_s, ν, hits_ground) at every texel centre of the 4D tables, each of shape
+    (n_r, n_μ, n_μs, n_ν) (Bruneton's GetRMuMuSNuFromScatteringTextureFragCoord)."""
+    n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    R0 = shape.bottom_radius
+    u_r = (np.arange(n_r) + 0.5) / n_r
+    u_mu = (np.arange(n_mu) + 0.5) / n_mu
+    u_mu_s = (np.arange(n_mu_s) + 0.5) / n_mu_s
+    u_nu = np.arange(n_nu) / (n_nu - 1)  # ν samples include both ends
+
+    rho_lo, rho_hi = shape.rho_bounds
+    rho = rho_lo + (rho_hi - rho_lo) * unit_range(u_r, n_r)
+    r = np.sqrt(rho * rho + R0 * R0)
+    mu, ground = mu_from_view_coord(shape, r[:, None], u_mu[None, :], n_mu)  # (n_r, n_μ)
+    ground = ground[0]
+    mu_s = mu_s_from_unit(shape, unit_range(u_mu_s, n_mu_s))
+    nu = np.clip(nu_from_unit(u_nu), -1.0, 1.0)
+
+    r4 = np.broadcast_to(r[:, None, None, None], (n_r, n_mu, n_mu_s, n_nu))
+    mu4 = np.broadcast_to(mu[:, :, None, None], r4.shape)
+    mu_s4 = np.broadcast_to(mu_s[None, None, :, None], r4.shape)
+    # ν is limited by μ and μ_s: cos(θ_v + θ_s) ≤ ν ≤ cos(θ_v − θ_s).
+    s = np.sqrt((1.0 - mu4 ** 2) * (1.0 - mu_s4 ** 2))
+    nu4 = np.clip(nu[None, None, None, :], mu4 * mu_s4 - s, mu4 * mu_s4 + s)
+    ground4 = np.broadcast_to(ground[None, :, None, None], r4.shape)
+    return r4, mu4, mu_s4, nu4, ground4
+
+
+# --- the sun's disc at the horizon -------------------------------------------------------
+
+def sun_visibility(shape: TableShape, r, mu_s, sun_angular_radius: float):
+    """Fraction of the sun's disc above the horizon seen from radius r (Bruneton's
+    smoothstep approximation in GetTransmittanceToSun)."""
+    sin_h = shape.bottom_radius / r
+    cos_h = -np.sqrt(np.maximum(1.0 - sin_h * sin_h, 0.0))
+    e = sin_h * sun_angular_radius
+    x = np.clip((mu_s - cos_h + e) / (2.0 * e), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)

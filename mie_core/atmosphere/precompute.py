@@ -1,0 +1,322 @@
+"""Bruneton's precomputed atmospheric scattering, in numpy: optical length and single
+scattering.
+
+The tables follow Bruneton's 2017 reimplementation (``functions.glsl``): the same texture
+parametrisation (:mod:`mie_core.atmosphere.parametrisation`), the same integrals. Two choices differ and make
+the spectral bake cheaper without changing the result:
+
+- The transmittance table stores the *optical length* ∫ρ_c ds [m] of each constituent c
+  instead of the transmittance, because that does not depend on the wavelength: one
+  geometric pass serves all N wavelengths, and T(λ) = exp(−Σ_c β_ext,c(λ) ∫ρ_c ds).
+- Along a single-scattering ray the optical length from the observer to each sample point is
+  accumulated along the ray itself (trapezoid rule) rather than taken as a ratio of two
+  table lookups; only the path to the sun uses the table.
+
+Units: lengths in metres, β in 1/m, solar irradiance in W·m⁻²·nm⁻¹, radiance in
+W·m⁻²·sr⁻¹·nm⁻¹ (before the phase function is applied: the tables hold radiance per unit
+phase function, Bruneton's convention).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from mie_core.atmosphere import parametrisation as geo
+from mie_core.atmosphere.parametrisation import (TableShape, scattering_coordinates, sun_visibility,
+                                                 transmittance_r_mu)
+from mie_core.atmosphere.settings import BakeSettings
+from mie_core.atmosphere.spec import AtmosphereSpec
+from mie_core.color.spectrum import solar_irradiance
+from mie_core.lut.texture import sample_bilinear
+from mie_core.ops import NUMPY
+from mie_core.optics.base import ConstituentOptics, theta_grid
+from mie_core.optics.registry import compute_optics
+
+
+@dataclass(frozen=True)
+class AtmosphereOptics:
+    """Everything the precompute needs: geometry, spectra and each constituent's optics.
+
+    ``optics[c].beta_*`` already include the constituent's ``amount``; ``densities[c]`` is
+    its ρ(h) with h [m] above the ground.
+    """
+
+    spec: AtmosphereSpec
+    shape: TableShape
+    wavelengths_nm: np.ndarray
+    solar: np.ndarray  # W·m⁻²·nm⁻¹ at the planet, per wavelength
+    optics: tuple[ConstituentOptics, ...]
+
+    @property
+    def densities(self):
+        return tuple(c.density for c in self.spec.constituents)
+
+    @property
+    def particles(self) -> tuple[ConstituentOptics, ...]:
+        """The particle (non-molecular) constituents that scatter at all: each keeps its own
+        single-scattering table. Pure absorbers such as ozone need none."""
+        return tuple(o for o in self.optics if not o.molecular and np.any(o.beta_sca > 0))
+
+    @property
+    def beta_ext(self) -> np.ndarray:
+        """(C, L) extinction coefficients [1/m] at density 1."""
+        return np.array([o.beta_ext for o in self.optics])
+
+
+def sun_elevation_margin(bottom_radius: float, top_radius: float) -> float:
+    """Sun elevations below the scene's lowest that a bake narrowed to it still covers
+    [rad]: along a ray through the atmosphere the local vertical turns by up to the angle
+    the ray subtends at the planet's centre, H / R0 for a ray from the ground (H the
+    distance to the top along the horizon); multiple scattering gathers light along rays
+    from every point, up to twice that (Earth 15.8°, Mars 28°)."""
+    horizon = np.sqrt(top_radius ** 2 - bottom_radius ** 2)
+    return float(2.0 * np.arctan(horizon / bottom_radius))
+
+
+def table_shape(spec: AtmosphereSpec, settings: BakeSettings) -> TableShape:
+    """The :class:`TableShape` of a bake of ``spec`` with ``settings`` (narrowed to the
+    scene's observer altitudes and sun elevations where the settings say so: the r axis
+    to a band of ρ, the μ_s axis cropped to the full axis's texels that the sun's lowest
+    elevation, less :func:`sun_elevation_margin`, needs)."""
+    p = spec.planet
+    mu_s_min = float(np.cos(p.max_sun_zenith))
+    rho_range = None
+    if settings.observer_altitude_range is not None:
+        lo, hi = (min(max(h, 0.0), p.top_radius - p.bottom_radius)
+                  for h in settings.observer_altitude_range)
+        rho_lo, rho_hi = (float(np.sqrt((p.bottom_radius + h) ** 2 - p.bottom_radius ** 2))
+                          for h in (lo, hi))
+        if rho_hi - rho_lo < 1.0:  # a camera at one height: a band 1 m wide around it
+            rho_hi = rho_lo + 1.0
+        rho_range = (rho_lo, rho_hi)
+    shape = TableShape(p.bottom_radius, p.top_radius, mu_s_min,
+                       tuple(settings.transmittance_size), tuple(settings.scattering_size),
+                       tuple(settings.irradiance_size), rho_range)
+    if settings.min_sun_elevation is not None:
+        lowest = settings.min_sun_elevation - sun_elevation_margin(p.bottom_radius, p.top_radius)
+        if np.sin(lowest) > mu_s_min:
+            n_r, n_mu, n_mu_s, n_nu = shape.scattering
+            start, n = geo.crop_mu_s(shape, float(np.sin(lowest)), n_mu_s)
+            shape = dataclasses.replace(shape, scattering=(n_r, n_mu, n, n_nu), mu_s_start=start)
+    return shape
+
+
+def build_optics(spec: AtmosphereSpec, settings: BakeSettings, optics=None) -> AtmosphereOptics:
+    """Evaluate each constituent's optics model at the bake's wavelengths (or use the given
+    ``optics``, e.g. from the stage cache)."""
+    lam_nm = np.asarray(settings.wavelengths_nm, float)
+    solar = solar_irradiance(spec.planet.solar_irradiance, lam_nm, spec.planet.sun_distance_au)
+    if optics is not None:
+        return AtmosphereOptics(spec, table_shape(spec, settings), lam_nm, solar, tuple(optics))
+    theta = theta_grid(settings.theta_samples)
+    optics = []
+    for c in spec.constituents:
+        o = compute_optics(c.name, c.model, c.params, lam_nm * 1e-9, theta)
+        optics.append(ConstituentOptics(o.name, o.wavelengths, o.beta_sca * c.amount,
+                                        o.beta_abs * c.amount, o.theta, o.phase, o.molecular))
+    return AtmosphereOptics(spec, table_shape(spec, settings), lam_nm, solar, tuple(optics))
+
+
+# --- transmittance (optical length) --------------------------------------------------------
+
+def optical_length_to_top(shape: TableShape, densities, r, mu, steps: int) -> np.ndarray:
+    """∫ρ_c ds [m] from (r, μ) to the top of the atmosphere, trapezoid rule with ``steps``
+    intervals (Bruneton's ComputeOpticalLengthToTopAtmosphereBoundary). Shape r.shape + (C,)."""
+    r = np.asarray(r, float)[..., None]
+    mu = np.asarray(mu, float)[..., None]
+    d = geo.distance_to_top(shape, r, mu)
+    t = np.linspace(0.0, 1.0, steps + 1)
+    w = np.full(steps + 1, 1.0)
+    w[[0, -1]] = 0.5
+    di = d * t
+    ri = np.sqrt(di * di + 2.0 * r * mu * di + r * r)
+    h = ri - shape.bottom_radius
+    return np.stack([(rho(h) * w).sum(-1) * d[..., 0] / steps for rho in densities], axis=-1)
+
+
+def compute_optical_length_table(atm: AtmosphereOptics, steps: int) -> np.ndarray:
+    """Transmittance table as optical lengths, shape (height, width, C) [m]."""
+    width, height = atm.shape.transmittance
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    r, mu = transmittance_r_mu(atm.shape, u[None, :], v[:, None])
+    out = np.empty((height, width, len(atm.densities)))
+    rows = max(1, 2_000_000 // (width * (steps + 1)))  # bounded memory at any table size
+    for i in range(0, height, rows):
+        out[i:i + rows] = optical_length_to_top(atm.shape, atm.densities, r[i:i + rows],
+                                                mu[i:i + rows], steps)
+    return out
+
+
+def transmittance_from_optical_length(optical_length: np.ndarray, beta_ext: np.ndarray):
+    """T(λ) = exp(−Σ_c β_ext,c(λ) ℓ_c): (..., C) optical lengths [m] and (C, L) β [1/m]
+    give (..., L)."""
+    return np.exp(-(optical_length @ beta_ext))
+
+
+# --- ray marching -------------------------------------------------------------------------
+
+def ray_fractions(steps: int) -> np.ndarray:
+    """Sample positions along a ray as fractions of its length, ``steps + 1`` of them.
+
+    Denser near both ends (where rays leave or reach the ground, and where thin dense layers
+    such as fog lie) than in the middle: 30 % even spacing plus 70 % smoothstep.
+    """
+    t = np.linspace(0.0, 1.0, steps + 1)
+    return 0.3 * t + 0.7 * t * t * (3.0 - 2.0 * t)
+
+
+@dataclass
+class RayMarch:
+    """Samples along view rays: positions and per-segment optical lengths.
+
+    d : (..., S+1) distances [m]; r, mu_s : (..., S+1) radius [m] and sun cosine at the
+    samples; length : (..., S) segment lengths [m]; ell : (..., S, C) optical length of each
+    constituent over each segment [m] (trapezoid rule).
+    """
+
+    d: np.ndarray
+    r: np.ndarray
+    mu: np.ndarray
+    mu_s: np.ndarray
+    length: np.ndarray
+    ell: np.ndarray
+
+
+def march(shape: TableShape, densities, r, mu, mu_s, nu, ground, steps: int) -> RayMarch:
+    """Sample the rays (r, μ, μ_s, ν) — arrays with a trailing length-1 axis — from the
+    observer to the ground (``ground`` true) or to the top of the atmosphere."""
+    d_end = np.where(ground, geo.distance_to_bottom(shape, r, mu), geo.distance_to_top(shape, r, mu))
+    di = d_end * ray_fractions(steps)
+    ri = np.clip(np.sqrt(di * di + 2.0 * r * mu * di + r * r), shape.bottom_radius, shape.top_radius)
+    mu_i = np.clip(NUMPY.div(r * mu + di, ri), -1.0, 1.0)
+    mu_s_i = np.clip((r * mu_s + di * nu) / ri, -1.0, 1.0)
+    rho = np.stack([dens(ri - shape.bottom_radius) for dens in densities], axis=-1)
+    length = np.diff(di, axis=-1)
+    ell = log_mean(rho[..., :-1, :], rho[..., 1:, :]) * length[..., None]
+    return RayMarch(di, ri, mu_i, mu_s_i, length, ell)
+
+
+def log_mean(a, b):
+    """(a − b) / ln(a / b), the mean of a density that varies exponentially between the
+    values a and b at a segment's ends (0 where either is 0, a where they are equal).
+
+    Densities fall exponentially with altitude; the trapezoid's arithmetic mean
+    overestimates such a segment's optical length by ~Δh²/(12 H²) — 1 % for haze of
+    H = 1.2 km on the 400 m first segment of a production ray — the log mean is exact for
+    an exponential and within the trapezoid's error for other profiles."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    pos = (a > 0.0) & (b > 0.0)
+    la = np.log(np.where(pos, a, 1.0))
+    lb = np.log(np.where(pos, b, 1.0))
+    d = la - lb
+    close = np.abs(d) < 1e-6
+    lm = np.where(close, 0.5 * (a + b), (a - b) / np.where(close, 1.0, d))
+    # Where one end is 0 (a layer's edge: fog top, ozone tent) the profile is not
+    # exponential there: fall back to the trapezoid.
+    return np.where(pos, lm, 0.5 * (a + b))
+
+
+def segment_transmittance(ell: np.ndarray, beta_ext: np.ndarray):
+    """For segments with optical lengths ``ell`` (..., S, C) and β_ext (C, L): the
+    transmittance from the observer to each segment's start T_a (..., S, L) and the factor
+    f = (1 − e^{−Δτ})/Δτ of each segment.
+
+    ∫_seg σ e^{−τ} ds = σ Δs · T_a · f exactly when σ is constant over the segment; using it
+    instead of the trapezoid rule keeps the integral bounded by the light actually removed
+    from the beam, even for segments that are optically thick (fog, dust storms): energy-
+    conserving integration (Hillaire 2015).
+    """
+    dtau = ell @ beta_ext
+    tau_a = np.cumsum(dtau, axis=-2) - dtau
+    f = np.where(dtau > 1e-6, -np.expm1(-dtau) / np.where(dtau > 1e-6, dtau, 1.0), 1.0 - 0.5 * dtau)
+    return np.exp(-tau_a), f
+
+
+def texel_chunks(n_texels: int, steps: int, n_lambda: int, budget: int = 4_000_000):
+    """Slices over ``n_texels`` so that each chunk's (texels × steps × wavelengths) arrays
+    hold about ``budget`` values: memory stays bounded at any table size."""
+    size = max(1, budget // max(1, (steps + 1) * n_lambda))
+    return [slice(i, min(i + size, n_texels)) for i in range(0, n_texels, size)]
+
+
+# --- single scattering -------------------------------------------------------------------
+
+def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray, steps: int,
+                              progress=None):
+    """Single scattering at every texel of the 4D tables.
+
+    Returns ``(molecular, particles)``: ``molecular`` has shape (n_r, n_μ, n_μs, n_ν, L), the
+    single scattering of all molecular constituents together; ``particles`` has one such
+    array per constituent of ``atm.particles``. Both are radiance per unit phase function
+    [W·m⁻²·sr⁻¹·nm⁻¹ · sr], i.e. E_sun β_sca ∫ ρ T ds (Bruneton's ComputeSingleScattering),
+    integrated segment by segment with :func:`segment_transmittance`.
+    """
+    shape = atm.shape
+    r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
+    n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    beta_ext = atm.beta_ext
+    molecular_idx = [i for i, o in enumerate(atm.optics) if o.molecular]
+    particle_idx = [i for i, o in enumerate(atm.optics) if any(o is p for p in atm.particles)]
+    groups = [molecular_idx] + [[i] for i in particle_idx]
+    n_lambda = atm.wavelengths_nm.size
+    outputs = [np.zeros(shape.scattering + (n_lambda,)) for _ in groups]
+    beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
+    sun_radius = atm.spec.planet.sun_angular_radius
+    # The sun path: optical lengths (one channel per constituent) are filtered, then turned
+    # into spectral transmittance: fewer values to gather than a spectral table.
+    ol32 = optical_length.astype(np.float32)
+    beta_ext32 = beta_ext.astype(np.float32)
+    mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]           # (n_μs, 1, 1)
+    nu_all = nu4[:, :, :, :, None]                          # ν is clamped per (μ, μ_s)
+    # The view path depends on (r, μ) only: march it once and share it over (μ_s, ν).
+    per_mu = max(1, 4_000_000 // (n_mu_s * n_nu * (steps + 1) * n_lambda))
+    for k in range(n_r):
+        for j0 in range(0, n_mu, per_mu):
+            js = slice(j0, min(j0 + per_mu, n_mu))
+            r = r4[k, js, 0, 0][:, None, None, None]        # (m, 1, 1, 1)
+            mu = mu4[k, js, 0, 0][:, None, None, None]
+            ground = ground4[k, js, 0, 0][:, None, None, None]
+            m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
+            t_view, f = segment_transmittance(m.ell, beta_ext)   # (m, 1, 1, S, L)
+            # Each group's per-segment weight Σ_c β_sca,c ℓ_c,seg T_a f depends on (r, μ)
+            # only; spread it onto the segment ends (the sun term is averaged over them).
+            ends = []
+            for idx in groups:
+                if idx:
+                    g = (m.ell[..., idx] @ beta_sca[idx]) * t_view * f
+                    e = np.zeros(g.shape[:-2] + (steps + 1, n_lambda))
+                    e[..., 1:, :] += 0.5 * g
+                    e[..., :-1, :] += 0.5 * g
+                    ends.append(e.astype(np.float32))
+                else:
+                    ends.append(None)
+            # Sun cosine at every sample of every (μ_s, ν) ray.
+            nu = nu_all[k, js]                                 # (m, n_μs, n_ν, 1)
+            mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)   # (m, n_μs, n_ν, S+1)
+            rr = np.broadcast_to(m.r, mu_s.shape)
+            u, v = geo.transmittance_uv(shape, rr, mu_s)
+            t_sun = np.exp(-(sample_bilinear(ol32, u, v) @ beta_ext32))
+            t_sun *= sun_visibility(shape, rr, mu_s, sun_radius)[..., None].astype(np.float32)
+            for out, e in zip(outputs, ends):
+                if e is not None:
+                    out[k, js] = np.einsum("...il,...il->...l", t_sun, e) * atm.solar
+        if progress is not None:
+            progress((k + 1) / n_r)
+    # The run time (every back end) applies the molecules' phase as Rayleigh's
+    # 3/(16π)(1 + ν²) to the molecular table; real gases depolarise (δ = 0.0279 for air,
+    # 0.09 for CO₂), which flattens the phase function by up to 3 % (Chandrasekhar 1950).
+    # Fold the ratio of the gas's own phase function to Rayleigh's into the table at each
+    # texel's ν: the product is then exact there, and the ratio is smooth between texels.
+    molecular = [atm.optics[i] for i in molecular_idx if np.any(atm.optics[i].beta_sca > 0)]
+    if molecular:
+        weights = np.array([o.beta_sca for o in molecular])                # (M, L)
+        for k in range(n_r):
+            nu = nu4[k]
+            phase = sum(np.moveaxis(o.phase_at(nu), 0, -1) * w for o, w in zip(molecular, weights))
+            ratio = phase / weights.sum(axis=0) / geo.rayleigh_phase(nu)[..., None]
+            outputs[0][k] *= ratio
+    return outputs[0], outputs[1:]

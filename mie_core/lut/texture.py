@@ -1,0 +1,96 @@
+"""Texture sampling and packing, exactly as the renderer sees the tables.
+
+Arrays are stored ``[row, column, channel]`` with row 0 at texture coordinate v = 0 (the
+bottom of the image, Blender's convention; :mod:`mie_core.lut.bundle` flips rows when writing
+OpenEXR, whose first scanline is the top). :func:`sample_bilinear` reproduces Cycles' "Linear"
+interpolation with "Extend" extension, so the numpy evaluator reads the same values as the
+world shader's Image Texture nodes.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def sample_bilinear(image: np.ndarray, u, v) -> np.ndarray:
+    """Bilinearly filtered lookup at texture coordinates (u, v) in [0, 1].
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, C)
+        Table, row 0 at v = 0.
+    u, v : array_like
+        Texture coordinates (broadcast together); texel i spans [i/W, (i+1)/W], its centre
+        at (i + 0.5)/W; outside the centres the edge texel is held (Extend).
+
+    Returns
+    -------
+    ndarray, shape (..., C)
+    """
+    height, width = image.shape[:2]
+    u, v = np.broadcast_arrays(np.asarray(u, float), np.asarray(v, float))
+    x = u * width - 0.5
+    y = v * height - 0.5
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = (x - x0).astype(image.dtype)[..., None]
+    fy = (y - y0).astype(image.dtype)[..., None]
+    x0 = x0.astype(np.intp)
+    y0 = y0.astype(np.intp)
+    xa, xb = np.clip(x0, 0, width - 1), np.clip(x0 + 1, 0, width - 1)
+    ya, yb = np.clip(y0, 0, height - 1) * width, np.clip(y0 + 1, 0, height - 1) * width
+    flat = image.reshape(height * width, -1)
+    # One flat gather per corner (np.take on rows is much faster than 2D fancy indexing).
+    top = np.take(flat, ya + xa, axis=0) * (1 - fx) + np.take(flat, ya + xb, axis=0) * fx
+    bottom = np.take(flat, yb + xa, axis=0) * (1 - fx) + np.take(flat, yb + xb, axis=0) * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def pack_4d(table: np.ndarray) -> np.ndarray:
+    """Pack a 4D table ``[r, μ, μ_s, ν, C]`` into a 2D image ``[r·μ, ν·μ_s, C]``.
+
+    Tile (i_ν, i_r) holds the (μ_s across, μ up) slice; see
+    :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords` for the lookup.
+    """
+    n_r, n_mu, n_mu_s, n_nu, c = table.shape
+    return table.transpose(0, 1, 3, 2, 4).reshape(n_r * n_mu, n_nu * n_mu_s, c)
+
+
+def unpack_4d(image: np.ndarray, n_r: int, n_mu: int, n_mu_s: int, n_nu: int) -> np.ndarray:
+    """Inverse of :func:`pack_4d`."""
+    c = image.shape[-1]
+    return image.reshape(n_r, n_mu, n_nu, n_mu_s, c).transpose(0, 1, 3, 2, 4)
+
+
+def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
+    """Quadrilinear lookup in an unpacked 4D table ``[r, μ, μ_s, ν, C]`` at Bruneton texture
+    coordinates ``(u_ν, u_μs, u_μ, u_r)`` (as :func:`mie_core.atmosphere.parametrisation.scattering_uvwz`
+    returns them: texel centres for r, μ, μ_s; ν samples at both ends).
+
+    The μ coordinate of a ray stays inside its half of the table (ground or sky), because the
+    parametrisation maps each half onto its own texel centres, so the filter never blends
+    light from below the horizon with light from above it.
+    """
+    n_r, n_mu, n_mu_s, n_nu, c = table.shape
+    u_nu, u_mu_s, u_mu, u_r = (np.asarray(a, float) for a in uvwz)
+    coords = (u_r * n_r - 0.5, u_mu * n_mu - 0.5, u_mu_s * n_mu_s - 0.5, u_nu * (n_nu - 1))
+    sizes = (n_r, n_mu, n_mu_s, n_nu)
+    idx, frac = [], []
+    for x, n in zip(coords, sizes):
+        x = np.clip(x, 0.0, n - 1.0)
+        i0 = np.minimum(np.floor(x).astype(np.int64), n - 2)
+        idx.append(i0)
+        frac.append(x - i0)
+    strides = (n_mu * n_mu_s * n_nu, n_mu_s * n_nu, n_nu, 1)
+    flat = table.reshape(-1, c)
+    base = sum(i * s for i, s in zip(idx, strides))
+    out = np.zeros(base.shape + (c,), dtype=table.dtype)
+    frac = [f.astype(table.dtype) for f in frac]
+    for corner in range(16):
+        offset = 0
+        weight = 1.0
+        for axis in range(4):
+            bit = (corner >> axis) & 1
+            offset = offset + bit * strides[axis]
+            weight = weight * (frac[axis] if bit else 1.0 - frac[axis])
+        out += np.take(flat, base + offset, axis=0) * weight[..., None]
+    return out
