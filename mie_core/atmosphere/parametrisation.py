@@ -202,18 +202,39 @@ def mu_from_view_coord(shape: TableShape, r, u_mu, n_mu: int):
     return np.clip(np.where(ground, mu_g, mu_s), -1.0, 1.0), ground
 
 
-def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
-    """The sun-zenith cosine μ_s mapped to [0, 1]: the distance to the top from the ground
-    along μ_s, rescaled so that μ_s,min maps to 0 (Bruneton's reference mapping since 2020,
-    without a horizon clamp); on a cropped axis (``shape.mu_s_start`` > 0) the part from
-    there to 1, suns below it clamped to 0."""
+#: Share of the μ_s axis laid out linearly in the sun's zenith angle (the rest follows
+#: Bruneton's distance mapping): see :func:`mu_s_unit`.
+MU_S_ANGLE_SHARE = 0.5
+
+
+def _mu_s_distance_unit(shape: TableShape, mu_s, ops=NUMPY):
+    """Bruneton's μ_s mapping (his reference since 2020, without a horizon clamp): the
+    distance to the top from the ground along μ_s, rescaled so that μ_s,min maps to 0."""
     R0, R1 = shape.bottom_radius, shape.top_radius
     d = distance_to_top(shape, R0, mu_s, ops)
     d_min, d_max = R1 - R0, shape.horizon_length
     a = (d - d_min) / (d_max - d_min)
     D = float(distance_to_top(shape, R0, shape.mu_s_min))
     A = (D - d_min) / (d_max - d_min)
-    x = ops.div(ops.maximum(1.0 - a / A, 0.0), 1.0 + a)
+    return ops.div(ops.maximum(1.0 - a / A, 0.0), 1.0 + a)
+
+
+def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
+    """The sun-zenith cosine μ_s mapped to [0, 1] (μ_s,min → 0, the zenith → 1); on a
+    cropped axis (``shape.mu_s_start`` > 0) the part from there to 1, suns below it clamped
+    to 0.
+
+    A blend of Bruneton's distance mapping, which gives most texels to twilight, and one
+    linear in the sun's zenith angle: the distance mapping alone leaves the last interval
+    47° wide (16 texels, Mars), and near the zenith the μ_s axis is what resolves the
+    aureole of orders ≥ 2 (at the zenith the angle from the sun *is* the sun's zenith
+    angle), so a high sun's aureole was interpolated over 47° — the Martian zenith sky
+    came out up to 2.5× too bright. Half and half keeps twilight's texels within 2× of
+    Bruneton's and brings the last interval to ~15°.
+    """
+    theta_max = float(np.arccos(shape.mu_s_min))
+    x_angle = ops.maximum(1.0 - ops.arccos(mu_s) * (1.0 / theta_max), 0.0)
+    x = MU_S_ANGLE_SHARE * x_angle + (1.0 - MU_S_ANGLE_SHARE) * _mu_s_distance_unit(shape, mu_s, ops)
     x0 = shape.mu_s_start
     if x0 == 0.0:
         return x
@@ -221,15 +242,13 @@ def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
 
 
 def mu_s_from_unit(shape: TableShape, x):
-    """Inverse of :func:`mu_s_unit` (numpy) for x in [0, 1]."""
-    R0, R1, H = shape.bottom_radius, shape.top_radius, shape.horizon_length
+    """Inverse of :func:`mu_s_unit` (numpy) for x in [0, 1], by interpolation on a dense
+    monotonic table of the forward map (the blend has no closed-form inverse)."""
     x = shape.mu_s_start + np.asarray(x, float) * (1.0 - shape.mu_s_start)
-    d_min, d_max = R1 - R0, H
-    D = float(distance_to_top(shape, R0, shape.mu_s_min))
-    A = (D - d_min) / (d_max - d_min)
-    a = (A - x * A) / (1.0 + x * A)
-    d = d_min + np.minimum(a, A) * (d_max - d_min)
-    return np.clip(np.where(d == 0.0, 1.0, (H * H - d * d) / (2.0 * R0 * d)), -1.0, 1.0)
+    theta = np.linspace(float(np.arccos(shape.mu_s_min)), 0.0, 20001)
+    full = replace(shape, mu_s_start=0.0)
+    xs = mu_s_unit(full, np.cos(theta))
+    return np.clip(np.cos(np.interp(x, xs, theta)), -1.0, 1.0)
 
 
 def crop_mu_s(shape: TableShape, mu_s_lo: float, n_mu_s: int) -> tuple[float, int]:
