@@ -236,7 +236,9 @@ def test_sun_narrowed_bake_keeps_the_full_bakes_texels(tmp_path, preset):
     narrow = load_bundle(bake(load_preset(preset), narrow_s, tmp_path / "narrow"))
     fs, ns = bundle_shape(full), bundle_shape(narrow)
     n_full, n = fs.scattering[2], ns.scattering[2]
-    assert fs.mu_s_start == 0.0 and 0.0 < ns.mu_s_start < 1.0 and 2 <= n < n_full / 2
+    # Fewer texels (the μ_s axis gives half its length to the sun's zenith angle, so a
+    # daytime crop keeps more of them than on Bruneton's twilight-heavy axis: 8–10 of 16).
+    assert fs.mu_s_start == 0.0 and 0.0 < ns.mu_s_start < 1.0 and 2 <= n < n_full
     k = n_full - n
     full_mu_s = geo.mu_s_from_unit(fs, np.arange(n_full) / (n_full - 1))
     assert np.allclose(geo.mu_s_from_unit(ns, np.arange(n) / (n - 1)), full_mu_s[k:], atol=1e-12)

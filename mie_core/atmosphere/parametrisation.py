@@ -245,10 +245,19 @@ def mu_s_from_unit(shape: TableShape, x):
     """Inverse of :func:`mu_s_unit` (numpy) for x in [0, 1], by interpolation on a dense
     monotonic table of the forward map (the blend has no closed-form inverse)."""
     x = shape.mu_s_start + np.asarray(x, float) * (1.0 - shape.mu_s_start)
-    theta = np.linspace(float(np.arccos(shape.mu_s_min)), 0.0, 20001)
+    theta_max = float(np.arccos(shape.mu_s_min))
+    grid = np.linspace(theta_max, 0.0, 4001)
     full = replace(shape, mu_s_start=0.0)
-    xs = mu_s_unit(full, np.cos(theta))
-    return np.clip(np.cos(np.interp(x, xs, theta)), -1.0, 1.0)
+    theta = np.interp(x, mu_s_unit(full, np.cos(grid)), grid)
+    # Two Newton steps on the forward map bring the table's inverse to round-off (texels
+    # must be exact: the sun-narrowed bake and the sky view's tiles sit on them).
+    for _ in range(2):
+        h = 1e-7
+        lo, hi = np.maximum(theta - h, 0.0), np.minimum(theta + h, theta_max)
+        slope = (mu_s_unit(full, np.cos(hi)) - mu_s_unit(full, np.cos(lo))) / (hi - lo)
+        step = (mu_s_unit(full, np.cos(theta)) - x) / np.where(slope == 0.0, -1.0, slope)
+        theta = np.clip(theta - np.where(slope == 0.0, 0.0, step), 0.0, theta_max)
+    return np.clip(np.cos(theta), -1.0, 1.0)
 
 
 def crop_mu_s(shape: TableShape, mu_s_lo: float, n_mu_s: int) -> tuple[float, int]:
