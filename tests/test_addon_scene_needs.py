@@ -38,7 +38,8 @@ def test_ground_level_daytime_shot_bakes_less_and_renders_the_same(bpy_module, a
             assert "sun-angle texels" in world.mie_sky.needs_report
     full, narrow = meta[False], meta[True]
     assert narrow["shape"]["scattering"][0] == 2 < full["shape"]["scattering"][0]
-    assert narrow["shape"]["scattering"][2] < full["shape"]["scattering"][2] / 2
+    # at most half the sun-angle texels (the μ_s axis gives half its length to the zenith angle)
+    assert narrow["shape"]["scattering"][2] <= full["shape"]["scattering"][2] / 2
     work = lambda m: np.prod(m["shape"]["scattering"])
     assert work(narrow) <= work(full) / 8  # an eighth of the single-scattering texels
     for stage in ("single_scattering", "multiple_scattering"):
