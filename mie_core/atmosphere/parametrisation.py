@@ -202,9 +202,9 @@ def mu_from_view_coord(shape: TableShape, r, u_mu, n_mu: int):
     return np.clip(np.where(ground, mu_g, mu_s), -1.0, 1.0), ground
 
 
-#: Share of the μ_s axis laid out linearly in the sun's zenith angle (the rest follows
-#: Bruneton's distance mapping): see :func:`mu_s_unit`.
-MU_S_ANGLE_SHARE = 0.5
+#: Weight of the daytime term of the μ_s axis against Bruneton's distance mapping: see
+#: :func:`mu_s_unit`.
+MU_S_DAY_WEIGHT = 0.5
 
 
 def _mu_s_distance_unit(shape: TableShape, mu_s, ops=NUMPY):
@@ -224,17 +224,19 @@ def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
     cropped axis (``shape.mu_s_start`` > 0) the part from there to 1, suns below it clamped
     to 0.
 
-    A blend of Bruneton's distance mapping, which gives most texels to twilight, and one
-    linear in the sun's zenith angle: the distance mapping alone leaves the last interval
-    47° wide (16 texels, Mars), and near the zenith the μ_s axis is what resolves the
-    aureole of orders ≥ 2 (at the zenith the angle from the sun *is* the sun's zenith
-    angle), so a high sun's aureole was interpolated over 47° — the Martian zenith sky
-    came out up to 2.5× too bright. Half and half keeps twilight's texels within 2× of
-    Bruneton's and brings the last interval to ~15°.
+    Bruneton's distance mapping, which gives most texels to twilight (where the sky
+    changes fastest with the sun), plus a daytime term linear in the sun's zenith angle
+    θ_s, zero at and below the horizon: x = (x_B + k · max(1 − θ_s/90°, 0)) / (1 + k).
+    Bruneton's mapping alone leaves the last interval 35° (32 texels) to 47° (16) wide, and
+    near the zenith the μ_s axis is what resolves the aureole of orders ≥ 2 (at the zenith
+    the angle from the sun *is* the sun's zenith angle): a high sun's aureole was
+    interpolated over that interval, and the Martian zenith sky came out up to 2.5× too
+    bright. Below the horizon the axis is Bruneton's, compressed by 1 + k (k =
+    :data:`MU_S_DAY_WEIGHT`), so twilight keeps its shape on the texels.
     """
-    theta_max = float(np.arccos(shape.mu_s_min))
-    x_angle = ops.maximum(1.0 - ops.arccos(mu_s) * (1.0 / theta_max), 0.0)
-    x = MU_S_ANGLE_SHARE * x_angle + (1.0 - MU_S_ANGLE_SHARE) * _mu_s_distance_unit(shape, mu_s, ops)
+    k = MU_S_DAY_WEIGHT
+    day = ops.maximum(1.0 - ops.arccos(mu_s) * (2.0 / np.pi), 0.0)
+    x = (_mu_s_distance_unit(shape, mu_s, ops) + day * k) * (1.0 / (1.0 + k))
     x0 = shape.mu_s_start
     if x0 == 0.0:
         return x

@@ -63,13 +63,13 @@ class BakeSettings:
 
     wavelengths_nm: tuple[float, ...] = PAPER_WAVELENGTHS_NM
     transmittance_size: tuple[int, int] = (256, 64)
-    scattering_size: tuple[int, int, int, int] = (16, 128, 32, 16)
+    scattering_size: tuple[int, int, int, int] = (16, 128, 48, 16)
     irradiance_size: tuple[int, int] = (64, 16)
     theta_samples: int = 1024
     orders: int = 6
     transmittance_steps: int = 500
     single_scattering_steps: int = 50
-    multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 16, 16)
+    multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 24, 16)
     multiple_scattering_steps: int = 24
     directions: tuple[int, int] = (24, 36)
     order_threshold: float = 1e-4
