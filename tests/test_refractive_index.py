@@ -55,3 +55,45 @@ def test_bad_constant_index_raises(bad):
 def test_missing_file_raises():
     with pytest.raises(MieSkyError, match="not found"):
         read_index_table("no_such_table.csv")
+
+
+def test_maxwell_garnett_zero_fraction_is_the_host_over_the_hematite_table():
+    # Issue 12: at f = 0 rounding left Im ε_eff ≈ −1e-17, and flipping the root gave
+    # m = −1.5 + 2e-17i ("not allowed"). The host's index must come back at every λ.
+    hematite = read_index_table("hematite_refractive_index.csv")
+    lam = np.linspace(360e-9, 830e-9, 48)
+    host = np.full(lam.shape, 1.5 + 0j)
+    m0 = maxwell_garnett(host, hematite(lam), 0.0)
+    np.testing.assert_allclose(m0, host, rtol=0, atol=0)
+    # Just above 0 the branch is still the physical one: n > 0, k ≥ 0, continuous from f = 0.
+    for f in (1e-15, 1e-9, 1e-6):
+        m = maxwell_garnett(host, hematite(lam), f)
+        assert np.all(m.real > 0) and np.all(m.imag >= 0)
+        np.testing.assert_allclose(m, host, rtol=10 * f + 1e-14)
+    mix = MaxwellGarnettIndex(ConstantIndex(1.5), hematite, 0.0, host_real_only=True)
+    np.testing.assert_allclose(mix(lam), host, rtol=0, atol=0)
+
+
+def test_maxwell_garnett_fraction_one_limit_is_the_inclusion():
+    hematite = read_index_table("hematite_refractive_index.csv")
+    lam = np.linspace(360e-9, 830e-9, 48)
+    host = np.full(lam.shape, 1.5 + 0j)
+    np.testing.assert_allclose(maxwell_garnett(host, hematite(lam), 1.0), hematite(lam),
+                               rtol=1e-15)
+    for f in (1 - 1e-6, 1 - 1e-9):     # the formula's own limit, not only the f = 1 case
+        np.testing.assert_allclose(maxwell_garnett(host, hematite(lam), f), hematite(lam),
+                                   rtol=1e-5 * (1 - f) / 1e-6)
+
+
+def test_hematite_free_mars_dust_computes_optics():
+    # The paper's Fig. 12 sweep starts at 0 % hematite ("the Martian sky would be grey").
+    from mie_core.atmosphere.spec import apply_overrides, load_preset
+    from mie_core.optics.base import theta_grid
+    from mie_core.optics.registry import compute_optics
+
+    spec = apply_overrides(load_preset("mars-dust"), {"inclusion_fraction": 0.0})
+    dust = next(c for c in spec.constituents if c.name == "dust")
+    lam = np.array([440e-9, 550e-9, 680e-9])
+    opt = compute_optics("dust", dust.model, dust.params, lam, theta_grid(64))
+    assert np.all(np.isfinite(opt.beta_sca)) and np.all(opt.beta_sca > 0)
+    np.testing.assert_allclose(opt.beta_abs, 0.0, atol=1e-30)   # n = 1.5 + 0i absorbs nothing

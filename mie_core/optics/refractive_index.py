@@ -159,17 +159,32 @@ def maxwell_garnett(host, inclusion, fraction):
     Returns
     -------
     complex ndarray
-        Effective index with non-negative imaginary part.
+        Effective index: the root of ε_eff with positive real part (n > 0), its imaginary
+        part clamped at 0 from below (for passive materials Im ε_eff ≥ 0, so a negative k
+        can only be rounding). At f = 0 it is the host's index, at f = 1 the inclusion's.
+
+    Examples
+    --------
+    >>> complex(maxwell_garnett(1.5, 2.9 + 0.5j, 0.0))
+    (1.5+0j)
     """
     f = float(fraction)
     if not np.isfinite(f) or f < 0 or f > 1:
         raise MieSkyError(f"inclusion volume fraction {fraction!r} is not allowed: it must "
                           f"be in [0, 1]")
-    eh = np.asarray(host, dtype=complex) ** 2
-    ei = np.asarray(inclusion, dtype=complex) ** 2
+    host = np.asarray(host, dtype=complex)
+    inclusion = np.asarray(inclusion, dtype=complex)
+    if f == 0.0:
+        return np.broadcast_arrays(host, inclusion)[0].copy()
+    if f == 1.0:
+        return np.broadcast_arrays(inclusion, host)[0].copy()
+    eh = host ** 2
+    ei = inclusion ** 2
     eff = eh * (ei + 2 * eh + 2 * f * (ei - eh)) / (ei + 2 * eh - f * (ei - eh))
+    # The principal root has Re ≥ 0: the physical branch (n > 0). Flipping the whole root
+    # to make Im ≥ 0 (as before) turned a rounding-level Im < 0 into n = −1.5.
     m = np.sqrt(eff)
-    return np.where(m.imag < 0, -m, m)
+    return m.real + 1j * np.maximum(m.imag, 0.0)
 
 
 @dataclass(frozen=True)
