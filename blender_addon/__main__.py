@@ -31,10 +31,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--below-horizon", type=float, default=10.0,
                    help="degrees below the horizon the panorama shows (default 10; 90 = full sphere)")
     r.add_argument("--samples", type=int, default=16, help="Cycles samples (default 16)")
-    r.add_argument("--exposure", default="auto", help="film exposure in EV, or 'auto'")
-    r.add_argument("--view-transform", default="Standard",
-                   help="Blender view transform (default Standard, which shows the sky's "
-                        "colours as computed; AgX and Filmic work too)")
+    r.add_argument("--exposure", default="auto",
+                   help="film exposure in EV, or 'auto' (default): the sky's mean luminance "
+                        "to 0.3, but no brighter than keeps the glow around the sun in colour")
+    r.add_argument("--view-transform", default="auto",
+                   help="Blender view transform, or 'auto' (default): Khronos PBR Neutral, "
+                        "which keeps the hue of highlights such as the Martian blue aureole "
+                        "(AgX where a Blender lacks it); Standard clips them to white")
     r.add_argument("--look", default="None", help="view transform look (default None)")
     r.add_argument("--shader", default="sky_view", choices=["sky_view", "nodes", "osl"],
                    help="world shader (default sky_view: the sky pre-sliced at the observer's "
@@ -89,8 +92,11 @@ def main(argv=None) -> int:
             except ValueError:
                 raise MieSkyError(f"--exposure {args.exposure!r}: a number of EV or 'auto'") from None
         scene.view_settings.exposure = exposure
+        view_transform = args.view_transform
+        if view_transform == "auto":
+            view_transform = api.default_view_transform(scene)
         try:
-            scene.view_settings.view_transform = args.view_transform
+            scene.view_settings.view_transform = view_transform
             scene.view_settings.look = args.look
         except TypeError as exc:  # Blender's message lists the allowed names
             raise MieSkyError(f"--view-transform/--look: {exc}") from None
@@ -98,7 +104,8 @@ def main(argv=None) -> int:
     except MieSkyError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {path} (exposure {exposure:+.2f} EV)")
+    print(f"wrote {path} (exposure {exposure:+.2f} EV, view transform "
+          f"{scene.view_settings.view_transform})")
     return 0
 
 

@@ -32,7 +32,8 @@ from .build import (VARIANTS, bake_sun_animation, bake_world, place_and_time,
 from .cache import (ADDON_PACKAGE, bake_locked, bundle_path, cache_dir, ensure_bundle,
                     user_presets_dir)
 from .portable import BLEND_DIR_NAME, LUT_STORAGE, make_portable
-from .render import add_panorama_camera, auto_exposure, configure_cycles, render_still
+from .render import (add_panorama_camera, aureole_luminance, auto_exposure, configure_cycles,
+                     default_view_transform, render_still)
 from .world_state import (SkyRequest, camera_height, observer_altitude, overrides_of,
                           request_from_world, sky_group, world_images)
 
@@ -48,6 +49,7 @@ __all__ = [
     # portability
     "make_portable", "LUT_STORAGE", "BLEND_DIR_NAME",
     # rendering
-    "auto_exposure", "add_panorama_camera", "configure_cycles", "render_still",
+    "auto_exposure", "aureole_luminance", "default_view_transform", "add_panorama_camera",
+    "configure_cycles", "render_still",
     "MieSkyError",
 ]

@@ -7,7 +7,9 @@
   plain keyframes (so a .blend animates without the add-on);
 - ``bpy.ops.world.mie_sky_clear_sun_animation``: remove those keyframes;
 - ``bpy.ops.world.mie_sky_make_portable``: pack the tables or copy them next to the .blend;
-- ``bpy.ops.world.mie_sky_save_preset``: save the preset with its knobs as a user preset.
+- ``bpy.ops.world.mie_sky_save_preset``: save the preset with its knobs as a user preset;
+- ``bpy.ops.world.mie_sky_auto_exposure``: the scene's exposure and view transform for this
+  sky, as the ``render`` command picks them (the glow around the sun kept in colour).
 """
 import functools
 import threading
@@ -25,7 +27,8 @@ from . import sun
 from .build import bake_sun_animation, bake_world, save_preset
 from .cache import bake_locked, bundle_path
 from .portable import make_portable
-from .world_state import request_from_world
+from .render import auto_exposure, default_view_transform
+from .world_state import observer_altitude, request_from_world, sun_at
 
 
 def _reports_errors(method):
@@ -231,7 +234,34 @@ class WORLD_OT_mie_sky_save_preset(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (WORLD_OT_mie_sky_bake, WORLD_OT_mie_sky_bake_sun_animation,
+class WORLD_OT_mie_sky_auto_exposure(bpy.types.Operator):
+    """Set the scene's film exposure from the baked sky (its mean luminance, but no brighter
+    than keeps the glow around the sun in colour) and a view transform that keeps the hue of
+    highlights (Khronos PBR Neutral)"""
+
+    bl_idname = "world.mie_sky_auto_exposure"
+    bl_label = "Auto Exposure"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @_reports_errors
+    def execute(self, context):
+        scene, world = context.scene, context.scene.world
+        if world is None or not world.get("mie_sky_bundle"):
+            raise MieSkyError("bake the sky first: auto exposure reads its tables")
+        _, elev, az, _ = sun_at(world, strict=False)
+        try:
+            ev = auto_exposure(world, elev, az, observer_altitude(world, scene))
+        except BundleError as exc:
+            raise MieSkyError(f"the sky's tables cannot be read ({exc}): bake again") from None
+        scene.view_settings.view_transform = default_view_transform(scene)
+        scene.view_settings.look = "None"
+        scene.view_settings.exposure = ev
+        self.report({"INFO"}, f"Mie Sky: exposure {ev:+.2f} EV, view transform "
+                              f"{scene.view_settings.view_transform}")
+        return {"FINISHED"}
+
+
+CLASSES = (WORLD_OT_mie_sky_bake, WORLD_OT_mie_sky_auto_exposure, WORLD_OT_mie_sky_bake_sun_animation,
            WORLD_OT_mie_sky_clear_sun_animation, WORLD_OT_mie_sky_make_portable,
            WORLD_OT_mie_sky_save_preset)
 

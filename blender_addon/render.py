@@ -16,10 +16,59 @@ from mie_core.runtime.evaluate import direction_from_angles, sky_rgb
 from .build import sun_direction
 
 
+#: Linear luminance the glow 1.5–2.5° from the sun is exposed to at most (before the view
+#: transform): Khronos PBR Neutral keeps its hue there (it maps 4 to 0.98 and blends only
+#: ~30 % towards white), where Standard clips every channel above 1 to white.
+AUREOLE_KEY = 4.0
+#: View transforms that keep the hue of highlights, best first (Blender 4.2 and 5.0 have
+#: all; the last is the fallback of any Blender).
+HUE_KEEPING_VIEW_TRANSFORMS = ("Khronos PBR Neutral", "AgX", "Standard")
+
+
+def default_view_transform(scene) -> str:
+    """The view transform the ``render`` command and the panel's **Auto Exposure** use: the
+    first of :data:`HUE_KEEPING_VIEW_TRANSFORMS` this Blender offers (its list is dynamic,
+    so each is tried on the scene and the scene's own is put back)."""
+    old = scene.view_settings.view_transform
+    try:
+        for name in HUE_KEEPING_VIEW_TRANSFORMS:
+            try:
+                scene.view_settings.view_transform = name
+                return name
+            except TypeError:
+                continue
+    finally:
+        scene.view_settings.view_transform = old
+    return "Standard"
+
+
+def aureole_luminance(bundle, sun_elevation_deg: float, sun_azimuth_deg: float,
+                      altitude_m: float = 0.0) -> float:
+    """Mean sky luminance (linear RGB units) on rings 1.5, 2 and 2.5° from the sun, above
+    the horizon (numpy evaluator); 0 where none of the ring is above it."""
+    sun = sun_direction(sun_elevation_deg, sun_azimuth_deg)
+    up = np.array([0.0, 0.0, 1.0])
+    e1 = np.cross(up, sun) if abs(sun[2]) < 0.999 else np.array([1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(sun, e1)
+    rho, phi = np.meshgrid(np.radians([1.5, 2.0, 2.5]), np.radians(np.arange(0, 360, 15.0)))
+    d = (np.cos(rho)[..., None] * sun + np.sin(rho)[..., None]
+         * (np.cos(phi)[..., None] * e1 + np.sin(phi)[..., None] * e2)).reshape(-1, 3)
+    d = d[d[:, 2] > 0.0]
+    if not len(d):
+        return 0.0
+    rgb = sky_rgb(bundle, d, sun, altitude_m)
+    return float(np.mean(np.asarray(rgb) @ np.array([0.2126, 0.7152, 0.0722])))
+
+
 def auto_exposure(world, sun_elevation_deg: float, sun_azimuth_deg: float,
-                  altitude_m: float = 0.0, key: float = 0.3) -> float:
+                  altitude_m: float = 0.0, key: float = 0.3,
+                  aureole_key: float | None = AUREOLE_KEY) -> float:
     """A film exposure [EV] that maps the mean sky luminance of the upper hemisphere to
-    ``key`` (computed with the numpy evaluator, so it needs no render)."""
+    ``key``, but no brighter than maps the glow around the sun (:func:`aureole_luminance`)
+    to ``aureole_key`` (None: the sky's mean only), so that the glow keeps its colour under
+    :func:`default_view_transform` (Martian dust's blue aureole at sunset). Computed with
+    the numpy evaluator, so it needs no render."""
     bundle = load_bundle(Path(world["mie_sky_bundle"]))
     zen, az = np.meshgrid(np.radians(np.linspace(2.0, 88.0, 12)),
                           np.radians(np.arange(0.0, 360.0, 30.0)), indexing="ij")
@@ -28,7 +77,12 @@ def auto_exposure(world, sun_elevation_deg: float, sun_azimuth_deg: float,
     y = float(np.mean(rgb @ np.array([0.2126, 0.7152, 0.0722])))
     if not y > 0:
         return 0.0
-    return float(np.clip(math.log2(key / y), -20.0, 20.0))
+    ev = math.log2(key / y)
+    if aureole_key is not None:
+        ya = aureole_luminance(bundle, sun_elevation_deg, sun_azimuth_deg, altitude_m)
+        if ya > 0:
+            ev = min(ev, math.log2(aureole_key / ya))
+    return float(np.clip(ev, -20.0, 20.0))
 
 
 def add_panorama_camera(scene, name: str = "Mie Sky Panorama", latitude_min_deg: float = -90.0):

@@ -103,6 +103,8 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         elif s.bundle:
             layout.label(text=f"Tables: {bpy.path.basename(s.bundle.rstrip('/'))}",
                          icon="CHECKMARK")
+        if s.bundle:
+            layout.operator("world.mie_sky_auto_exposure", icon="LIGHT_SUN")
 
         col = layout.column(heading="Animation")
         state = sun.sun_path_state(context.scene, context.world)
