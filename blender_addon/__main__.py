@@ -26,6 +26,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--sun-azimuth", type=float, default=0.0,
                    help="sun azimuth from north, clockwise, in degrees (default 0: "
                         "the sun is in the middle of the panorama)")
+    r.add_argument("--optical-depth", type=float, default=None, metavar="TAU",
+                   help="vertical optical depth of the preset's dust or aerosol: at 880 nm on "
+                        "Mars (as Pancam/Mastcam report it), at 550 nm on Earth (AOD)")
     r.add_argument("--altitude", type=float, default=0.0, help="observer altitude in m")
     r.add_argument("--resolution", default="720x200", help="WIDTHxHEIGHT (default 720x200)")
     r.add_argument("--below-horizon", type=float, default=10.0,
@@ -80,7 +83,9 @@ def main(argv=None) -> int:
 
         world = api.setup_sky(scene, args.preset, args.tier, args.sun_elevation,
                               args.sun_azimuth, args.altitude, progress, variant=args.shader,
-                              fixed_sun=True)  # one still: tables for its sun only
+                              fixed_sun=True,  # one still: tables for its sun only
+                              overrides=None if args.optical_depth is None
+                              else {"optical_depth": args.optical_depth})
         print(file=sys.stderr)
         api.add_panorama_camera(scene, latitude_min_deg=-args.below_horizon)
         api.configure_cycles(scene, width, height, args.samples)

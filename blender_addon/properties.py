@@ -232,6 +232,15 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
         name="Fog Height", description="Top of the constant-density fog layer, in metres",
         default=700.0, min=0.0, soft_max=5000.0, subtype="DISTANCE", unit="LENGTH",
         update=_mark_stale)
+    use_optical_depth: BoolProperty(
+        name="Custom Optical Depth", description="Set the column optical depth τ of the "
+        "preset's dust (Mars, at 880 nm) or aerosol (Earth, AOD at 550 nm) instead of the "
+        "amount", default=False, update=_mark_stale)
+    optical_depth: FloatProperty(
+        name="Optical Depth τ", description="Vertical optical depth of the preset's dust at "
+        "880 nm on Mars, as Pancam and Mastcam report it (0.3–1 typical, 2–10 in storms), or "
+        "of its aerosol at 550 nm on Earth (AOD); the number density follows from it and "
+        "replaces the amount", default=0.5, min=0.0, soft_max=10.0, update=_mark_stale)
     use_camera_height: BoolProperty(
         name="Add Camera Height", description="Add the scene camera's height above the "
         "origin (metres) to the observer altitude; a render re-bakes when the camera has "

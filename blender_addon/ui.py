@@ -34,8 +34,12 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         col.prop(s, "particle_amount")
         for use, value in (("use_ground_albedo", "ground_albedo"),
                            ("use_inclusion_fraction", "inclusion_fraction"),
-                           ("use_layer_top", "layer_top")):
-            row = col.row(heading=s.bl_rna.properties[use].name)
+                           ("use_layer_top", "layer_top"),
+                           ("use_optical_depth", "optical_depth")):
+            heading = s.bl_rna.properties[use].name
+            if value == "optical_depth":
+                heading = optical_depth_label(s.preset)
+            row = col.row(heading=heading)
             row.prop(s, use, text="")
             sub = row.row()
             sub.active = getattr(s, use)
@@ -124,6 +128,15 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         row = col.row(align=True)
         op = row.operator("world.mie_sky_make_portable", icon="PACKAGE")
         op.mode = s.lut_storage if s.lut_storage != "CACHE" else "PACKED"
+
+
+def optical_depth_label(preset: str) -> str:
+    """The optical-depth knob's name in the units of the preset's body."""
+    try:
+        body = load_preset(preset).body
+    except Exception:
+        return "Optical Depth τ"
+    return "Dust Optical Depth τ (880 nm)" if body == "mars" else "Aerosol Optical Depth (550 nm)"
 
 
 CLASSES = (WORLD_PT_mie_sky,)

@@ -112,6 +112,7 @@ KNOBS = (
     ("ground_albedo", "use_ground_albedo", None),
     ("inclusion_fraction", "use_inclusion_fraction", None),
     ("layer_top", "use_layer_top", None),
+    ("optical_depth", "use_optical_depth", None),
 )
 
 

@@ -370,7 +370,8 @@ def _parse_mode(table: dict, section: str, where: str) -> DensityMode:
 
 
 #: The artist's knobs :func:`apply_overrides` understands.
-OVERRIDES = ("ground_albedo", "particle_amount", "inclusion_fraction", "layer_top")
+OVERRIDES = ("ground_albedo", "particle_amount", "inclusion_fraction", "layer_top",
+             "optical_depth")
 
 
 def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereSpec:
@@ -386,6 +387,11 @@ def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereS
         that has one (Maxwell-Garnett mixing).
     layer_top : float ≥ 0 [m]
         Top of every constant-then-exponential density layer (the fog's height).
+    optical_depth : float ≥ 0
+        Vertical optical depth τ of the particles (those ``particle_amount`` scales) at the
+        body's reference wavelength, 880 nm on Mars (dust, as Pancam/Mastcam report it),
+        550 nm on Earth (AOD); applied after the other knobs and instead of
+        ``particle_amount`` (:mod:`mie_core.atmosphere.optical_depth`).
 
     Raises :class:`PresetError` for an unknown knob or a value out of range.
     """
@@ -420,4 +426,10 @@ def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereS
                                            if m.kind == "constant_exponential" else m
                                            for m in density.modes))
         constituents.append(dataclasses.replace(c, amount=amount, params=params, density=density))
-    return dataclasses.replace(spec, planet=planet, constituents=tuple(constituents))
+    spec = dataclasses.replace(spec, planet=planet, constituents=tuple(constituents))
+    if overrides.get("optical_depth") is not None:
+        from mie_core.atmosphere.optical_depth import with_optical_depth
+
+        spec = with_optical_depth(spec, _number(overrides["optical_depth"], where,
+                                                "optical_depth", low=0))
+    return spec

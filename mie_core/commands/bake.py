@@ -24,6 +24,10 @@ def add_arguments(parser) -> None:
                         help="orders >= 2: full iteration (bruneton) or Hillaire 2020's isotropic "
                              "approximation (default: the tier's)")
     parser.add_argument("--orders", type=int, default=None, help="scattering orders (default: the tier's)")
+    parser.add_argument("--optical-depth", type=float, default=None, metavar="TAU",
+                        help="vertical optical depth of the preset's dust or aerosol: at 880 nm "
+                             "on Mars (as Pancam/Mastcam report it), at 550 nm on Earth (AOD); "
+                             "the number density follows from it (default: the preset's)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
 
@@ -36,6 +40,10 @@ def run(args) -> int:
     from mie_core.atmosphere.spec import load_preset
 
     spec = load_preset(args.preset)
+    if args.optical_depth is not None:
+        from mie_core.atmosphere.spec import apply_overrides
+
+        spec = apply_overrides(spec, {"optical_depth": args.optical_depth})
     wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
     settings = resolve_settings(args.tier, wavelengths_nm=wavelengths, orders=args.orders,
                                 multiple_scattering=args.multiple_scattering)

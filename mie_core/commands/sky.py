@@ -28,6 +28,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--wavelengths", default=None, help="comma-separated nm, e.g. 680,550,440")
     parser.add_argument("--cache", default=None,
                         help="stage cache folder (default: $MIE_SKY_CACHE/stages or out/cache)")
+    parser.add_argument("--optical-depth", type=float, default=None, metavar="TAU",
+                        help="vertical optical depth of the preset's dust or aerosol: at 880 nm "
+                             "on Mars (as Pancam/Mastcam report it), at 550 nm on Earth (AOD); "
+                             "the number density follows from it (default: the preset's)")
     parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
 
 
@@ -62,6 +66,10 @@ def run(args) -> int:
     view_z = _values("--view-zenith", args.view_zenith, 0.0, 180.0)
     azimuths = _values("--azimuth", args.azimuth, -360.0, 360.0)
     spec = load_preset(args.preset)
+    if args.optical_depth is not None:
+        from mie_core.atmosphere.spec import apply_overrides
+
+        spec = apply_overrides(spec, {"optical_depth": args.optical_depth})
     wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
     settings = resolve_settings(args.tier, wavelengths_nm=wavelengths, orders=args.orders,
                                 multiple_scattering=args.multiple_scattering)
