@@ -42,6 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "which keeps the hue of highlights such as the Martian blue aureole "
                         "(AgX where a Blender lacks it); Standard clips them to white")
     r.add_argument("--look", default="None", help="view transform look (default None)")
+    r.add_argument("--camera", default="panorama", choices=["panorama", "fisheye"],
+                   help="panorama (default: equirectangular, the sun in the middle) or "
+                        "fisheye (equidistant, the whole dome looking up, as the paper's Fig. 13)")
+    r.add_argument("--tonemap", default="view", choices=["view", "paper"],
+                   help="view (default: Blender's view transform) or paper (the paper's: "
+                        "linear RGB x 2^exposure, then gamma 1/2.2; writes a .png)")
     r.add_argument("--shader", default="sky_view", choices=["sky_view", "nodes", "osl"],
                    help="world shader (default sky_view: the sky pre-sliced at the observer's "
                         "altitude; nodes: the full 4D tables, any altitude; osl: Cycles CPU)")
@@ -87,10 +93,15 @@ def main(argv=None) -> int:
                               overrides=None if args.optical_depth is None
                               else {"optical_depth": args.optical_depth})
         print(file=sys.stderr)
-        api.add_panorama_camera(scene, latitude_min_deg=-args.below_horizon)
+        if args.camera == "fisheye":
+            api.add_fisheye_camera(scene)
+        else:
+            api.add_panorama_camera(scene, latitude_min_deg=-args.below_horizon)
         api.configure_cycles(scene, width, height, args.samples)
         if args.exposure == "auto":
-            exposure = api.auto_exposure(world, args.sun_elevation, args.sun_azimuth, args.altitude)
+            exposure = api.auto_exposure(  # the paper's constant: the sky's mean only
+                world, args.sun_elevation, args.sun_azimuth, args.altitude,
+                aureole_key=None if args.tonemap == "paper" else api.AUREOLE_KEY)
         else:
             try:
                 exposure = float(args.exposure)
@@ -105,12 +116,16 @@ def main(argv=None) -> int:
             scene.view_settings.look = args.look
         except TypeError as exc:  # Blender's message lists the allowed names
             raise MieSkyError(f"--view-transform/--look: {exc}") from None
-        path = api.render_still(scene, args.output)
+        if args.tonemap == "paper":
+            path = api.render_paper_tonemapped(scene, args.output, exposure)
+        else:
+            path = api.render_still(scene, args.output)
     except MieSkyError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {path} (exposure {exposure:+.2f} EV, view transform "
-          f"{scene.view_settings.view_transform})")
+    mapping = ("the paper's tone mapping" if args.tonemap == "paper" else
+               f"view transform {scene.view_settings.view_transform}")
+    print(f"wrote {path} (exposure {exposure:+.2f} EV, {mapping})")
     return 0
 
 

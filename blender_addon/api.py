@@ -32,8 +32,9 @@ from .build import (VARIANTS, bake_sun_animation, bake_world, place_and_time,
 from .cache import (ADDON_PACKAGE, bake_locked, bundle_path, cache_dir, ensure_bundle,
                     user_presets_dir)
 from .portable import BLEND_DIR_NAME, LUT_STORAGE, make_portable
-from .render import (add_panorama_camera, aureole_luminance, auto_exposure, configure_cycles,
-                     default_view_transform, render_still)
+from .render import (AUREOLE_KEY, add_fisheye_camera, add_panorama_camera, aureole_luminance, auto_exposure,
+                     configure_cycles, default_view_transform, paper_tonemap,
+                     render_paper_tonemapped, render_still)
 from .world_state import (SkyRequest, camera_height, observer_altitude, overrides_of,
                           request_from_world, sky_group, world_images)
 
@@ -50,6 +51,7 @@ __all__ = [
     "make_portable", "LUT_STORAGE", "BLEND_DIR_NAME",
     # rendering
     "auto_exposure", "aureole_luminance", "default_view_transform", "add_panorama_camera",
-    "configure_cycles", "render_still",
+    "configure_cycles", "render_still", "add_fisheye_camera", "paper_tonemap",
+    "render_paper_tonemapped",
     "MieSkyError",
 ]

@@ -100,6 +100,68 @@ def add_panorama_camera(scene, name: str = "Mie Sky Panorama", latitude_min_deg:
     return cam
 
 
+def add_fisheye_camera(scene, name: str = "Mie Sky Fisheye", fov_deg: float = 180.0):
+    """An equidistant fisheye camera at the origin looking at the zenith (the whole sky
+    dome in a circle, as the paper's Fig. 13); a sun in the east appears on the right."""
+    data = bpy.data.cameras.new(name)
+    data.type = "PANO"
+    if hasattr(data, "panorama_type"):
+        data.panorama_type = "FISHEYE_EQUIDISTANT"
+        data.fisheye_fov = math.radians(fov_deg)
+    else:  # Blender < 4.0 kept it in Cycles' camera settings
+        data.cycles.panorama_type = "FISHEYE_EQUIDISTANT"
+        data.cycles.fisheye_fov = math.radians(fov_deg)
+    cam = bpy.data.objects.new(name, data)
+    cam.rotation_euler = (math.pi, 0.0, 0.0)  # a camera looks along −z: turn it to look up
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    return cam
+
+
+def paper_tonemap(rgb: np.ndarray, exposure_ev: float) -> np.ndarray:
+    """The paper's tone mapping: linear RGB × 2^EV (luminance times a constant), clipped to
+    [0, 1], then γ 1/2.2 (display values in [0, 1])."""
+    return np.clip(np.asarray(rgb, float) * 2.0 ** exposure_ev, 0.0, 1.0) ** (1.0 / 2.2)
+
+
+def render_paper_tonemapped(scene, path: str | Path, exposure_ev: float) -> Path:
+    """Render to a linear EXR, tone-map it with :func:`paper_tonemap` and write an 8-bit
+    PNG at ``path`` (no view transform: the curve is the whole display mapping)."""
+    from mie_core.lut.bundle import read_exr
+
+    path = Path(path).resolve()
+    if path.suffix.lower() != ".png":
+        raise MieSkyError(f"output {str(path)!r}: --tonemap paper writes a .png")
+    exr = path.with_name(f".{path.stem}.linear-{os.getpid()}.exr")
+    view = scene.view_settings
+    saved = view.view_transform, view.look, view.exposure
+    try:
+        view.view_transform, view.look, view.exposure = "Standard", "None", 0.0
+        render_still(scene, exr)
+        channels = read_exr(exr)
+        rgb = channels.get("RGBA", channels.get("RGB"))[..., :3]  # row 0 at the bottom
+    finally:
+        view.view_transform, view.look, view.exposure = saved
+        exr.unlink(missing_ok=True)
+    out = paper_tonemap(rgb, exposure_ev)
+    h, w, _ = out.shape
+    img = bpy.data.images.new(f"mie-sky-{os.getpid()}", w, h, alpha=True)
+    try:
+        img.colorspace_settings.name = "Non-Color"
+        px = np.ones((h, w, 4), np.float32)
+        px[..., :3] = out
+        img.pixels.foreach_set(px.ravel())
+        img.filepath_raw = str(path)
+        img.file_format = "PNG"
+        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}.png")
+        img.filepath_raw = str(tmp)
+        img.save()
+        os.replace(tmp, path)
+    finally:
+        bpy.data.images.remove(img)
+    return path
+
+
 def configure_cycles(scene, width: int = 512, height: int = 256, samples: int = 16) -> None:
     """Cycles on the CPU at a given resolution and sample count (no denoising, so renders
     are deterministic and comparable)."""
