@@ -26,16 +26,28 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--sun-azimuth", type=float, default=0.0,
                    help="sun azimuth from north, clockwise, in degrees (default 0: "
                         "the sun is in the middle of the panorama)")
+    r.add_argument("--optical-depth", type=float, default=None, metavar="TAU",
+                   help="vertical optical depth of the preset's dust or aerosol: at 880 nm on "
+                        "Mars (as Pancam/Mastcam report it), at 550 nm on Earth (AOD)")
     r.add_argument("--altitude", type=float, default=0.0, help="observer altitude in m")
     r.add_argument("--resolution", default="720x200", help="WIDTHxHEIGHT (default 720x200)")
     r.add_argument("--below-horizon", type=float, default=10.0,
                    help="degrees below the horizon the panorama shows (default 10; 90 = full sphere)")
     r.add_argument("--samples", type=int, default=16, help="Cycles samples (default 16)")
-    r.add_argument("--exposure", default="auto", help="film exposure in EV, or 'auto'")
-    r.add_argument("--view-transform", default="Standard",
-                   help="Blender view transform (default Standard, which shows the sky's "
-                        "colours as computed; AgX and Filmic work too)")
+    r.add_argument("--exposure", default="auto",
+                   help="film exposure in EV, or 'auto' (default): the sky's mean luminance "
+                        "to 0.3, but no brighter than keeps the glow around the sun in colour")
+    r.add_argument("--view-transform", default="auto",
+                   help="Blender view transform, or 'auto' (default): Khronos PBR Neutral, "
+                        "which keeps the hue of highlights such as the Martian blue aureole "
+                        "(AgX where a Blender lacks it); Standard clips them to white")
     r.add_argument("--look", default="None", help="view transform look (default None)")
+    r.add_argument("--camera", default="panorama", choices=["panorama", "fisheye"],
+                   help="panorama (default: equirectangular, the sun in the middle) or "
+                        "fisheye (equidistant, the whole dome looking up, as the paper's Fig. 13)")
+    r.add_argument("--tonemap", default="view", choices=["view", "paper"],
+                   help="view (default: Blender's view transform) or paper (the paper's: "
+                        "linear RGB x 2^exposure, then gamma 1/2.2; writes a .png)")
     r.add_argument("--shader", default="sky_view", choices=["sky_view", "nodes", "osl"],
                    help="world shader (default sky_view: the sky pre-sliced at the observer's "
                         "altitude; nodes: the full 4D tables, any altitude; osl: Cycles CPU)")
@@ -77,28 +89,43 @@ def main(argv=None) -> int:
 
         world = api.setup_sky(scene, args.preset, args.tier, args.sun_elevation,
                               args.sun_azimuth, args.altitude, progress, variant=args.shader,
-                              fixed_sun=True)  # one still: tables for its sun only
+                              fixed_sun=True,  # one still: tables for its sun only
+                              overrides=None if args.optical_depth is None
+                              else {"optical_depth": args.optical_depth})
         print(file=sys.stderr)
-        api.add_panorama_camera(scene, latitude_min_deg=-args.below_horizon)
+        if args.camera == "fisheye":
+            api.add_fisheye_camera(scene)
+        else:
+            api.add_panorama_camera(scene, latitude_min_deg=-args.below_horizon)
         api.configure_cycles(scene, width, height, args.samples)
         if args.exposure == "auto":
-            exposure = api.auto_exposure(world, args.sun_elevation, args.sun_azimuth, args.altitude)
+            exposure = api.auto_exposure(  # the paper's constant: the sky's mean only
+                world, args.sun_elevation, args.sun_azimuth, args.altitude,
+                aureole_key=None if args.tonemap == "paper" else api.AUREOLE_KEY)
         else:
             try:
                 exposure = float(args.exposure)
             except ValueError:
                 raise MieSkyError(f"--exposure {args.exposure!r}: a number of EV or 'auto'") from None
         scene.view_settings.exposure = exposure
+        view_transform = args.view_transform
+        if view_transform == "auto":
+            view_transform = api.default_view_transform(scene)
         try:
-            scene.view_settings.view_transform = args.view_transform
+            scene.view_settings.view_transform = view_transform
             scene.view_settings.look = args.look
         except TypeError as exc:  # Blender's message lists the allowed names
             raise MieSkyError(f"--view-transform/--look: {exc}") from None
-        path = api.render_still(scene, args.output)
+        if args.tonemap == "paper":
+            path = api.render_paper_tonemapped(scene, args.output, exposure)
+        else:
+            path = api.render_still(scene, args.output)
     except MieSkyError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {path} (exposure {exposure:+.2f} EV)")
+    mapping = ("the paper's tone mapping" if args.tonemap == "paper" else
+               f"view transform {scene.view_settings.view_transform}")
+    print(f"wrote {path} (exposure {exposure:+.2f} EV, {mapping})")
     return 0
 
 
