@@ -8,7 +8,11 @@ Estimator (radiance arriving at the observer x0 from the view direction v):
   optical depth between the view-ray quadrature nodes; the weight
   σ_s(t) e^{−τ(0,t)} / p̃(t) uses the exact τ(0,t) (quadrature), so the estimator stays
   unbiased), or found by *delta tracking* like every later free path (``first="delta"``).
-- Free paths: delta tracking (Woodcock) with a majorant σ̄ ≥ σ_t valid along the rest of
+- Optionally (``force_collisions=True``) later free paths that would leave through the top
+  get a *forced collision*
+  (the same truncated sampling as the first vertex, on the ray's
+  own quadrature; the weight carries 1 − e^{−τ_end}); free paths towards the ground and
+  all free paths with ``force_collisions=False``: delta tracking (Woodcock) with a majorant σ̄ ≥ σ_t valid along the rest of
   the current ray: σ̄ = max σ_t(h) over the altitudes the ray still reaches (from its
   lowest altitude up: the tangent point, the ground, or the start for upward rays); a
   tentative collision at t ~ Exp(σ̄) is real with probability σ_t/σ̄ (the majorant is
@@ -180,8 +184,10 @@ class MCResult:
 
 class _Tracer:
     def __init__(self, med: Medium, sun, max_order, remainder, skip_order1, n_sun, rr_weight,
-                 rr_order, ground_surface):
+                 rr_order, ground_surface, force=True):
         self.m = med
+        self.force = force
+        self.forced = 0
         self.s = np.asarray(sun, float)
         self.K = max_order + 1
         self.remainder = remainder
@@ -201,6 +207,17 @@ class _Tracer:
         (pos, d, w, order, idx) tuples (order incremented)."""
         m = self.m
         med_out, gnd_out = [], []
+        if self.force and not first and pos.shape[0]:
+            # rays that leave through the top: a collision is forced before the top
+            r = np.linalg.norm(pos, axis=1)
+            mu = np.clip(np.einsum("ij,ij->i", pos, d) / r, -1.0, 1.0)
+            t_b, hit = rays.ray_end(r, mu, m.R0, m.R1)
+            top = ~hit
+            if top.any():
+                self.forced += int(top.sum())
+                pn, fac = _forced_segment(m, pos[top], d[top], t_b[top], rng)
+                med_out.append((pn, d[top], w[top] * fac, order[top] + 1, idx[top]))
+                pos, d, w, order, idx = pos[hit], d[hit], w[hit], order[hit], idx[hit]
         while pos.shape[0]:
             self.flight_steps += pos.shape[0]
             r = np.linalg.norm(pos, axis=1)
@@ -318,7 +335,8 @@ def monte_carlo(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: 
                 azimuth_deg: float, *, paths: int = 2 ** 17, seed: int = 0, max_order: int = 5,
                 remainder: bool = True, order1: str = "integral", first: str = "forced",
                 batch: int = 2 ** 15, n_sun: int = 8, rr_weight: float = 0.05,
-                rr_order: int = 2, wavelengths=None, ss_kwargs=None) -> MCResult:
+                rr_order: int = 2, wavelengths=None, ss_kwargs=None,
+                force_collisions: bool = False) -> MCResult:
     """Monte Carlo sky radiance for the observer at ``altitude_m`` [m], sun zenith, view
     zenith and view azimuth relative to the sun [degrees].
 
@@ -326,6 +344,8 @@ def monte_carlo(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: 
     max_order : orders reported separately (then the remainder, unless ``remainder=False``);
     order1 : "integral" (order 1 from :func:`single_scattering`) or "nee" (from the MC);
     first : "forced" (first vertex forced onto the view ray) or "delta" (delta tracking);
+    force_collisions : later segments that would leave through the top get a forced
+        collision (weight × escape-free probability) instead of delta tracking;
     n_sun : Gauss-Legendre nodes per interval of the sun-ray quadrature;
     wavelengths : indices into ``atm.wavelengths_nm`` (default all).
     Ground hit by the view ray itself: its reflected light is excluded (as the project's
@@ -351,7 +371,7 @@ def monte_carlo(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: 
         med1 = Medium(atm.at_wavelength(li))
         rng = np.random.default_rng([seed, li])
         tracer = _Tracer(med1, s, max_order, remainder, order1 == "integral", n_sun,
-                         rr_weight, rr_order, ground_surface=False)
+                         rr_weight, rr_order, ground_surface=False, force=force_collisions)
         s1 = np.zeros(K)
         s2 = np.zeros(K)
         t1 = t2 = 0.0
@@ -387,8 +407,41 @@ def monte_carlo(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: 
         orders[j], orders_se[j], total[j], total_se[j] = mean, se, tmean, tse
         info["flight_steps"] += tracer.flight_steps
         info["vertices"] += tracer.vertices
+        info["forced"] = info.get("forced", 0) + tracer.forced
     return MCResult(atm.wavelengths_nm[lam_idx], total, total_se, orders, orders_se, paths,
                     time.time() - t_start, order1, info)
+
+
+def _forced_segment(med: Medium, pos, d, t_end, rng, n: int = 8):
+    """A collision forced onto each ray (pos, d) before it leaves the atmosphere at t_end:
+    t is drawn with pdf p̃(t) = τ̃'(t) e^{−τ̃(t)} / (1 − e^{−τ̃_end}), τ̃ piecewise linear
+    between the optical depths at the ray's interval bounds (:func:`tests.truth.rays.
+    ray_bounds`, Gauss-Legendre ``n`` nodes per interval). Returns the new positions and
+    the weight factors σ_s(t) e^{−τ(t)} / p̃(t) (τ(t) by quadrature to t), which account for
+    the escape probability, the transmittance and the single-scattering albedo."""
+    atm = med.atm
+    r = np.linalg.norm(pos, axis=1)
+    mu = np.clip(np.einsum("ij,ij->i", pos, d) / r, -1.0, 1.0)
+    b = rays.ray_bounds(atm, r, mu, t_end)                                  # (R, B+1)
+    lo, hi = b[:, :-1], b[:, 1:]
+    col = rays.column_on_segments(atm, r[:, None, None], mu[:, None, None], lo, hi, n)
+    tau_i = np.einsum("crb,c->rb", col, med.beta_ext)
+    tau_b = np.concatenate([np.zeros((r.size, 1)), np.cumsum(tau_i, axis=1)], axis=1)
+    tau_end = tau_b[:, -1]
+    esc = -np.expm1(-tau_end)                                               # 1 − e^{−τ_end}
+    tau_s = -np.log1p(-rng.random(r.size) * esc)
+    j = np.minimum((tau_b[:, 1:] < tau_s[:, None]).sum(1), lo.shape[1] - 1)
+    k = np.arange(r.size)
+    a_j, b_j = lo[k, j], hi[k, j]
+    slope = (tau_b[k, j + 1] - tau_b[k, j]) / np.where(b_j > a_j, b_j - a_j, np.inf)
+    t = np.clip(a_j + (tau_s - tau_b[k, j]) / np.where(slope > 0, slope, np.inf), a_j, b_j)
+    tau_t = tau_b[k, j] + med.beta_ext @ rays.column_on_segments(atm, r[:, None], mu[:, None],
+                                                                 a_j, t, n)
+    pdf = slope * np.exp(-tau_s) / np.where(esc > 0, esc, 1.0)
+    new = pos + t[:, None] * d
+    _, sig_s = med.sigma(np.linalg.norm(new, axis=1) - med.R0)
+    fac = np.where(pdf > 0, sig_s.sum(0) * np.exp(-tau_t) / np.where(pdf > 0, pdf, 1.0), 0.0)
+    return new, fac
 
 
 def _forced_first(med: Medium, ray, li, r0, v, n, rng):
@@ -424,7 +477,8 @@ def _forced_first(med: Medium, ray, li, r0, v, n, rng):
 
 def monte_carlo_flux(atm, altitude_m: float, sun_zenith_deg: float, downward_looking: bool, *,
                      paths: int = 2 ** 16, seed: int = 0, batch: int = 2 ** 15, n_sun: int = 8,
-                     rr_weight: float = 0.05, max_order: int = 5, wavelength: int = 0):
+                     rr_weight: float = 0.05, max_order: int = 5, wavelength: int = 0,
+                     force_collisions: bool = False):
     """Hemispherical diffuse flux [W·m⁻²·nm⁻¹] through a horizontal surface at
     ``altitude_m``: π × the mean radiance over view directions drawn cosine-weighted
     around the downward (``downward_looking``: the upward flux, including the light the
@@ -434,7 +488,8 @@ def monte_carlo_flux(atm, altitude_m: float, sun_zenith_deg: float, downward_loo
     med1 = Medium(atm.at_wavelength(wavelength))
     rng = np.random.default_rng([seed, wavelength, 7])
     r0 = atm.bottom_radius + altitude_m
-    tracer = _Tracer(med1, s, max_order, True, False, n_sun, rr_weight, 2, ground_surface=True)
+    tracer = _Tracer(med1, s, max_order, True, False, n_sun, rr_weight, 2, ground_surface=True,
+                     force=force_collisions)
     t1 = t2 = 0.0
     done = 0
     while done < paths:

@@ -175,3 +175,28 @@ def column_on_segments(atm, r, mu, a, b, n: int) -> np.ndarray:
     h = radius_at(r, mu, t) - atm.bottom_radius
     wt = (b - a)[..., None] * wq
     return np.stack([(np.asarray(d(h)) * wt).sum(-1) for d in atm.densities])
+
+
+def ray_bounds(atm, r, mu, t_end, levels=None, extra=None) -> np.ndarray:
+    """Vectorised interval boundaries for R rays (r, μ) on [0, t_end] (arrays (R,)): the
+    crossings of the altitude ``levels`` (default :func:`shadow_levels`), the tangent
+    point and ``extra`` (R, E) distances (NaN = none), sorted along axis 1; candidates
+    outside [0, t_end] collapse onto t_end (empty intervals). Shape (R, B + 1)."""
+    R0 = atm.bottom_radius
+    r = np.asarray(r, float)
+    mu = np.asarray(mu, float)
+    t_end = np.asarray(t_end, float)
+    lv = shadow_levels(atm) if levels is None else np.asarray(levels, float)
+    rl = R0 + lv
+    disc = r[:, None] ** 2 * (mu[:, None] ** 2 - 1.0) + rl[None, :] ** 2
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    ok = disc >= 0
+    rm = -(r * mu)[:, None]
+    parts = [np.zeros((r.size, 1)), t_end[:, None], np.where(ok, rm - sq, np.nan),
+             np.where(ok, rm + sq, np.nan), rm]
+    if extra is not None:
+        parts.append(np.asarray(extra, float))
+    cand = np.concatenate(parts, axis=1)
+    cand = np.where(np.isfinite(cand) & (cand >= 0) & (cand <= t_end[:, None]), cand,
+                    t_end[:, None])
+    return np.sort(cand, axis=1)

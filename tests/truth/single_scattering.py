@@ -81,9 +81,10 @@ def shadow_crossings(r0: float, mu_v: float, mu_s0: float, nu: float, t_end: flo
 
 
 def view_ray(atm, altitude_m: float, mu_v: float, mu_s0: float, nu: float, n: int = 8,
-             max_step: float = 5000.0) -> ViewRay:
+             max_step: float = 5000.0, levels=None) -> ViewRay:
     """The quadrature of the view ray from altitude ``altitude_m`` with cosines μ_v (view
-    zenith), μ_s0 (sun zenith at the observer) and ν (view·sun)."""
+    zenith), μ_s0 (sun zenith at the observer) and ν (view·sun); ``levels``: the altitudes
+    [m] whose crossings split it (default :func:`tests.truth.rays.view_levels`)."""
     R0, R1 = atm.bottom_radius, atm.top_radius
     r0 = R0 + altitude_m
     if not (0.0 <= altitude_m <= atm.thickness):
@@ -91,7 +92,7 @@ def view_ray(atm, altitude_m: float, mu_v: float, mu_s0: float, nu: float, n: in
     t_end, hit = rays.ray_end(r0, mu_v, R0, R1)
     t_end, hit = float(t_end), bool(hit)
     extra = shadow_crossings(r0, mu_v, mu_s0, nu, t_end, R0)
-    b = rays.segment_bounds(atm, r0, mu_v, t_end, extra=extra, max_step=max_step)
+    b = rays.segment_bounds(atm, r0, mu_v, t_end, levels=levels, extra=extra, max_step=max_step)
     x, wq = rays.gauss_legendre01(n)
     a0, a1 = b[:-1], b[1:]
     t = (a0[:, None] + (a1 - a0)[:, None] * x).ravel()
