@@ -8,18 +8,17 @@ Estimator (radiance arriving at the observer x0 from the view direction v):
   optical depth between the view-ray quadrature nodes; the weight
   σ_s(t) e^{−τ(0,t)} / p̃(t) uses the exact τ(0,t) (quadrature), so the estimator stays
   unbiased), or found by *delta tracking* like every later free path (``first="delta"``).
-- Optionally (``force_collisions=True``) later free paths that would leave through the top
-  get a *forced collision*
-  (the same truncated sampling as the first vertex, on the ray's
-  own quadrature; the weight carries 1 − e^{−τ_end}); free paths towards the ground and
-  all free paths with ``force_collisions=False``: delta tracking (Woodcock) with a majorant σ̄ ≥ σ_t valid along the rest of
+- Free paths: delta tracking (Woodcock) with a majorant σ̄ ≥ σ_t valid along the rest of
   the current ray: σ̄ = max σ_t(h) over the altitudes the ray still reaches (from its
   lowest altitude up: the tangent point, the ground, or the start for upward rays); a
   tentative collision at t ~ Exp(σ̄) is real with probability σ_t/σ̄ (the majorant is
   re-derived at every tentative collision, which is allowed because each step is a fresh
   exponential with a bound valid on the remaining ray). A path that leaves through the top
   ends (the point sun is never hit by chance); one that reaches the ground makes a ground
-  vertex.
+  vertex. Optionally (``force_collisions=True``) free paths that would leave through the
+  top get a forced collision instead (the same truncated sampling as the first vertex, on
+  the ray's own quadrature; the weight carries 1 − e^{−τ_end}): less variance per path but
+  more time per path, a net loss in the cases measured, hence off by default.
 - Absorption: at a real collision the weight is multiplied by the single-scattering albedo
   ω = σ_s/σ_t (no absorption events).
 - Next-event estimation at every vertex k (order k):

@@ -122,8 +122,15 @@ class SunTable:
         um = np.linspace(0.0, 1.0, n_mu)
         h = self.H * uh ** 2
         mu_h = self.horizon(self.R0 + h)
-        mu = mu_h[:, None] * (1.0 - 1e-12) + (1.0 - mu_h[:, None]) * um[None, :] ** 2
-        self.col = rays.column_to_top(atm, (self.R0 + h)[:, None], np.minimum(mu, 1.0), n)
+        # the horizon node itself: a ray grazing 1e-10 above it (finite column)
+        mu = mu_h[:, None] + (1.0 - mu_h[:, None]) * np.maximum(um[None, :] ** 2, 1e-10)
+        col = rays.column_to_top(atm, (self.R0 + h)[:, None], np.minimum(mu, 1.0), n)
+        bad = ~np.isfinite(col)
+        if bad.any():  # rounding at the horizon node: take the next node's column
+            col[:, :, 0] = np.where(bad[:, :, 0], col[:, :, 1], col[:, :, 0])
+        if not np.isfinite(col).all():
+            raise RuntimeError("SunTable: non-finite column above the horizon")
+        self.col = col
 
     def horizon(self, r):
         return -np.sqrt(np.maximum(1.0 - (self.R0 / np.maximum(r, self.R0)) ** 2, 0.0))
