@@ -86,7 +86,7 @@ def test_h_function_reference_values():
 def _semi_infinite():
     # τ = 30 above a black ground: the reflection differs from a semi-infinite medium's by
     # ~e^{−2kτ}, k ≈ 0.53 for ϖ = 0.9 (diffusion exponent): < 1e-13.
-    return homogeneous_layer(30000.0, 9e-4, 1e-4, bottom_radius=1e9)
+    return homogeneous_layer(3000.0, 9e-3, 1e-3, bottom_radius=1e9)
 
 
 @pytest.mark.parametrize("mu", [1.0, 0.5])
