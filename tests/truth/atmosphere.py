@@ -169,9 +169,10 @@ def from_preset(name: str, wavelengths_nm=(680.0, 550.0, 440.0), theta_samples: 
     E_sun = 1 (radiance per unit solar irradiance).
     """
     # The only mie_core imports of the truth code (the shared optics input).
-    from mie_core.optics import compute_optics, theta_grid
-    from mie_core.spec import load_preset
-    from mie_core.spectrum import solar_irradiance
+    from mie_core.optics.registry import compute_optics
+    from mie_core.optics.base import theta_grid
+    from mie_core.atmosphere.spec import load_preset
+    from mie_core.color.spectrum import solar_irradiance
 
     spec = load_preset(name)
     lam = np.asarray(wavelengths_nm, float)
