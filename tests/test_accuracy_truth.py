@@ -1,0 +1,126 @@
+"""The tables against an independent truth (issue 13), where the eye looks.
+
+References, none of them the project's precompute (``tests/truth``):
+
+- single scattering: the direct quadrature along the view ray with the sun's transmittance
+  integrated along its own ray (``truth.single_scattering``; converged to < 1e-4, see
+  test_truth_single_scattering.py);
+- all orders: that integral plus the Monte Carlo path tracer's orders ≥ 2
+  (``truth.monte_carlo``; validated against analytic limits, Chandrasekhar's semi-infinite
+  isotropic layer and a deterministic order-2 quadrature in test_truth_monte_carlo.py).
+
+Ours: :class:`mie_core.runtime.spectral_sky.SpectralSky`, the spectral sky the ``sky``
+command prints, from the production tier's tables at 680, 550 and 440 nm.
+
+Before issue 13's fix the Martian sky's orders ≥ 2 were wrong by factors: 20° from a sun
+4° high +77/+131/+230 % (R/G/B), the zenith with the sun 60° high +27/+41/+65 %.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tests.truth.atmosphere import from_preset
+from tests.truth.monte_carlo import monte_carlo
+from tests.truth.single_scattering import single_scattering
+
+WAVELENGTHS = (680.0, 550.0, 440.0)
+
+
+def _sky(preset, tmp_path_factory, orders):
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
+    from mie_core.runtime.spectral_sky import SpectralSky
+
+    spec = load_preset(preset)
+    settings = resolve_settings("production", wavelengths_nm=WAVELENGTHS, orders=orders)
+    sky = SpectralSky(spec, settings, tmp_path_factory.mktemp(f"truth-{preset}-{orders}"))
+    R0 = spec.planet.bottom_radius
+
+    def radiance(altitude, sun_zenith, view_zenith, azimuth):
+        """Spectral radiance (L,) for angles in degrees, altitude in metres."""
+        sz, vz, az = (math.radians(a) for a in (sun_zenith, view_zenith, azimuth))
+        mu, mu_s = math.cos(vz), math.cos(sz)
+        nu = mu * mu_s + math.sin(vz) * math.sin(sz) * math.cos(az)
+        return sky.sky_radiance(np.array([R0 + altitude]), np.array([mu]), np.array([mu_s]),
+                                np.array([nu]))[0]
+    return radiance
+
+
+@pytest.fixture(scope="module")
+def single_mars(tmp_path_factory):
+    return _sky("mars-dust", tmp_path_factory, 1)
+
+
+@pytest.fixture(scope="module")
+def single_earth(tmp_path_factory):
+    return _sky("earth-clear", tmp_path_factory, 1)
+
+
+@pytest.fixture(scope="module")
+def all_orders_mars(tmp_path_factory):
+    return _sky("mars-dust", tmp_path_factory, None)
+
+
+# Daytime directions seen from the ground (sun 30° and 60° high): the zenith, towards and
+# away from the sun, 90° across, the horizon + 1°, and the aureole.
+DAYTIME = ([(0.0, sz, vz, az) for sz in (30.0, 60.0) for vz in (0.0, 45.0, 80.0, 89.0)
+            for az in (0.0, 90.0, 180.0)]
+           + [(0.0, 60.0, 60.0, a) for a in (1.0, 2.0, 5.0, 10.0)])
+
+
+@pytest.mark.parametrize("preset", ["mars-dust", "earth-clear"])
+def test_tables_single_scattering_matches_the_direct_integral(preset, request):
+    """Single scattering of the production tables, daytime sky from the ground (incl. the
+    aureole 1–10° from the sun and the horizon + 1°): within 1 % of the direct integral
+    (measured: Mars 0.12 % max; Earth with haze 0.7 % max, near the horizon)."""
+    ours = request.getfixturevalue("single_mars" if preset == "mars-dust" else "single_earth")
+    truth = from_preset(preset, WAVELENGTHS)
+    worst = 0.0
+    for d in DAYTIME:
+        ref = single_scattering(truth, *d, n=16, n_sun=16)
+        err = np.abs(ours(*d) / ref - 1.0)
+        worst = max(worst, float(err.max()))
+        assert np.all(err < 0.01), (preset, d, err)
+    print(f"{preset}: worst single-scattering error {100 * worst:.2f} %")
+
+
+@pytest.mark.parametrize("altitude,tolerance", [(1000.0, 0.015), (10000.0, 0.01)])
+def test_single_scattering_from_above_the_ground(single_mars, altitude, tolerance):
+    """Observers at 1 and 10 km looking at the zenith, 45° towards and away from a sun 30°
+    high and 5° below the horizon (towards the limb): within 1.5 % (1 km: measured −1.05 %
+    at the zenith, the r texels 0 and 1.7 km interpolating an exponential) and 1 % (10 km)
+    of the direct integral. (Near the top, 80 km, the zenith's faint sky is +54 %: the
+    tables' r axis, a known gap of issue 13.)"""
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    for vz, az in ((0.0, 0.0), (45.0, 0.0), (45.0, 180.0), (95.0, 90.0)):
+        d = (altitude, 60.0, vz, az)
+        ref = single_scattering(truth, *d, n=16, n_sun=16)
+        if not np.all(ref > 0):  # a ray that misses the atmosphere
+            continue
+        ours = single_mars(*d)
+        assert np.all(np.abs(ours / ref - 1.0) < tolerance), (d, ours, ref)
+
+
+# Where the old tables failed by factors, and the aureole of a setting sun.
+MARS_MS = [(0.0, 30.0, 0.0, 0.0),     # the zenith, sun 60° high
+           (0.0, 60.0, 0.0, 0.0),     # the zenith, sun 30° high
+           (0.0, 86.0, 86.0, 5.0),    # 5°, 20° and 45° from a sun 4° high
+           (0.0, 86.0, 86.0, 20.0),
+           (0.0, 86.0, 86.0, 45.0)]
+
+
+@pytest.mark.parametrize("direction", MARS_MS)
+def test_mars_all_orders_match_the_monte_carlo(all_orders_mars, direction):
+    """All orders of the Martian sky (the paper's dust) within 5 % (+ 4σ of the Monte
+    Carlo) at the zenith under a high and a low sun and around a setting sun (measured:
+    within 1 % at the zenith, −1.6…+3.9 % around the setting sun)."""
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    mc = monte_carlo(truth, *direction, paths=2 ** 15, seed=7)
+    ours = all_orders_mars(*direction)
+    print(direction, "ours/truth − 1 =", np.round(ours / mc.total - 1.0, 4),
+          "σ", np.round(mc.total_se / mc.total, 4))
+    assert np.all(np.abs(ours - mc.total) <= 0.05 * mc.total + 4.0 * mc.total_se), \
+        (direction, ours, mc.total, mc.total_se)
