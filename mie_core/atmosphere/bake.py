@@ -217,7 +217,7 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
         return None
     atm = stages["atm"]
     coarse_shape = ms.coarse_optics(atm, settings).shape
-    coords = [a.reshape(-1) for a in precompute.scattering_coordinates(atm.shape)]
+    coords = [a.reshape(-1) for a in geo.scattering_coordinates(atm.shape)]
     n_lambda = stages["multiple"].shape[-1]
     out = np.empty((coords[0].size, n_lambda))
     for sl in precompute.texel_chunks(coords[0].size, 16, n_lambda):
@@ -309,7 +309,7 @@ def assemble_images(stages: dict, settings: BakeSettings):
     if multiple is not None:
         # Bruneton's combined texture: orders ≥ 2 divided by the Rayleigh phase function,
         # which the renderer multiplies back (so one table carries both).
-        _, _, _, nu, _ = precompute.scattering_coordinates(atm.shape)
+        _, _, _, nu, _ = geo.scattering_coordinates(atm.shape)
         combined = combined + multiple / geo.rayleigh_phase(nu)[..., None]
     # Very red (sunset) or very blue spectra can fall outside the Rec.709 gamut, which
     # shows as a negative channel; a renderer must never see negative light, so clip them.

@@ -91,7 +91,7 @@ class SpectralSky:
         """Irradiance (..., L) from the sky (all orders but the last) on a horizontal
         surface at radius r (Bruneton's GetSkyIrradiance)."""
         r = np.minimum(np.asarray(r, float), self.shape.top_radius)
-        u, v = ms.irradiance_uv(self.shape, r, np.asarray(mu_s, float))
+        u, v = geo.irradiance_uv(self.shape, r, np.asarray(mu_s, float))
         return sample_bilinear(self.stages["irradiance"], u, v)
 
     def radiance_to_point(self, r, mu, mu_s, nu, d):
