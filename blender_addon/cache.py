@@ -4,18 +4,18 @@ sharing a cache bake a bundle once, verified on load), the loaded bundle of a wo
 user's preset folder and the preset descriptions the panel lists."""
 from __future__ import annotations
 
-import contextlib
 import os
 from pathlib import Path
 
 import bpy
 
 from mie_core.atmosphere.bake import bake, stage_hashes
+from mie_core.atmosphere.bake import bake_locked as _bake_locked
 from mie_core.atmosphere.settings import DEFAULT_TIER, resolve_settings
 from mie_core.atmosphere.spec import (DEFAULT_PRESET, apply_overrides, list_presets,
-                                      load_preset, preset_path)
+                                      load_preset, preset_path, safe_name)
 from mie_core.errors import BundleError
-from mie_core.lut.bundle import load_bundle, verify_bundle
+from mie_core.lut.bundle import bundle_lock, load_bundle
 
 ADDON_PACKAGE = __package__ or "blender_addon"
 
@@ -50,57 +50,15 @@ def bundle_path(preset: str, tier: str, settings=None, overrides=None) -> Path:
     spec = apply_overrides(load_preset(preset), overrides)
     settings = settings or resolve_settings(tier)
     h = stage_hashes(spec, settings)["multiple_scattering"]
-    return cache_dir() / f"{spec.name}-{tier}-{h}"
-
-
-@contextlib.contextmanager
-def _cache_lock(path: Path):
-    """An exclusive lock on ``path``'s bundle across processes (a lock file beside it)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    lock = open(path.parent / f".{path.name}.lock", "a+b")
-    try:
-        if os.name == "nt":
-            import msvcrt
-
-            lock.seek(0)
-            while True:
-                try:
-                    msvcrt.locking(lock.fileno(), msvcrt.LK_LOCK, 1)
-                    break
-                except OSError:  # LK_LOCK gives up after 10 s: keep waiting
-                    continue
-        else:
-            import fcntl
-
-            fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
-        yield
-    finally:
-        if os.name == "nt":
-            import msvcrt
-
-            with contextlib.suppress(OSError):
-                lock.seek(0)
-                msvcrt.locking(lock.fileno(), msvcrt.LK_UNLCK, 1)
-        lock.close()  # closing releases a flock
+    return cache_dir() / f"{safe_name(spec.name)}-{safe_name(tier)}-{h}"
 
 
 def bake_locked(spec, settings, path: Path, progress=None) -> bool:
     """Bake ``spec`` into ``path`` unless a valid bundle is there (also after waiting for
-    another process that bakes the same bundle). Thread-safe, no bpy. Returns whether this
-    call baked."""
-    try:
-        verify_bundle(path)
-        return False
-    except BundleError:
-        pass
-    with _cache_lock(path):
-        try:
-            verify_bundle(path)  # baked by someone else while we waited
-            return False
-        except BundleError:
-            pass
-        bake(spec, settings, path, progress)
-    return True
+    another process that bakes the same bundle): :func:`mie_core.atmosphere.bake.bake_locked`,
+    under the same lock as the command line's bake. Thread-safe, no bpy. Returns whether
+    this call baked."""
+    return _bake_locked(spec, settings, path, progress)
 
 
 def load_or_bake(preset, tier, progress=None, overrides=None, narrowing=None):
@@ -113,8 +71,9 @@ def load_or_bake(preset, tier, progress=None, overrides=None, narrowing=None):
     baked = bake_locked(spec, settings, path, progress)
     try:
         return load_bundle(path), baked
-    except BundleError:  # damaged between the check and the load: bake once more
-        with _cache_lock(path):
+    except BundleError as exc:  # damaged between the check and the load: bake once more
+        print(f"Mie Sky: {exc}; re-baking")
+        with bundle_lock(path):
             bake(spec, settings, path, progress)
         return load_bundle(path), True
 

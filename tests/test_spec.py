@@ -32,7 +32,7 @@ def test_unknown_key_names_file_key_and_allowed(tmp_path):
 
 def test_negative_scale_height(tmp_path):
     path = _write(tmp_path, GOOD.replace("scale_height = 8000.0", "scale_height = -8000.0"))
-    with pytest.raises(PresetError, match=r"scale_height = -8000.0 is out of range; allowed: > 0"):
+    with pytest.raises(PresetError, match=r"scale_height = -8000.0 is out of range; allowed: >= 1.0"):
         load_preset(path)
 
 

@@ -22,13 +22,15 @@ written, atomically, at the end).
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
 import os
+import shutil
+import sys
 import time
 import uuid
-import zipfile
 from pathlib import Path
 from typing import Callable
 
@@ -41,7 +43,9 @@ from mie_core.atmosphere import precompute
 from mie_core.atmosphere.settings import BakeSettings
 from mie_core.atmosphere.spec import AtmosphereSpec
 from mie_core.color.spectrum import spectral_to_rgb_weights, spectral_to_xyz_weights
-from mie_core.lut.bundle import write_bundle
+from mie_core.errors import MieSkyError
+from mie_core.lut.bundle import (bundle_lock, check_bundle_target, is_stale_temp,
+                                 recover_bundle, verify_bundle, write_bundle)
 from mie_core.lut.texture import pack_4d, sample_4d
 from mie_core.optics.base import ConstituentOptics
 
@@ -97,31 +101,94 @@ def stage_hashes(spec: AtmosphereSpec, settings: BakeSettings) -> dict[str, str]
 
 
 class StageCache:
-    """Stage results as ``STAGE-HASH.npz`` files in a folder (or nowhere, if ``None``)."""
+    """Stage results as ``STAGE-HASH.npz`` files in a folder (or nowhere, if ``None``).
+
+    A file that fails to load for any reason (missing, truncated, not a zip, wrong keys,
+    shapes or types: see ``check`` of :meth:`load`) is deleted with a one-line note on
+    stderr and recomputed. ``written`` lists the files this cache wrote (a failed bake
+    removes them again, see :func:`bake`). Temporary files are named
+    ``.STAGE-HASH.tmp-PID-HEX.npz``; :meth:`sweep` removes those a dead process left.
+    """
 
     def __init__(self, folder: Path | None):
         self.folder = Path(folder) if folder is not None else None
+        self.written: list[Path] = []
 
-    def load(self, stage: str, key: str) -> dict | None:
+    def load(self, stage: str, key: str, check: Callable[[dict], None] | None = None) -> dict | None:
         if self.folder is None:
             return None
         path = self.folder / f"{stage}-{key}.npz"
+        if not path.exists():
+            return None
         try:
             with np.load(path, allow_pickle=False) as data:
-                return {k: data[k] for k in data.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError):
-            return None  # missing, truncated or corrupt: recompute
+                arrays = {k: data[k] for k in data.files}
+            if check is not None:
+                check(arrays)
+            return arrays
+        except Exception as exc:  # corrupt, truncated, wrong content: discard, recompute
+            why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            print(f"note: discarding the cached {stage} stage {path.name} ({why[:120]}); "
+                  "recomputing it", file=sys.stderr, flush=True)
+            with contextlib.suppress(OSError):
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path)
+                else:
+                    path.unlink()
+            return None
 
     def save(self, stage: str, key: str, arrays: dict) -> None:
         if self.folder is None:
             return
-        self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = self.folder / f".{stage}-{key}.{uuid.uuid4().hex[:8]}.npz"
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise MieSkyError(f"cannot create the stage cache {str(self.folder)!r}: "
+                              f"{exc.strerror or exc}") from None
+        tmp = self.folder / f".{stage}-{key}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}.npz"
+        final = self.folder / f"{stage}-{key}.npz"
         try:
             np.savez(tmp, **arrays)
-            os.replace(tmp, self.folder / f"{stage}-{key}.npz")
+            os.replace(tmp, final)
+            self.written.append(final)
+        except OSError as exc:
+            raise MieSkyError(f"cannot write the stage cache file {str(final)!r}: "
+                              f"{exc.strerror or exc}") from None
         finally:
-            tmp.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+
+    def sweep(self) -> None:
+        """Remove temporary files that an interrupted (killed) bake left."""
+        if self.folder is None or not self.folder.is_dir():
+            return
+        with contextlib.suppress(OSError):
+            for tmp in self.folder.glob(".*.npz"):
+                if is_stale_temp(tmp):
+                    with contextlib.suppress(OSError):
+                        tmp.unlink()
+
+    def forget_written(self) -> None:
+        """Delete the files this cache wrote (after a failed bake)."""
+        for path in self.written:
+            with contextlib.suppress(OSError):
+                path.unlink()
+        self.written.clear()
+
+
+def _expect(arrays: dict, shapes: dict) -> None:
+    """Raise ValueError unless ``arrays`` has exactly the keys of ``shapes`` with those
+    shapes (None: any), as finite floating-point arrays."""
+    if set(arrays) != set(shapes):
+        raise ValueError(f"keys {sorted(arrays)}, expected {sorted(shapes)}")
+    for k, shape in shapes.items():
+        a = arrays[k]
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"{k} has dtype {a.dtype}")
+        if shape is not None and tuple(a.shape) != tuple(shape):
+            raise ValueError(f"{k} has shape {a.shape}, expected {tuple(shape)}")
+        if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            raise ValueError(f"{k} is not finite")
 
 
 def _optics_arrays(atm: precompute.AtmosphereOptics) -> dict:
@@ -146,7 +213,7 @@ def _optics_from_arrays(spec, settings, arrays) -> precompute.AtmosphereOptics:
 
 
 def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path | None = None,
-                   progress: ProgressFn | None = None) -> dict:
+                   progress: ProgressFn | None = None, _cache: StageCache | None = None) -> dict:
     """Run (or load from the cache) every stage; returns the arrays and per-stage facts.
 
     Keys: ``atm`` (AtmosphereOptics), ``optical_length``, ``single_molecular``,
@@ -155,14 +222,33 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
     ``order_energy``, ``orders_run``.
     """
     report = progress or (lambda stage, fraction: None)
-    cache = StageCache(cache_dir)
+    cache = _cache if _cache is not None else StageCache(cache_dir)
+    cache.sweep()
     hashes = stage_hashes(spec, settings)
     timings, cached = {}, {}
+    n_lam, n_c = len(settings.wavelengths_nm), len(spec.constituents)
+    base = precompute.build_optics(spec, settings, optics=())
+    shape, coarse_shape = base.shape, ms.coarse_optics(base, settings).shape
+    expected = {
+        "optics": lambda: {f"{q}_{i}": (n_lam, settings.theta_samples) if q == "phase"
+                           else (n_lam,)
+                           for i in range(n_c) for q in ("beta_sca", "beta_abs", "phase")},
+        "transmittance": lambda: {"optical_length": tuple(shape.transmittance[::-1]) + (n_c,)},
+        "single_scattering": lambda: {
+            "molecular": tuple(shape.scattering) + (n_lam,),
+            **{f"particle_{i}": tuple(shape.scattering) + (n_lam,)
+               for i in range(len(atm.particles))}},
+        "multiple_scattering": lambda: {
+            "scattering": (tuple(coarse_shape.scattering) + (n_lam,)) if settings.orders >= 2
+            else (0,),
+            "irradiance": tuple(settings.irradiance_size[::-1]) + (n_lam,),
+            "order_energy": None, "orders_run": ()},
+    }
 
     def stage(name, compute):
         t0 = time.perf_counter()
         report(name, 0.0)
-        arrays = cache.load(name, hashes[name])
+        arrays = cache.load(name, hashes[name], lambda a: _expect(a, expected[name]()))
         cached[name] = arrays is not None
         if arrays is None:
             arrays = compute()
@@ -241,14 +327,56 @@ def bake(spec: AtmosphereSpec, settings: BakeSettings, out_dir: Path,
          progress: ProgressFn | None = None, cache_dir: Path | None = None) -> Path:
     """Bake ``spec`` with ``settings`` into a LUT bundle folder ``out_dir``.
 
-    ``cache_dir`` holds the stage cache (default: ``.stages`` beside ``out_dir``). Returns the
-    bundle path. Raises :class:`mie_core.errors.MieSkyError` for bad input and
-    :class:`BakeCancelled` if the progress callback cancels.
+    ``out_dir`` must be new, an empty folder or a bundle of ours
+    (:func:`mie_core.lut.bundle.check_bundle_target`): checked before any work. The bake
+    holds the bundle's lock (:func:`mie_core.lut.bundle.bundle_lock`, the add-on's too;
+    re-entrant, so a progress callback may ask for the same bundle), first recovers a
+    bundle a kill left aside and sweeps stale temporary files. ``cache_dir`` holds the
+    stage cache (default: ``.stages`` beside ``out_dir``). A bake that fails (not one that
+    is cancelled) removes the stage files it wrote. Returns the bundle path. Raises
+    :class:`mie_core.errors.MieSkyError` for bad input and :class:`BakeCancelled` if the
+    progress callback cancels.
     """
     out_dir = Path(out_dir)
+    check_bundle_target(out_dir)
     if cache_dir is None:
         cache_dir = out_dir.parent / ".stages"
-    stages = compute_stages(spec, settings, cache_dir, progress)
+    cache = StageCache(cache_dir)
+    with bundle_lock(out_dir):
+        recover_bundle(out_dir)
+        try:
+            return _bake(spec, settings, out_dir, progress, cache)
+        except (BakeCancelled, KeyboardInterrupt):
+            raise  # the finished stages are good: the next bake resumes from them
+        except BaseException:
+            cache.forget_written()
+            raise
+
+
+def bake_locked(spec: AtmosphereSpec, settings: BakeSettings, path: Path,
+                progress: ProgressFn | None = None, cache_dir: Path | None = None) -> bool:
+    """Bake ``spec`` into ``path`` unless a valid bundle is there (also after waiting for
+    another process that bakes the same bundle, under the bundle's lock). Thread-safe.
+    Returns whether this call baked."""
+    path = Path(path)
+    try:
+        verify_bundle(path)
+        return False
+    except MieSkyError:
+        pass
+    with bundle_lock(path):
+        recover_bundle(path)  # a kill between the two renames of a replacement
+        try:
+            verify_bundle(path)  # baked by someone else while we waited
+            return False
+        except MieSkyError:
+            pass
+        bake(spec, settings, path, progress, cache_dir)
+    return True
+
+
+def _bake(spec, settings, out_dir, progress, cache) -> Path:
+    stages = compute_stages(spec, settings, progress=progress, _cache=cache)
     report = progress or (lambda stage, fraction: None)
     report("write", 0.0)
     t0 = time.perf_counter()

@@ -35,6 +35,51 @@ _PLANET_KEYS = {
 }
 _CONSTITUENT_KEYS = ("name", "optics", "density", "amount")
 
+#: Preset and constituent names: identifiers (they name folders, files and EXR channels).
+NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}"
+_NAME_HELP = "letters, digits, '-' and '_' (starting with a letter or digit, at most 64)"
+
+#: Admissible ranges of the planet's numbers (a planet, not a star or a pebble; the tables
+#: and the bake are sized for these).
+BOTTOM_RADIUS_M = (1.0e5, 1.0e8)
+ATMOSPHERE_THICKNESS_M = (1.0e2, 2.0e6)
+SUN_DISTANCE_AU = (0.01, 1000.0)
+LENGTH_MAX_M = 1.0e7       # scale heights, layer tops, tabulated altitudes
+LENGTH_MIN_M = 1.0         # scale heights and half widths (a smaller one has no texel)
+WEIGHT_MAX = 1.0e12        # density mode weights and tabulated values
+AMOUNT_MAX = 1.0e12
+
+
+def check_name(name, where: str, what: str = "name") -> str:
+    """``name`` if it is an identifier (:data:`NAME_PATTERN`), else :class:`PresetError`."""
+    import re
+
+    if not isinstance(name, str) or not re.fullmatch(NAME_PATTERN, name):
+        raise PresetError(f"{where}: {what} = {name!r} is not allowed; allowed: {_NAME_HELP}")
+    return name
+
+
+def safe_name(name) -> str:
+    """A file-name-safe form of ``name``: characters outside letters, digits, '-' and '_'
+    replaced by '_', at most 64 (the cache paths are built from this and a content hash,
+    never from raw text)."""
+    import re
+
+    text = re.sub(r"[^A-Za-z0-9_-]", "_", str(name))[:64].lstrip("-_")
+    return text or "preset"
+
+
+def _check_finite_params(value, where: str, key: str) -> None:
+    """Every number in an optics model's parameters is finite (recursively)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite_params(v, where, f"{key}.{k}")
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_finite_params(v, where, f"{key}[{i}]")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise PresetError(f"{where}: {key} must be a finite number, got {value!r}")
+
 
 @dataclass(frozen=True)
 class Planet:
@@ -208,15 +253,23 @@ def load_preset(name_or_path: str | Path = DEFAULT_PRESET, _suffix_ok: bool = Fa
         For an unknown preset, a TOML syntax error, an unknown or missing key, or a value
         out of range; the message names the file, the key and what is allowed.
     """
+    if not isinstance(name_or_path, (str, Path)) or not str(name_or_path):
+        raise PresetError(f"preset {name_or_path!r}: give a preset name or a .toml path")
     path = Path(name_or_path)
     if path.suffix != ".toml" and not _suffix_ok:
         path = preset_path(str(name_or_path))
+    if path.is_dir():
+        raise PresetError(f"preset file {str(path)!r} is a folder, not a .toml file")
     if not path.is_file():
         raise PresetError(f"preset file {str(path)!r} does not exist")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
-        raise PresetError(f"{path}: not valid TOML: {exc}") from None
+        raise PresetError(f"{path}: not valid TOML: {str(exc).splitlines()[0]}") from None
+    except UnicodeDecodeError:
+        raise PresetError(f"{path}: not a text file (TOML is UTF-8 text)") from None
+    except OSError as exc:
+        raise PresetError(f"{path}: cannot be read: {exc.strerror or exc}") from None
     if "base" in data:
         return _derived_spec(data, str(path), _depth)
     return parse_spec(data, str(path))
@@ -231,6 +284,7 @@ def _derived_spec(data: dict, where: str, depth: int) -> AtmosphereSpec:
     for key, typ in allowed.items():
         if key in data and not isinstance(data[key], typ):
             raise PresetError(f"{where}: {key!r} must be a {typ.__name__}, got {data[key]!r}")
+    check_name(data["name"], where)
     if depth > 8:
         raise PresetError(f"{where}: base presets nest deeper than 8 (a cycle?)")
     try:
@@ -252,6 +306,7 @@ def parse_spec(data: dict, where: str = "<preset>") -> AtmosphereSpec:
     for key, typ in _TOP_KEYS.items():
         if key in data and not isinstance(data[key], typ):
             raise PresetError(f"{where}: {key!r} must be a {typ.__name__}, got {data[key]!r}")
+    check_name(data["name"], where)
     if data["body"] not in _BODIES:
         raise PresetError(f"{where}: body = {data['body']!r} is not allowed; allowed: {_BODIES}")
     planet = _parse_planet(data["planet"], where)
@@ -294,18 +349,24 @@ def _parse_planet(table: dict, where: str) -> Planet:
     required = tuple(k for k, v in _PLANET_KEYS.items() if v is None)
     _check_keys(table, _PLANET_KEYS, required, where, "[planet]")
     values = {k: table.get(k, default) for k, default in _PLANET_KEYS.items()}
-    bottom = _number(values["bottom_radius"], where, "planet.bottom_radius", low=0, low_open=True)
-    top = _number(values["top_radius"], where, "planet.top_radius", low=0, low_open=True)
+    bottom = _number(values["bottom_radius"], where, "planet.bottom_radius",
+                     low=BOTTOM_RADIUS_M[0], high=BOTTOM_RADIUS_M[1])
+    top = _number(values["top_radius"], where, "planet.top_radius", low=0, low_open=True,
+                  high=BOTTOM_RADIUS_M[1] + ATMOSPHERE_THICKNESS_M[1])
     if top <= bottom:
         raise PresetError(f"{where}: planet.top_radius = {top} must be greater than "
                           f"planet.bottom_radius = {bottom}")
+    if not ATMOSPHERE_THICKNESS_M[0] <= top - bottom <= ATMOSPHERE_THICKNESS_M[1]:
+        raise PresetError(f"{where}: the atmosphere's thickness planet.top_radius − "
+                          f"planet.bottom_radius = {top - bottom:g} m is out of range; allowed: "
+                          f"{ATMOSPHERE_THICKNESS_M[0]:g} to {ATMOSPHERE_THICKNESS_M[1]:g} m")
     solar = values["solar_irradiance"]
     if isinstance(solar, str):
-        if not (PRESETS_DIR / "data" / solar).is_file():
+        if Path(solar).name != solar or not (PRESETS_DIR / "data" / solar).is_file():
             raise PresetError(f"{where}: planet.solar_irradiance file {solar!r} not found in "
                               f"{PRESETS_DIR / 'data'}")
     else:
-        solar = _number(solar, where, "planet.solar_irradiance", low=0, low_open=True)
+        solar = _number(solar, where, "planet.solar_irradiance", low=0, low_open=True, high=1e6)
     return Planet(
         bottom_radius=bottom, top_radius=top,
         ground_albedo=_number(values["ground_albedo"], where, "planet.ground_albedo", low=0, high=1),
@@ -313,7 +374,7 @@ def _parse_planet(table: dict, where: str) -> Planet:
                                    low=0, high=0.5, low_open=True),
         solar_irradiance=solar,
         sun_distance_au=_number(values["sun_distance_au"], where, "planet.sun_distance_au",
-                                low=0, low_open=True),
+                                low=SUN_DISTANCE_AU[0], high=SUN_DISTANCE_AU[1]),
         max_sun_zenith=_number(values["max_sun_zenith"], where, "planet.max_sun_zenith",
                                low=math.pi / 2, high=math.pi),
     )
@@ -324,24 +385,36 @@ def _parse_constituent(table, index: int, where: str) -> Constituent:
     if not isinstance(table, dict):
         raise PresetError(f"{where}: {section} must be a table, got {table!r}")
     _check_keys(table, _CONSTITUENT_KEYS, ("name", "optics", "density"), where, section)
-    name = table["name"]
+    name = check_name(table["name"], where, f"{section} name")
     section = f"constituent {name!r}"
+    if not isinstance(table["optics"], dict):
+        raise PresetError(f"{where}: {section}: optics must be a table (with a model key), "
+                          f"got {table['optics']!r}")
     optics = dict(table["optics"])
     model = optics.pop("model", None)
+    if not isinstance(model, str):
+        raise PresetError(f"{where}: {section}: optics.model = {model!r} is not known; allowed: "
+                          f"{', '.join(sorted(MODELS))}")
     if model not in MODELS:
         raise PresetError(f"{where}: {section}: optics.model = {model!r} is not known; allowed: "
                           f"{', '.join(sorted(MODELS))}")
     spec = MODELS[model]
     _check_keys(optics, set(spec.required) | set(spec.optional), spec.required, where,
                 f"{section} optics (model {model!r})")
+    _check_finite_params(optics, where, f"{section} optics")
     modes = table["density"]
     if isinstance(modes, dict):
         modes = [modes]
     if not isinstance(modes, list) or not modes:
         raise PresetError(f"{where}: {section}: density must be a table or a list of tables")
+    for i, m in enumerate(modes):
+        if not isinstance(m, dict):
+            raise PresetError(f"{where}: {section}: density #{i + 1} must be a table (with a "
+                              f"kind key), got {m!r}")
     profile = DensityProfile(tuple(_parse_mode(m, f"{section} density #{i + 1}", where)
                                    for i, m in enumerate(modes)))
-    amount = _number(table.get("amount", 1.0), where, f"{section} amount", low=0)
+    amount = _number(table.get("amount", 1.0), where, f"{section} amount", low=0,
+                     high=AMOUNT_MAX)
     return Constituent(name=name, model=model, params=optics, density=profile, amount=amount)
 
 
@@ -353,19 +426,26 @@ def _parse_mode(table: dict, section: str, where: str) -> DensityMode:
     needed = KINDS[kind]
     _check_keys(table, {"kind", "weight", *needed}, ("kind", *needed), where, section)
     values = {"kind": kind, "weight": _number(table.get("weight", 1.0), where,
-                                              f"{section} weight", low=0)}
+                                              f"{section} weight", low=0, high=WEIGHT_MAX)}
     for key in needed:
         if key in ("altitudes", "values"):
             arr = table[key]
-            if not isinstance(arr, list) or len(arr) < 2:
-                raise PresetError(f"{where}: {section}: {key} must be a list of >= 2 numbers")
-            values[key] = tuple(_number(v, where, f"{section} {key}", low=0) for v in arr)
+            if not isinstance(arr, list) or not 2 <= len(arr) <= 10000:
+                raise PresetError(f"{where}: {section}: {key} must be a list of 2 to 10000 "
+                                  "numbers")
+            high = LENGTH_MAX_M if key == "altitudes" else WEIGHT_MAX
+            values[key] = tuple(_number(v, where, f"{section} {key}", low=0, high=high)
+                                for v in arr)
         elif key == "peak_altitude" or key == "top":
-            values[key] = _number(table[key], where, f"{section} {key}", low=0)
+            values[key] = _number(table[key], where, f"{section} {key}", low=0, high=LENGTH_MAX_M)
         else:
-            values[key] = _number(table[key], where, f"{section} {key}", low=0, low_open=True)
+            values[key] = _number(table[key], where, f"{section} {key}", low=LENGTH_MIN_M,
+                                  high=LENGTH_MAX_M)
     if kind == "tabulated" and len(values["altitudes"]) != len(values["values"]):
         raise PresetError(f"{where}: {section}: altitudes and values must have the same length")
+    if kind == "tabulated" and any(b <= a for a, b in zip(values["altitudes"],
+                                                          values["altitudes"][1:])):
+        raise PresetError(f"{where}: {section}: altitudes must increase")
     return DensityMode(**values)
 
 
@@ -394,6 +474,8 @@ def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereS
     if not overrides:
         return spec
     where = f"override of preset {spec.name!r}"
+    if not isinstance(overrides, dict):
+        raise PresetError(f"{where}: the knobs must be a table (dict), got {overrides!r}")
     for key in overrides:
         if key not in OVERRIDES:
             raise PresetError(f"{where}: unknown knob {key!r}; allowed: {', '.join(OVERRIDES)}")
@@ -407,7 +489,8 @@ def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereS
         amount = c.amount
         if overrides.get("particle_amount") is not None and not model.molecular \
                 and c.model != "gas_absorption":
-            amount *= _number(overrides["particle_amount"], where, "particle_amount", low=0)
+            amount *= _number(overrides["particle_amount"], where, "particle_amount", low=0,
+                              high=AMOUNT_MAX)
         params = c.params
         if overrides.get("inclusion_fraction") is not None and isinstance(params.get("inclusion"), dict):
             fraction = _number(overrides["inclusion_fraction"], where, "inclusion_fraction",
@@ -415,7 +498,7 @@ def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereS
             params = {**params, "inclusion": {**params["inclusion"], "fraction": fraction}}
         density = c.density
         if overrides.get("layer_top") is not None:
-            top = _number(overrides["layer_top"], where, "layer_top", low=0)
+            top = _number(overrides["layer_top"], where, "layer_top", low=0, high=LENGTH_MAX_M)
             density = DensityProfile(tuple(dataclasses.replace(m, top=top)
                                            if m.kind == "constant_exponential" else m
                                            for m in density.modes))

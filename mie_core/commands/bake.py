@@ -15,7 +15,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--preset", default=DEFAULT_PRESET,
                         help=f"preset name in presets/ or path to a .toml file (default {DEFAULT_PRESET})")
     parser.add_argument("--output", "-o", default=None,
-                        help="bundle folder to write (default: out/bundles/PRESET-TIER)")
+                        help="bundle folder to write: a new or empty folder, or an existing bundle "
+                             "(default: out/bundles/PRESET-TIER)")
     parser.add_argument("--tier", default=DEFAULT_TIER, choices=list(TIERS),
                         help=f"quality tier (default {DEFAULT_TIER})")
     parser.add_argument("--wavelengths", default=None,
@@ -33,13 +34,15 @@ def run(args) -> int:
 
     from mie_core.atmosphere.bake import bake
     from mie_core.atmosphere.settings import parse_wavelengths, resolve_settings
-    from mie_core.atmosphere.spec import load_preset
+    from mie_core.atmosphere.spec import load_preset, safe_name
 
     spec = load_preset(args.preset)
     wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
     settings = resolve_settings(args.tier, wavelengths_nm=wavelengths, orders=args.orders,
                                 multiple_scattering=args.multiple_scattering)
-    out = Path(args.output or f"out/bundles/{spec.name}-{args.tier}")
+    # The default folder is built from the (validated, and once more sanitised) name; a given
+    # one must be new, empty or a bundle of ours (checked before any work, in bake()).
+    out = Path(args.output or f"out/bundles/{safe_name(spec.name)}-{args.tier}")
 
     def progress(stage, fraction):
         if not args.quiet:

@@ -11,23 +11,34 @@ Images are stored with their first scanline at the *top* (OpenEXR's order), so B
 whose texture coordinate v = 0 is the bottom row, sees row 0 of our arrays at v = 0.
 
 Writing is atomic: everything goes to a temporary folder beside the target, which is then
-renamed into place, so an interrupted bake never leaves a half bundle. Loading verifies the
-SHA-256 of every file listed in the metadata and raises :class:`BundleError` for a missing,
-truncated, corrupt or stale bundle.
+renamed into place, so an interrupted bake never leaves a half bundle. A bundle is only ever
+written into a folder that is new, empty or already a bundle (:func:`check_bundle_target`):
+a folder of the user's is never replaced. An existing bundle is first renamed aside
+(``.NAME.old-*``), the new one renamed into place, then the old one deleted; a kill between
+the two renames leaves the aside copy, which :func:`recover_bundle` renames back. Loading
+verifies the SHA-256 of every file listed in the metadata and raises :class:`BundleError`
+for a missing, truncated, corrupt or stale bundle.
+
+:func:`bundle_lock` is the one lock on a bundle (a lock file beside it), taken by the CLI's
+bake and the add-on's cache alike; it is re-entrant within a process.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import shutil
+import sys
+import threading
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from mie_core.errors import BundleError
+from mie_core.errors import BundleError, MieSkyError
 
 FORMAT_VERSION = 2  # 2: the 4D tables' ν axis crowded towards the sun (geometry.nu_unit)
 METADATA = "metadata.json"
@@ -82,15 +93,228 @@ class Bundle:
         return np.stack([channels[c] for c in order], axis=-1)
 
 
-def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.ndarray]]) -> Path:
-    """Atomically write a bundle folder at ``target`` (replacing an existing one).
+def is_bundle_folder(path: Path) -> bool:
+    """Whether ``path`` is a folder holding a bundle of ours (of any format version): its
+    ``metadata.json`` is a JSON object with ``format_version`` and ``images``, and it holds
+    nothing but that and the files a bundle has."""
+    path = Path(path)
+    try:
+        meta = json.loads((path / METADATA).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    if not isinstance(meta, dict) or "format_version" not in meta \
+            or not isinstance(meta.get("images"), dict):
+        return False
+    try:
+        names = [p.name for p in path.iterdir()]
+    except OSError:
+        return False
+    return all(n == METADATA or n.endswith((".exr", ".json")) for n in names)
 
-    ``images`` maps an image name (file stem) to its channels. The metadata gets the format
-    version and, per image, its file name, channel names and SHA-256.
+
+def check_bundle_target(target: Path) -> None:
+    """Raise :class:`MieSkyError` naming ``target`` unless a bundle may be written there: a
+    path that does not exist yet (its parent, if it exists, a folder), an empty folder, or
+    a folder holding a bundle of ours (:func:`is_bundle_folder`). Never a file, and never a
+    folder with anything else in it: those are the user's."""
+    target = Path(target)
+    if target.is_symlink() or (target.exists() and not target.is_dir()):
+        raise MieSkyError(f"output {str(target)!r} exists and is not a folder: choose a new "
+                          "folder (a bundle is a folder)")
+    if target.is_dir():
+        try:
+            empty = not any(target.iterdir())
+        except OSError as exc:
+            raise MieSkyError(f"output {str(target)!r} cannot be read: {exc.strerror or exc}") from None
+        if not empty and not is_bundle_folder(target):
+            raise MieSkyError(f"output {str(target)!r} is a folder that is neither empty nor "
+                              "a Mie Sky bundle: refusing to replace it; choose a new folder")
+        return
+    for parent in target.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise MieSkyError(f"output {str(target)!r}: {str(parent)!r} is not a folder")
+            break
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True
+    return True
+
+
+#: Temporary files and folders older than this are stale whoever made them.
+STALE_AFTER_S = 6 * 3600.0
+
+
+def is_stale_temp(path: Path, now: float | None = None) -> bool:
+    """Whether a temporary ``path`` (named ``...tmp-PID-HEX`` or ``...old-PID-HEX`` by this
+    module and the stage cache) was left by a process that is gone (older than a minute),
+    or is older than :data:`STALE_AFTER_S`."""
+    try:
+        age = (now or time.time()) - path.lstat().st_mtime
+    except OSError:
+        return False
+    if age > STALE_AFTER_S:
+        return True
+    tail = path.name.rsplit("-", 2)
+    if len(tail) == 3 and tail[1].isdigit():
+        return age > 60.0 and not _pid_alive(int(tail[1]))
+    return age > 600.0  # an older name without the pid
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(OSError):
+            path.unlink()
+
+
+def recover_bundle(target: Path) -> bool:
+    """After a kill between the two renames of :func:`write_bundle` (no bundle at
+    ``target``, its old copy set aside as ``.NAME.old-*``): rename the aside copy back.
+    Also removes stale temporary folders of ``target``. Returns whether it recovered."""
+    target = Path(target)
+    parent = target.parent
+    if not parent.is_dir():
+        return False
+    recovered = False
+    try:
+        asides = sorted(parent.glob(f".{target.name}.old-*"),
+                        key=lambda p: p.lstat().st_mtime, reverse=True)
+        temps = list(parent.glob(f".{target.name}.tmp-*"))
+    except OSError:
+        return False
+    for aside in asides:
+        if not target.exists() and is_bundle_folder(aside):
+            try:
+                os.replace(aside, target)
+                recovered = True
+                print(f"note: recovered the bundle {target} from {aside.name}",
+                      file=sys.stderr, flush=True)
+                continue
+            except OSError:
+                pass
+        if is_stale_temp(aside):
+            _remove(aside)
+    for tmp in temps:
+        if is_stale_temp(tmp):
+            _remove(tmp)
+    return recovered
+
+
+def _tag() -> str:
+    return f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+# --- the lock on a bundle ------------------------------------------------------------------
+
+_LOCKS_GUARD = threading.Lock()
+_LOCKS: dict[str, list] = {}  # lock file → [RLock, depth, open file]
+
+
+def _lock_file(path: Path) -> Path:
+    return Path(path).parent / f".{Path(path).name}.lock"
+
+
+@contextlib.contextmanager
+def bundle_lock(path: Path):
+    """An exclusive lock on the bundle at ``path`` across processes (the lock file
+    ``.NAME.lock`` beside it), re-entrant within a process: a thread that holds it may take
+    it again (e.g. a bake's progress callback that asks for the same bundle); other threads
+    of the process wait, as other processes do. A lock path that is an empty folder is
+    replaced; anything else there is an error naming it."""
+    path = Path(path)
+    lock_path = _lock_file(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise MieSkyError(f"cannot create the folder {str(path.parent)!r}: "
+                          f"{exc.strerror or exc}") from None
+    key = os.path.abspath(lock_path)
+    with _LOCKS_GUARD:
+        entry = _LOCKS.setdefault(key, [threading.RLock(), 0, None])
+    entry[0].acquire()
+    try:
+        if entry[1] == 0:
+            entry[2] = _open_and_lock(lock_path)
+        entry[1] += 1
+        try:
+            yield
+        finally:
+            entry[1] -= 1
+            if entry[1] == 0:
+                _unlock_and_close(entry[2])
+                entry[2] = None
+    finally:
+        entry[0].release()
+
+
+def _open_and_lock(lock_path: Path):
+    if lock_path.is_dir() and not lock_path.is_symlink():
+        with contextlib.suppress(OSError):
+            lock_path.rmdir()  # an empty folder where the lock file goes: heal
+    try:
+        lock = open(lock_path, "a+b")
+    except OSError as exc:
+        raise MieSkyError(f"cannot open the lock file {str(lock_path)!r}: "
+                          f"{exc.strerror or exc}") from None
+    try:
+        if os.name == "nt":
+            import msvcrt
+
+            lock.seek(0)
+            while True:
+                try:
+                    msvcrt.locking(lock.fileno(), msvcrt.LK_LOCK, 1)
+                    break
+                except OSError:  # LK_LOCK gives up after 10 s: keep waiting
+                    continue
+        else:
+            import fcntl
+
+            fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+    except BaseException:
+        lock.close()
+        raise
+    return lock
+
+
+def _unlock_and_close(lock) -> None:
+    if lock is None:
+        return
+    if os.name == "nt":
+        import msvcrt
+
+        with contextlib.suppress(OSError):
+            lock.seek(0)
+            msvcrt.locking(lock.fileno(), msvcrt.LK_UNLCK, 1)
+    lock.close()  # closing releases a flock
+
+
+def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.ndarray]]) -> Path:
+    """Atomically write a bundle folder at ``target`` (replacing an existing bundle; see
+    :func:`check_bundle_target` for what it refuses to replace).
+
+    ``images`` maps an image name (file stem) to its channels, each checked finite. The
+    metadata gets the format version and, per image, its file name, channel names and SHA-256.
     """
     target = Path(target)
+    check_bundle_target(target)
+    for name, channels in images.items():
+        for channel, a in channels.items():
+            if not np.all(np.isfinite(a)):
+                raise MieSkyError(f"the bake produced non-finite values in {name}.exr "
+                                  f"({channel}): the preset's numbers are outside what the "
+                                  "model can compute")
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.parent / f".{target.name}.tmp-{uuid.uuid4().hex[:8]}"
+    recover_bundle(target)
+    tmp = target.parent / f".{target.name}.tmp-{_tag()}"
     tmp.mkdir()
     try:
         meta = dict(metadata, format_version=FORMAT_VERSION, images={})
@@ -102,9 +326,15 @@ def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.nd
         (tmp / METADATA).write_text(json.dumps(meta, indent=1, sort_keys=True), encoding="utf-8")
         old = None
         if target.exists():
-            old = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
+            check_bundle_target(target)  # still ours (not changed while we baked)
+            old = target.parent / f".{target.name}.old-{_tag()}"
             os.replace(target, old)
-        os.replace(tmp, target)
+        try:
+            os.replace(tmp, target)
+        except BaseException:
+            if old is not None and not target.exists():
+                os.replace(old, target)  # put the old bundle back
+            raise
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     except BaseException:
@@ -122,9 +352,20 @@ def read_metadata(path: Path) -> dict:
         raise BundleError(f"no LUT bundle at {path} (missing {METADATA})") from None
     except (OSError, ValueError) as exc:
         raise BundleError(f"corrupt bundle metadata {meta_path}: {exc}") from None
+    if not isinstance(meta, dict):
+        raise BundleError(f"corrupt bundle metadata {meta_path}: not a JSON object")
     if meta.get("format_version") != FORMAT_VERSION:
         raise BundleError(f"bundle {path} has format version {meta.get('format_version')!r}; "
                           f"this version reads {FORMAT_VERSION}: re-bake it")
+    images = meta.get("images")
+    ok = isinstance(images, dict) and all(
+        isinstance(info, dict) and isinstance(info.get("file"), str)
+        and isinstance(info.get("sha256"), str) and isinstance(info.get("channels"), list)
+        and info["file"] == os.path.basename(info["file"]) and info["file"] not in ("", ".", "..")
+        for info in images.values())
+    if not ok:
+        raise BundleError(f"corrupt bundle metadata {meta_path}: its 'images' table is not "
+                          "what this version writes: re-bake it")
     return meta
 
 

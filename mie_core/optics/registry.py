@@ -38,7 +38,14 @@ def compute_optics(name: str, model: str, params: dict, wavelengths: np.ndarray,
     """
     spec = MODELS[model]
     full = {**spec.optional, **params}
-    beta_sca, beta_abs, phase = spec.resolve()(full, np.asarray(wavelengths, float), theta)
+    try:
+        beta_sca, beta_abs, phase = spec.resolve()(full, np.asarray(wavelengths, float), theta)
+    except MieSkyError as exc:
+        raise type(exc)(f"constituent {name!r} (model {model!r}): {exc}") from None
+    except (TypeError, ValueError, KeyError, IndexError, ZeroDivisionError, OverflowError,
+            AttributeError) as exc:  # a parameter of the wrong type or shape
+        raise MieSkyError(f"constituent {name!r} (model {model!r}): bad parameters "
+                          f"{params}: {type(exc).__name__}: {exc}") from None
     beta_sca = np.asarray(beta_sca, float)
     beta_abs = np.asarray(beta_abs, float)
     phase = np.asarray(phase, float)
