@@ -304,7 +304,7 @@ def save_preset(world, name: str, description: str = "", overwrite: bool = False
     set_user_presets_dir(user_presets_dir())
     path = save_user_preset(name, s.preset, overrides_of(s), description, overwrite)
     forget_preset_items()
-    s.preset = name
+    s.preset_name = name
     reset_knobs(s)
     return path
 

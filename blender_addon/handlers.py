@@ -18,7 +18,7 @@ from mie_core.errors import MieSkyError
 
 from . import sun
 from .build import bake_world, reanchor_sky_view
-from .properties import preference
+from .properties import preference, upgrade_preset_index
 from .world_state import (eevee_warning, forget_verified, is_sun_animated, needs_bake,
                           needs_reanchor, world_images)
 
@@ -104,7 +104,21 @@ def mie_sky_save_pre(*args):
             print(f"Mie Sky: on save: {exc}")
 
 
+@persistent
+def mie_sky_load_post(*args):
+    """A .blend saved before presets were stored by name: its worlds' preset index becomes
+    the name it stood for."""
+    for world in bpy.data.worlds:
+        s = getattr(world, "mie_sky", None)
+        if s is not None:
+            try:
+                upgrade_preset_index(s)
+            except (TypeError, KeyError, RuntimeError) as exc:
+                print(f"Mie Sky: world {world.name!r}: {exc}")
+
+
 _HANDLERS = (
+    ("load_post", mie_sky_load_post),
     ("frame_change_pre", mie_sky_frame_change),
     ("render_init", mie_sky_render_init),
     ("render_complete", mie_sky_render_done),

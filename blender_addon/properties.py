@@ -8,20 +8,21 @@ sun-direction node and the Sun lamp (no re-bake). Keyframed place and time prope
 the sun on frame change (see :mod:`.sun`).
 """
 import math
+from pathlib import Path
 
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
 from mie_core.atmosphere.settings import DEFAULT_TIER, TIERS
-from mie_core.atmosphere.spec import load_preset
+from mie_core.atmosphere.spec import DEFAULT_PRESET, list_presets, load_preset
 from mie_core.ephemeris.sites import get_site, load_sites, missions_with_sol_epochs
 
 from . import sun
 from .cache import ADDON_PACKAGE, preset_items
 from .world_state import sun_covered
 
-__all__ = ["MieSkyWorldSettings", "MieSkyPreferences", "preference",
+__all__ = ["MieSkyWorldSettings", "MieSkyPreferences", "preference", "upgrade_preset_index",
            "register", "unregister"]
 
 _TIER_HELP = {
@@ -30,10 +31,34 @@ _TIER_HELP = {
     "reference": "the paper's table sizes: slow, for comparisons",
 }
 
+# --- the preset: an enum over a stored name (preset_name), so that adding, removing or
+# renaming user presets never changes another world's preset (an enum stores an index) ---
+
 def _preset_items(self, context):
     items = preset_items()
+    name = getattr(self, "preset_name", "") if self is not None else ""
+    if name and all(item[0] != name for item in items):  # deleted, renamed, or a path
+        missing = Path(name).suffix == ".toml" and Path(name).is_file()
+        items = items + [(name, f"{Path(name).stem} (file)" if missing else f"{name} (missing)",
+                          f"The preset file {name}" if missing else
+                          f"Preset {name!r} is not in presets/ nor in your user presets: "
+                          "restore it or pick another", len(items))]
     _preset_items.cache = items  # Blender needs the strings to stay alive
     return items
+
+
+def _get_preset(self):
+    for item in _preset_items(self, None):
+        if item[0] == self.preset_name:
+            return item[3]
+    return 0
+
+
+def _set_preset(self, value):
+    for item in _preset_items(self, None):
+        if item[3] == value:
+            self.preset_name = item[0]
+            return
 
 
 # --- sites and missions: enums over a stored name, so the choice survives list changes ---
@@ -187,8 +212,12 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
     enabled: BoolProperty(
         name="Mie Sky", description="This world is a Mie Sky: a render bakes it first when "
         "its tables are stale or missing (see the add-on's preferences)", default=False)
-    preset: EnumProperty(name="Preset", description="Atmosphere preset (presets/*.toml)",
-                         items=_preset_items, update=_preset_update)
+    preset: EnumProperty(name="Preset", description="Atmosphere preset (presets/*.toml, "
+                         "then your own); stored by name", items=_preset_items,
+                         get=_get_preset, set=_set_preset, update=_preset_update)
+    preset_name: StringProperty(name="Preset Name", description="Name of the chosen preset "
+                                "(or the path of a preset file)", default=DEFAULT_PRESET,
+                                options={"HIDDEN"})
     tier: EnumProperty(
         name="Quality", description="Bake quality tier: resolution, wavelengths and orders",
         items=[(k, k.capitalize(), _TIER_HELP.get(k, k)) for k in TIERS],
@@ -396,6 +425,24 @@ class MieSkyPreferences(bpy.types.AddonPreferences):
         col.prop(self, "bake_before_render")
         col.prop(self, "reanchor_animation")
         col.prop(self, "sun_keys_on_save")
+
+
+def upgrade_preset_index(s) -> bool:
+    """A world saved before presets were stored by name holds the enum's index under
+    ``preset``: map it to the name it had then (the list's order at the time: shipped
+    presets first, then the user's). Returns whether it changed anything."""
+    raw = s.get("preset")
+    if not isinstance(raw, int) or s.get("preset_name") is not None:
+        return False
+    names = list_presets()
+    s.suppress_updates = True
+    try:
+        if 0 <= raw < len(names):
+            s.preset_name = names[raw]
+        del s["preset"]
+    finally:
+        s.suppress_updates = False
+    return True
 
 
 def preference(name: str) -> bool:

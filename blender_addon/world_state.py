@@ -26,7 +26,7 @@ import numpy as np
 from bpy_extras import anim_utils
 
 from mie_core.atmosphere.settings import DEFAULT_TIER
-from mie_core.atmosphere.spec import DEFAULT_PRESET, load_preset
+from mie_core.atmosphere.spec import DEFAULT_PRESET
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.lut.bundle import verify_bundle
 from mie_core.runtime.sky_view import AT_ANCHOR, verify_sky_view_file
@@ -67,7 +67,7 @@ class Field:
 
 #: The request's own options, in the order they are written.
 REQUEST_FIELDS = (
-    Field("preset", "preset", lambda name: load_preset(name).name),
+    Field("preset", "preset_name", str),  # by name (or path), never an enum index
     Field("tier", "tier"),
     Field("altitude_m", "altitude"),
     Field("north_offset_deg", "north_offset", math.radians, math.degrees),

@@ -7,12 +7,23 @@ never as a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import pkgutil
 import sys
 
 from mie_core import commands
 from mie_core.errors import MieSkyError
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr and exit status 2 (argparse's
+    own prints the usage block first)."""
+
+    def error(self, message):
+        message = " ".join(str(message).split())
+        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
 
 
 def _command_modules():
@@ -23,7 +34,7 @@ def _command_modules():
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one sub-parser per module of :mod:`mie_core.commands`."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m mie_core",
         description="Mie Sky core: Mie optics, Bruneton precomputed scattering, LUT bundles, "
         "sun position. Run 'python -m mie_core SUBCOMMAND --help' for the options of one.",
@@ -36,18 +47,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the process exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not hasattr(args, "_run"):
-        parser.print_help()
-        return 2
+def os_error_line(exc: OSError) -> str:
+    """An OSError as one line naming the path (read-only folder, missing parent, a file
+    used as a folder, disk full, ...)."""
+    where = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    what = exc.strerror or str(exc) or type(exc).__name__
+    return f"{where}: {what}" if where else what
+
+
+def run_guarded(run, args) -> int:
+    """Run a command: bad input (:class:`MieSkyError`) and file-system errors (OSError)
+    are one line on stderr and status 2, never a traceback."""
     try:
-        return int(args._run(args) or 0)
+        return int(run(args) or 0)
     except MieSkyError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # e.g. piped into head: not an error of ours
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")
+        return 0
+    except MemoryError:
+        print("error: out of memory: ask for smaller tables, fewer wavelengths or fewer "
+              "combinations", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the process exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a one-line usage error (2)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    if not hasattr(args, "_run"):
+        parser.print_help()
+        return 2
+    return run_guarded(args._run, args)

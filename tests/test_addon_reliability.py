@@ -184,7 +184,9 @@ def test_failed_bake_keeps_the_last_good_sky(bpy_module, addon, own_cache, monke
     def broken(*args, **kwargs):
         raise MieSkyError("simulated bake failure")
 
-    monkeypatch.setattr(cache, "bake", broken)  # the cache bakes (blender_addon.cache)
+    from mie_core.atmosphere import bake as bake_mod
+
+    monkeypatch.setattr(bake_mod, "_bake", broken)  # the bake under the bundle's lock
     world.mie_sky.tier = "production"  # not cached: would need a bake
     with pytest.raises(RuntimeError, match="simulated bake failure"):
         bpy.ops.world.mie_sky_bake()
@@ -223,3 +225,61 @@ def test_still_with_a_moved_sun_gets_its_sky_view_rebuilt(bpy_module, addon, own
     api.set_sun(world, 30.0, 40.0)
     world.mie_sky.keyframe_insert("sun_elevation", frame=1)  # an animated sun: tiles it is
     assert not needs_reanchor(world)
+
+
+# --- issue 15: preset identity by name ------------------------------------------------------
+
+def _user_preset(folder, name, base="earth-rayleigh"):
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{name}.toml").write_text(f'name = "{name}"\nbase = "{base}"\n')
+
+
+def test_preset_is_stored_by_name_not_index(bpy_module, addon, tmp_path, monkeypatch):
+    """A world set to user preset 'zeta'; a user preset 'alpha' sorting before it appears:
+    the world keeps 'zeta', also after saving and reopening the .blend; a deleted preset is
+    reported by its name."""
+    import bpy
+    from blender_addon.cache import forget_preset_items
+    from blender_addon.world_state import request_from_world
+
+    presets = tmp_path / "presets"
+    monkeypatch.setenv("MIE_SKY_USER_PRESETS", str(presets))
+    _user_preset(presets, "zeta")
+    forget_preset_items()
+    world = bpy.data.worlds.new("W")
+    world.mie_sky.preset = "zeta"
+    assert world.mie_sky.preset_name == "zeta"
+    _user_preset(presets, "alpha")
+    forget_preset_items()
+    assert world.mie_sky.preset == "zeta"
+    assert request_from_world(world).preset == "zeta"
+    world.use_fake_user = True
+    blend = tmp_path / "w.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    _user_preset(presets, "aaa")
+    forget_preset_items()
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    w = bpy.data.worlds["W"]
+    assert w.mie_sky.preset == "zeta" and request_from_world(w).preset == "zeta"
+    (presets / "zeta.toml").unlink()
+    forget_preset_items()
+    assert w.mie_sky.preset == "zeta"  # listed as missing, by its name
+    from mie_core.errors import MieSkyError
+    from blender_addon.build import bake_world
+
+    with pytest.raises(MieSkyError, match="unknown preset 'zeta'"):
+        bake_world(bpy.context.scene, w)
+
+
+def test_old_blend_preset_index_is_upgraded(bpy_module, addon):
+    import bpy
+    from blender_addon.properties import upgrade_preset_index
+    from mie_core.atmosphere.spec import list_presets
+
+    world = bpy.data.worlds.new("Old")
+    s = world.mie_sky
+    s["preset"] = 2  # how an older version stored the enum
+    assert upgrade_preset_index(s)
+    assert s.preset_name == list_presets()[2] and s.preset == list_presets()[2]
+    assert "preset" not in s.keys()
+    assert not upgrade_preset_index(s)

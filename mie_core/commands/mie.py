@@ -12,17 +12,26 @@ dimensionless with Re S(0°) = x² Q_ext/4, Q_back = 4|S1(180°)|²/x².
 from __future__ import annotations
 
 import argparse
+import re
 
 NAME = "mie"
+#: At most this many scattering angles in one call.
+MAX_ANGLES = 10000
 HELP = "Mie efficiencies, asymmetry and amplitudes S1, S2 of one sphere"
 
 
+_NUM = r"(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
+#: n, or n+kj / n-kj with both numbers written out ("1.5+j" is not read as 1.5+1j).
+_COMPLEX = re.compile(rf"\+?({_NUM})(?:([+-]{_NUM})[ij])?")
+
+
 def _complex(text: str) -> complex:
-    try:
-        return complex(text.replace(" ", "").replace("i", "j"))
-    except ValueError as exc:
+    match = _COMPLEX.fullmatch(str(text).replace(" ", ""))
+    if not match:
         raise argparse.ArgumentTypeError(
-            f"refractive index {text!r} is not a complex number like 1.33+1e-8j") from exc
+            f"refractive index {text!r} is not a complex number like 1.33+1e-8j "
+            "(n, or n+kj with both numbers written out)")
+    return complex(float(match.group(1)), float(match.group(2) or 0.0))
 
 
 def add_arguments(parser) -> None:
@@ -50,7 +59,13 @@ def run(args) -> int:
         raise MieSkyError("--angles needs at least one angle in degrees")
     if any(not (0 <= a <= 180) for a in angles):
         raise MieSkyError(f"--angles must lie in [0, 180] degrees, got {args.angles!r}")
+    if len(angles) > MAX_ANGLES:
+        raise MieSkyError(f"--angles: {len(angles)} angles; at most {MAX_ANGLES}")
     r = mie_sphere(args.m, args.x, np.radians(angles))
+    values = [r.qext, r.qsca, r.qabs, r.qback, r.g, r.s1, r.s2]
+    if not all(np.all(np.isfinite(v)) for v in values):
+        raise MieSkyError(f"m = {args.m}, x = {args.x:g}: the Mie series did not give finite "
+                          "results (outside its numerical range)")
     s1, s2 = r.s1, r.s2
     out = {
         "m": [args.m.real, args.m.imag], "x": args.x,

@@ -28,6 +28,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import shutil
 import sys
 import threading
@@ -93,23 +94,27 @@ class Bundle:
         return np.stack([channels[c] for c in order], axis=-1)
 
 
+#: The files a bundle folder holds (the bake's images and metadata, the sky views written
+#: later, and their temporary names while being written).
+_BUNDLE_FILE = re.compile(
+    r"\.?(metadata\.json|transmittance\.exr|optical_length\.exr|scattering\.exr|"
+    r"irradiance\.exr|(single|phase)_\d+\.exr|skyview-[A-Za-z0-9_.-]+\.(exr|json))"
+    r"(\.tmp-[A-Za-z0-9-]+)?")
+
+
 def is_bundle_folder(path: Path) -> bool:
-    """Whether ``path`` is a folder holding a bundle of ours (of any format version): its
-    ``metadata.json`` is a JSON object with ``format_version`` and ``images``, and it holds
-    nothing but that and the files a bundle has."""
+    """Whether ``path`` is a folder holding a bundle of ours (of any format version, also a
+    damaged one): it has a ``metadata.json`` and nothing but the plain files a bundle has
+    (a file of anyone else's in it, or a subfolder, and it is not ours alone)."""
     path = Path(path)
     try:
-        meta = json.loads((path / METADATA).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    if not isinstance(meta, dict) or "format_version" not in meta \
-            or not isinstance(meta.get("images"), dict):
-        return False
-    try:
-        names = [p.name for p in path.iterdir()]
+        if path.is_symlink() or not (path / METADATA).is_file():
+            return False
+        entries = list(path.iterdir())
     except OSError:
         return False
-    return all(n == METADATA or n.endswith((".exr", ".json")) for n in names)
+    return all(_BUNDLE_FILE.fullmatch(e.name) and e.is_file() and not e.is_symlink()
+               for e in entries)
 
 
 def check_bundle_target(target: Path) -> None:

@@ -66,6 +66,13 @@ __all__ = [
 
 #: Largest size parameter accepted (the validated range ends at 2e4; a little headroom).
 X_MAX = 1.0e5
+#: Smallest size parameter: below it x² and the series' 1/xⁿ terms leave the float range
+#: (Q_ext would silently underflow to 0 or become NaN).
+X_MIN = 1.0e-30
+#: Largest |m|·x: the downward recurrence of D_n(mx) starts at n ≈ |m|x, so its cost grows
+#: linearly with |m|·x (about 1 s at 1e6 on one core); beyond this no physical sphere of
+#: the presets' materials lies (water at x = 1e5 is 1.3e5).
+MX_MAX = 1.0e6
 #: Below this size parameter ψ_n(x) comes from its power series (upward recurrence loses
 #: about ε/x² there).
 _X_SERIES = 1.0
@@ -123,10 +130,10 @@ def _check_m_x(m, x):
                           f"m={m!r}, x={x!r}") from exc
     if x.size == 0 or m.size == 0:
         raise MieSkyError("size parameter x and refractive index m must not be empty")
-    if not np.all(np.isfinite(x)) or np.any(x <= 0) or np.any(x > X_MAX):
-        bad = x[~(np.isfinite(x) & (x > 0) & (x <= X_MAX))].ravel()[0]
-        raise MieSkyError(f"size parameter x = {bad!r} is not allowed: it must be a finite "
-                          f"number with 0 < x <= {X_MAX:g} (x = 2πr/λ)")
+    if not np.all(np.isfinite(x)) or np.any(x < X_MIN) or np.any(x > X_MAX):
+        bad = x[~(np.isfinite(x) & (x >= X_MIN) & (x <= X_MAX))].ravel()[0]
+        raise MieSkyError(f"size parameter x = {float(bad)!r} is not allowed: it must be a "
+                          f"finite number with {X_MIN:g} <= x <= {X_MAX:g} (x = 2πr/λ)")
     ok = np.isfinite(m.real) & np.isfinite(m.imag) & (m.real > 0) & (m.imag >= 0)
     if not np.all(ok):
         bad = m[~ok].ravel()[0]
@@ -137,6 +144,12 @@ def _check_m_x(m, x):
         m, x = np.broadcast_arrays(m, x)
     except ValueError as exc:
         raise MieSkyError(f"shapes of m {m.shape} and x {x.shape} do not broadcast") from exc
+    mx = np.abs(m) * x
+    if np.any(mx > MX_MAX):
+        i = int(np.argmax(mx))
+        raise MieSkyError(f"|m|·x = {float(mx.ravel()[i]):.3g} (m = {complex(m.ravel()[i])}, "
+                          f"x = {float(x.ravel()[i]):g}) is beyond the admissible {MX_MAX:g}: "
+                          "the Mie series' cost grows with |m|·x")
     return m, x
 
 
