@@ -14,7 +14,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mie_core.atmosphere.settings import TIERS
     from mie_core.atmosphere.spec import DEFAULT_PRESET
 
-    p = argparse.ArgumentParser(prog="python -m blender_addon",
+    from mie_core.cli import OneLineParser  # argparse errors as one line, status 2
+
+    p = OneLineParser(prog="python -m blender_addon",
                                 description="Mie Sky in Blender: bake and render skies.")
     sub = p.add_subparsers(dest="command", metavar="SUBCOMMAND", title="subcommands")
     r = sub.add_parser("render", help="bake a preset and render a sky image with Cycles CPU")
@@ -50,11 +52,65 @@ def _parse_resolution(text: str):
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise MieSkyError(f"--resolution {text!r}: expected WIDTHxHEIGHT, e.g. 512x256") from None
+    if not (1 <= w <= 16384 and 1 <= h <= 16384):
+        raise MieSkyError(f"--resolution {text!r}: width and height from 1 to 16384")
     return w, h
 
 
+def _check_args(args):
+    """Every option checked before the bake (none is found bad after minutes of work)."""
+    import math
+    from pathlib import Path
+
+    from mie_core.errors import MieSkyError
+
+    for name, value, lo, hi in (("--sun-elevation", args.sun_elevation, -90.0, 90.0),
+                                ("--sun-azimuth", args.sun_azimuth, -360.0, 360.0),
+                                ("--altitude", args.altitude, 0.0, 1e9),
+                                ("--below-horizon", args.below_horizon, 0.0, 90.0)):
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise MieSkyError(f"{name} {value:g}: allowed {lo:g} to {hi:g}")
+    if not 1 <= args.samples <= 1_000_000:
+        raise MieSkyError(f"--samples {args.samples}: allowed 1 to 1000000")
+    exposure = None
+    if args.exposure != "auto":
+        try:
+            exposure = float(args.exposure)
+        except ValueError:
+            raise MieSkyError(f"--exposure {args.exposure!r}: a number of EV or 'auto'") from None
+        if not (math.isfinite(exposure) and -32.0 <= exposure <= 32.0):
+            raise MieSkyError(f"--exposure {args.exposure!r}: allowed -32 to 32 EV or 'auto'")
+    out = Path(args.output)
+    if out.suffix.lower() not in (".png", ".exr"):
+        raise MieSkyError(f"--output {args.output!r}: the file name must end in .png or .exr")
+    if out.is_dir():
+        raise MieSkyError(f"--output {args.output!r} is a folder: give a .png or .exr file")
+    for parent in out.resolve().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise MieSkyError(f"--output {args.output!r}: {str(parent)!r} is not a folder")
+            import os
+
+            if not os.access(parent, os.W_OK):
+                raise MieSkyError(f"--output {args.output!r}: {str(parent)!r} is not writable")
+            break
+    return exposure
+
+
+_PROGRESS = [False]  # a progress line is open on stderr
+
+
+def _end_progress():
+    if _PROGRESS[0]:
+        print(file=sys.stderr)
+        _PROGRESS[0] = False
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     if args.command != "render":
         build_parser().print_help()
         return 2
@@ -62,8 +118,7 @@ def main(argv=None) -> int:
 
     try:
         width, height = _parse_resolution(args.resolution)
-        if not -90.0 <= args.sun_elevation <= 90.0:
-            raise MieSkyError(f"--sun-elevation {args.sun_elevation}: allowed -90 to 90 degrees")
+        exposure = _check_args(args)
         import bpy
 
         from blender_addon import api
@@ -72,22 +127,18 @@ def main(argv=None) -> int:
         scene = bpy.context.scene
 
         def progress(stage, fraction):
+            _PROGRESS[0] = True
             print(f"\rbaking {stage:<20s} {fraction * 100:5.1f} %", end="", file=sys.stderr,
                   flush=True)
 
         world = api.setup_sky(scene, args.preset, args.tier, args.sun_elevation,
                               args.sun_azimuth, args.altitude, progress, variant=args.shader,
                               fixed_sun=True)  # one still: tables for its sun only
-        print(file=sys.stderr)
+        _end_progress()  # a later error gets a line of its own
         api.add_panorama_camera(scene, latitude_min_deg=-args.below_horizon)
         api.configure_cycles(scene, width, height, args.samples)
-        if args.exposure == "auto":
+        if exposure is None:
             exposure = api.auto_exposure(world, args.sun_elevation, args.sun_azimuth, args.altitude)
-        else:
-            try:
-                exposure = float(args.exposure)
-            except ValueError:
-                raise MieSkyError(f"--exposure {args.exposure!r}: a number of EV or 'auto'") from None
         scene.view_settings.exposure = exposure
         try:
             scene.view_settings.view_transform = args.view_transform
@@ -96,7 +147,14 @@ def main(argv=None) -> int:
             raise MieSkyError(f"--view-transform/--look: {exc}") from None
         path = api.render_still(scene, args.output)
     except MieSkyError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        _end_progress()
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        from mie_core.cli import os_error_line
+
+        _end_progress()
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     print(f"wrote {path} (exposure {exposure:+.2f} EV)")
     return 0

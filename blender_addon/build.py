@@ -27,7 +27,8 @@ from . import place_time, sun
 from .cache import forget_preset_items, load_or_bake, user_presets_dir, world_bundle
 from .portable import LUT_STORAGE, make_portable
 from .scene_needs import saved_seconds
-from .world_state import (SkyRequest, overrides_of, request_from_world, reset_knobs, scene_of,
+from .world_state import (SkyRequest, check_request, overrides_of, panel_snapshot,
+                          request_from_world, reset_knobs, restore_snapshot, scene_of,
                           sky_group, store_request, sun_at, world_images)
 
 VARIANTS = ("nodes", "osl", "sky_view")
@@ -51,16 +52,31 @@ def call_build_world(scene, bundle, world, altitude, direction, req=None):
     return world
 
 
+def check_scene_world(scene, world=None, what="setup_sky") -> None:
+    """:class:`MieSkyError` unless ``scene`` is a Scene and ``world`` (if given) a World."""
+    if not isinstance(scene, bpy.types.Scene):
+        raise MieSkyError(f"{what}: expected a bpy.types.Scene, got {type(scene).__name__} "
+                          f"{scene!r}"[:200])
+    if world is not None and not isinstance(world, bpy.types.World):
+        raise MieSkyError(f"{what}: expected a bpy.types.World, got {type(world).__name__} "
+                          f"{world!r}"[:200])
+
+
 def build_sky(scene, world, req: SkyRequest, progress=None):
     """Bake (or reuse) the tables of ``req`` and build ``world`` from them; the scene's
-    world then. Raises :class:`MieSkyError` before any change for a bad request."""
+    world then. Raises :class:`MieSkyError` before any change for a bad request; a failure
+    after the bake leaves the panel's settings as they were."""
+    check_scene_world(scene, world, "build_sky")
     d, elev, az, info = req.sun()  # a bad place or time fails before anything changes
+    if not (np.all(np.isfinite(d)) and math.isfinite(elev) and math.isfinite(az)):
+        raise MieSkyError(f"the sun's position is not finite (elevation {elev}, azimuth {az})")
     if req.variant not in VARIANTS:
         raise MieSkyError(f"sky variant {req.variant!r}; allowed: {', '.join(VARIANTS)}")
     if req.ground not in GROUND_MODES:
         raise MieSkyError(f"ground {req.ground!r}; allowed: {', '.join(GROUND_MODES)}")
     if req.lut_storage not in LUT_STORAGE:
         raise MieSkyError(f"lut_storage {req.lut_storage!r}; allowed: {', '.join(LUT_STORAGE)}")
+    check_request(world, req)  # finite, in range, as the panel can hold it: before any work
     apply_overrides(load_preset(req.preset), req.overrides)  # bad knobs fail before any change
     req = req.with_camera(scene)
     needs = req.needs(scene, world)
@@ -74,8 +90,14 @@ def build_sky(scene, world, req: SkyRequest, progress=None):
     altitude = req.observer_altitude()
     if req.variant == "sky_view":  # an observer above the atmosphere fails before any change
         plan_layout(bundle, altitude, req.ground, d)
+    snapshot = panel_snapshot(world)
     store_request(world, req)
-    call_build_world(scene, bundle, world, altitude, d, req)
+    try:
+        call_build_world(scene, bundle, world, altitude, d, req)
+    except BaseException:
+        if snapshot is not None:  # the panel shows what the world still is
+            restore_snapshot(world.mie_sky, snapshot)
+        raise
     scene.world = world
     world["mie_sky_bundle"] = str(bundle.path)
     s = getattr(world, "mie_sky", None)
@@ -124,6 +146,7 @@ def reanchor_sky_view(world, direction) -> bool:
 def bake_world(scene, world=None, progress=None):
     """Bake (or reuse) the sky that ``world.mie_sky`` (default: the scene's world)
     describes and build it. Needs the add-on registered. Returns the world."""
+    check_scene_world(scene, world, "bake_world")
     world = world or scene.world
     if world is None:
         world = bpy.data.worlds.new("Mie Sky")
@@ -231,6 +254,17 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
     Also stores the choices in ``world.mie_sky`` when the add-on is registered, so the panel
     shows them. A failed bake leaves the scene's world as it was.
     """
+    check_scene_world(scene)
+    if not isinstance(preset, (str, Path)) or not str(preset):
+        raise MieSkyError(f"preset must be a preset name or a .toml path, got {preset!r}")
+    for name, value in (("sun_elevation_deg", sun_elevation_deg),
+                        ("sun_azimuth_deg", sun_azimuth_deg), ("altitude_m", altitude_m),
+                        ("north_offset_deg", north_offset_deg)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not math.isfinite(value):
+            raise MieSkyError(f"{name} must be a finite number, got {value!r}")
+    if overrides is not None and not isinstance(overrides, dict):
+        raise MieSkyError(f"overrides must be a dict of knobs, got {overrides!r}")
     place = None
     if site is not None or latitude_deg is not None or longitude_deg is not None:
         place = place_and_time(site, time, tz=tz, latitude_deg=latitude_deg,
@@ -239,7 +273,7 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
                                north_offset_deg=north_offset_deg)
     elif any(v is not None for v in (time, sol, msd, ltst_hours)):
         raise MieSkyError("a time needs a place: pass site=... or latitude_deg/longitude_deg")
-    req = SkyRequest(preset=preset, tier=tier, altitude_m=float(altitude_m),
+    req = SkyRequest(preset=str(preset), tier=tier, altitude_m=float(altitude_m),
                      sun_elevation_deg=float(sun_elevation_deg),
                      sun_azimuth_deg=float(sun_azimuth_deg),
                      north_offset_deg=float(north_offset_deg), place=place,
@@ -260,7 +294,16 @@ def sun_direction(elevation_deg: float, azimuth_deg: float) -> np.ndarray:
 
 def set_sun(world, elevation_deg: float, azimuth_deg: float) -> None:
     """Move the sun of a Mie Sky world to manual angles (no re-bake); also the Sun lamp
-    and the panel's settings when the add-on is registered."""
+    and the panel's settings when the add-on is registered. Raises :class:`MieSkyError`
+    (changing nothing) for a non-finite or out-of-range angle (elevation −90…90°)."""
+    if not isinstance(world, bpy.types.World):
+        raise MieSkyError(f"set_sun: expected a bpy.types.World, got {type(world).__name__}")
+    for name, value, lim in (("elevation_deg", elevation_deg, 90.0),
+                             ("azimuth_deg", azimuth_deg, 1e6)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not math.isfinite(value) or abs(value) > lim:
+            raise MieSkyError(f"set_sun: {name} = {value!r} is not allowed: a finite number "
+                              f"from {-lim:g} to {lim:g}°")
     s = getattr(world, "mie_sky", None)
     if s is None:
         set_sun_direction(world, sun_direction(elevation_deg, azimuth_deg))

@@ -64,6 +64,9 @@ def configure_cycles(scene, width: int = 512, height: int = 256, samples: int = 
 def render_still(scene, path: str | Path) -> Path:
     """Render the scene's camera to ``path`` (format from the suffix: .png or .exr)."""
     path = Path(path).resolve()
+    if path.is_dir():
+        raise MieSkyError(f"output {str(path)!r} is a folder: give a file name ending in .png "
+                          "or .exr")
     settings = scene.render.image_settings
     if path.suffix.lower() == ".exr":
         settings.file_format = "OPEN_EXR"
@@ -74,15 +77,28 @@ def render_still(scene, path: str | Path) -> Path:
         settings.color_depth = "8"
     else:
         raise MieSkyError(f"output {str(path)!r}: the file name must end in .png or .exr")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise MieSkyError(f"output {str(path)!r}: cannot create its folder: "
+                          f"{exc.strerror or exc}") from None
+    if not os.access(path.parent, os.W_OK):
+        raise MieSkyError(f"output {str(path)!r}: its folder is not writable")
     # Render to a temporary name and rename, so a failed render never leaves a half file.
     tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     scene.render.filepath = str(tmp)
     try:
-        bpy.ops.render.render(write_still=True, scene=scene.name)
+        try:
+            bpy.ops.render.render(write_still=True, scene=scene.name)
+        except RuntimeError as exc:  # e.g. "cannot save" into a folder it may not write
+            why = " ".join(str(exc).split())
+            raise MieSkyError(f"rendering {str(path)!r} failed: {why}") from None
         if not tmp.is_file():
             raise MieSkyError(f"Blender did not write {path}")
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise MieSkyError(f"output {str(path)!r}: {exc.strerror or exc}") from None
     finally:
         tmp.unlink(missing_ok=True)
     return path

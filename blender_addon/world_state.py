@@ -239,11 +239,103 @@ def observer_altitude(world, scene=None) -> float:
         .observer_altitude()
 
 
+def _finite(name, value, lo, hi, unit=""):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise MieSkyError(f"{name} must be a number, got {value!r}") from None
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise MieSkyError(f"{name} = {value!r}{unit} is not allowed: a finite number from "
+                          f"{lo:g} to {hi:g}{unit}")
+    return v
+
+
+def _fields_to_write(req: SkyRequest):
+    """(field, property value) of every property :func:`store_request` writes for ``req``."""
+    for f in REQUEST_FIELDS:
+        yield f, f.to_prop(getattr(req, f.attr))
+    if req.place is None:
+        for f in SUN_FIELDS:
+            yield f, f.to_prop(getattr(req, f.attr))
+    else:
+        for f in PLACE_FIELDS:
+            if not f.read_only and (req.place.body == "mars" or not f.mars_only):
+                yield f, f.to_prop(getattr(req.place, f.attr))
+
+
+def check_request(world, req: SkyRequest) -> None:
+    """Raise :class:`MieSkyError` before any work unless ``req`` is one the panel can show
+    as it is built: finite numbers in range (sun elevation −90…90°, altitude 0…1e9 m, local
+    solar time 0…24 h, ...) and, with the add-on registered, every value within its
+    property's range (a value the property would clamp is refused, so the panel never shows
+    something other than what was built)."""
+    _finite("sun_elevation_deg", req.sun_elevation_deg, -90.0, 90.0, "°")
+    _finite("sun_azimuth_deg", req.sun_azimuth_deg, -1e6, 1e6, "°")
+    _finite("north_offset_deg", req.north_offset_deg, -360.0, 360.0, "°")
+    _finite("altitude_m", req.altitude_m, 0.0, 1e9, " m")
+    p = req.place
+    if p is not None:
+        _finite("latitude_deg", p.latitude_deg, -90.0, 90.0, "°")
+        _finite("longitude_deg", p.longitude_deg, -180.0, 360.0, "°")
+        _finite("elevation_m", p.elevation_m, -11000.0, 30000.0, " m")
+        if p.body == "mars" and p.mars_mode != "UTC":
+            _finite("ltst_hours", p.ltst_hours, 0.0, 24.0, " h")
+            _finite("sol", p.sol, 0, 10_000_000)
+    s = getattr(world, "mie_sky", None) if world is not None else None
+    if s is None:
+        return
+    props = s.bl_rna.properties
+    for f, value in _fields_to_write(req):
+        prop = props[f.prop]
+        if prop.type in ("FLOAT", "INT"):
+            slack = 1e-6 * max(1.0, abs(prop.hard_min), abs(prop.hard_max)) \
+                if prop.type == "FLOAT" else 0  # the limits are single precision
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not math.isfinite(value) or \
+                    not prop.hard_min - slack <= value <= prop.hard_max + slack:
+                lo, hi = prop.hard_min, prop.hard_max
+                raise MieSkyError(f"{f.attr} = {value!r} (as stored) is outside what the panel "
+                                  f"holds ({lo:g} to {hi:g}): not built")
+        elif prop.type == "ENUM" and not prop.is_enum_flag and len(prop.enum_items):
+            if value not in prop.enum_items.keys():
+                raise MieSkyError(f"{f.attr} = {value!r} is not allowed; allowed: "
+                                  f"{', '.join(prop.enum_items.keys())}")
+
+
+def _snapshot(s) -> dict:
+    names = {f.prop for f in REQUEST_FIELDS + SUN_FIELDS + PLACE_FIELDS}
+    names |= {"enabled", "sun_source"} | {k for k, _, _ in KNOBS} | \
+        {sw for _, sw, _ in KNOBS if sw}
+    return {n: getattr(s, n) for n in names}
+
+
+def restore_snapshot(s, snap: dict) -> None:
+    """Put back the properties :func:`_snapshot` took (a failed build)."""
+    s.suppress_updates = True
+    try:
+        for name, value in snap.items():
+            try:
+                setattr(s, name, value)
+            except (TypeError, ValueError, OverflowError):
+                pass
+    finally:
+        s.suppress_updates = False
+
+
+def panel_snapshot(world) -> dict | None:
+    """The panel's settings of ``world`` (to put back with :func:`restore_snapshot`)."""
+    s = getattr(world, "mie_sky", None)
+    return _snapshot(s) if s is not None else None
+
+
 def store_request(world, req: SkyRequest) -> None:
-    """Write a request into ``world.mie_sky`` (when the add-on is registered)."""
+    """Write a request into ``world.mie_sky`` (when the add-on is registered): all of it or,
+    should a value fail, nothing (the properties are put back)."""
     s = getattr(world, "mie_sky", None)
     if s is None:
         return
+    check_request(world, req)
+    snap = _snapshot(s)
     s.suppress_updates = True
     try:
         s.enabled = True
@@ -260,6 +352,10 @@ def store_request(world, req: SkyRequest) -> None:
             for f in PLACE_FIELDS:
                 if not f.read_only and (p.body == "mars" or not f.mars_only):
                     setattr(s, f.prop, f.to_prop(getattr(p, f.attr)))
+    except BaseException:
+        s.suppress_updates = False
+        restore_snapshot(s, snap)
+        raise
     finally:
         s.suppress_updates = False
 

@@ -25,6 +25,13 @@ class OneLineParser(argparse.ArgumentParser):
         message = " ".join(str(message).split())
         self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
 
+    def _get_values(self, action, arg_strings):
+        # argparse drops a value "--" ("--lon=--") and hands the option an empty list
+        if action.option_strings and action.nargs is None and arg_strings == ["--"]:
+            self.error(f"argument {'/'.join(action.option_strings)}: expected a value, "
+                       "got '--'")
+        return super()._get_values(action, arg_strings)
+
 
 def _command_modules():
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda i: i.name):
@@ -88,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a one-line usage error (2)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    except (TypeError, ValueError) as exc:  # argparse itself, e.g. on "--lat=--"
+        print(f"error: {parser.prog}: {' '.join(str(exc).split())} (see --help)",
+              file=sys.stderr)
+        return 2
     if not hasattr(args, "_run"):
         parser.print_help()
         return 2

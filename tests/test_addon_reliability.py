@@ -283,3 +283,108 @@ def test_old_blend_preset_index_is_upgraded(bpy_module, addon):
     assert s.preset_name == list_presets()[2] and s.preset == list_presets()[2]
     assert "preset" not in s.keys()
     assert not upgrade_preset_index(s)
+
+
+# --- issue 15: the API refuses bad input before any change; the panel tells the truth ------
+
+_REENTRANT = textwrap.dedent("""
+    import bpy
+    from blender_addon import api
+    scene = bpy.context.scene
+    inner = []
+
+    def progress(stage, fraction):
+        if stage == "single_scattering" and not inner:
+            inner.append(1)
+            api.setup_sky(scene, "earth-rayleigh", "preview", 20.0, 0.0)  # the same bundle
+            print("INNER-DONE")
+
+    api.setup_sky(scene, "earth-rayleigh", "preview", 20.0, 0.0, progress=progress)
+    print("OUTER-DONE", scene.world["mie_sky_bundle"])
+""")
+
+
+def test_setup_sky_from_a_bakes_progress_callback_does_not_deadlock(bpy_module, tmp_path):
+    env = dict(os.environ, MIE_SKY_CACHE=str(tmp_path / "cache"),
+               BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    script = tmp_path / "reenter.py"
+    script.write_text(_REENTRANT)
+    out = subprocess.run([sys.executable, str(script)], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "INNER-DONE" in out.stdout and "OUTER-DONE" in out.stdout
+
+
+def test_api_rejects_bad_input_before_any_change(bpy_module, addon, own_cache):
+    import bpy
+    from blender_addon import api
+    from mie_core.errors import MieSkyError
+
+    scene = bpy.context.scene
+    world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)
+    s = world.mie_sky
+    before = {k: getattr(s, k) for k in ("sun_elevation", "sun_azimuth", "altitude", "preset",
+                                          "sun_source", "bundle", "sol", "ltst")}
+    nodes = sorted(n.name for n in world.node_tree.nodes)
+    cube = bpy.data.objects.new("Thing", None)
+    bad_calls = [
+        lambda: api.setup_sky(None, "earth-rayleigh", "preview"),
+        lambda: api.setup_sky(42, "earth-rayleigh", "preview"),
+        lambda: api.setup_sky(cube, "earth-rayleigh", "preview"),
+        lambda: api.setup_sky(scene, None, "preview"),
+        lambda: api.setup_sky(scene, 42, "preview"),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", 95.0),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", 1e6),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", float("nan")),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", 10.0, float("inf")),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", 10.0, 0.0, -1e9),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", 10.0, 0.0, float("nan")),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", site="Curiosity", sol=100,
+                              ltst_hours=25.0),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", site="Curiosity",
+                              sol=10 ** 12, ltst_hours=12.0),
+        lambda: api.setup_sky(scene, "earth-rayleigh", "preview", overrides="dusty"),
+        lambda: api.set_sun(world, float("nan"), 0.0),
+        lambda: api.set_sun(world, 95.0, 0.0),
+        lambda: api.set_sun(None, 10.0, 0.0),
+        lambda: api.bake_world(scene, cube),
+        lambda: api.bake_world(42),
+    ]
+    for i, call in enumerate(bad_calls):
+        with pytest.raises(MieSkyError):
+            call()
+        assert {k: getattr(s, k) for k in before} == before, i
+        assert sorted(n.name for n in world.node_tree.nodes) == nodes, i
+        assert scene.world == world
+
+
+def test_failure_after_the_bake_leaves_the_panel_unchanged(bpy_module, addon, own_cache,
+                                                           monkeypatch):
+    import bpy
+    from blender_addon import api, build
+
+    scene = bpy.context.scene
+    world = api.setup_sky(scene, "earth-rayleigh", "preview", 15.0, 0.0)
+    s = world.mie_sky
+    before = (s.sun_elevation, s.altitude, s.sun_source, s.bundle, s.tier)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("simulated failure while building the nodes")
+
+    monkeypatch.setattr(build, "call_build_world", broken)
+    with pytest.raises(RuntimeError, match="simulated"):
+        api.setup_sky(scene, "earth-rayleigh", "preview", 40.0, 0.0, 100.0)
+    assert (s.sun_elevation, s.altitude, s.sun_source, s.bundle, s.tier) == before
+
+
+def test_preset_by_path_is_stored_as_that_path(bpy_module, addon, own_cache, tmp_path):
+    import bpy
+    from blender_addon import api
+    from blender_addon.world_state import request_from_world
+
+    path = tmp_path / "mine.toml"
+    path.write_text((ROOT / "presets" / "earth-rayleigh.toml").read_text()
+                    .replace('name = "earth-rayleigh"', 'name = "mine"', 1))
+    world = api.setup_sky(bpy.context.scene, str(path), "preview", 15.0, 0.0)
+    assert world.mie_sky.preset_name == str(path)
+    assert request_from_world(world).preset == str(path)

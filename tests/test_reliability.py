@@ -136,3 +136,223 @@ def _write_raw(tmp_path, first_line):
     path = tmp_path / "raw.toml"
     path.write_text(text)
     return path
+
+
+# --- 2. hangs and silent wrong results --------------------------------------------------------
+
+def test_bundle_lock_is_reentrant_and_excludes_other_threads(tmp_path):
+    target = tmp_path / "b"
+    order = []
+    with bundle_mod.bundle_lock(target):
+        with bundle_mod.bundle_lock(target):  # the same thread again: no deadlock
+            order.append("inner")
+
+        def other():
+            with bundle_mod.bundle_lock(target):
+                order.append("other")
+
+        t = threading.Thread(target=other)
+        t.start()
+        t.join(0.3)
+        assert t.is_alive()  # waits for us
+        order.append("outer")
+    t.join(10)
+    assert not t.is_alive() and order == ["inner", "outer", "other"]
+
+
+def test_bake_from_a_bakes_progress_callback_does_not_deadlock(tmp_path):
+    spec, settings = load_preset("earth-rayleigh"), resolve_settings("preview")
+    target = tmp_path / "b"
+    calls = []
+
+    def progress(stage, fraction):
+        if stage == "single_scattering" and not calls:
+            calls.append(stage)
+            bake_mod.bake_locked(spec, settings, target)  # the same bundle, re-entered
+
+    result = {}
+    t = threading.Thread(target=lambda: result.update(
+        baked=bake_mod.bake_locked(spec, settings, target, progress)), daemon=True)
+    t.start()
+    t.join(240)
+    assert not t.is_alive(), "deadlocked"
+    assert result["baked"] and calls
+    bundle_mod.verify_bundle(target)
+
+
+def test_mie_bounds(tmp_path):
+    status, _, err = main("mie", "--m", "1e10+1e10j", "--x", "1000")
+    assert "|m|·x" in one_line_error(status, err)
+    status, _, err = main("mie", "--m", "1.5", "--x", "1e-300")
+    assert "size parameter x" in one_line_error(status, err)
+    status, _, err = main("mie", "--m=1.5+j", "--x", "1")
+    assert "1.5+j" in one_line_error(status, err)
+    status, out, err = main("mie", "--m", "1.5+0.01j", "--x", "1e-20", "--json")
+    assert status == 0 and "NaN" not in out
+    json.loads(out)
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("bottom_radius = 6360000.0", "bottom_radius = 1e-300", "bottom_radius"),
+    ("top_radius = 6420000.0", "top_radius = 1e300", "top_radius"),
+    ("scale_height = 8000.0", "scale_height = 1e-300", "scale_height"),
+    ("scale_height = 8000.0", 'scale_height = "8000"', "scale_height"),
+])
+def test_preset_ranges(tmp_path, old, new, words):
+    text = (ROOT / "presets" / "earth-rayleigh.toml").read_text()
+    assert old in text
+    path = tmp_path / "p.toml"
+    path.write_text(text.replace(old, new, 1))
+    with pytest.raises(PresetError, match=words):
+        load_preset(path)
+
+
+def test_sun_distance_range(tmp_path):
+    text = (ROOT / "presets" / "earth-rayleigh.toml").read_text()
+    path = tmp_path / "p.toml"
+    import re
+    text = re.sub(r"(?m)^sun_distance_au *=.*$", "", text)
+    path.write_text(text.replace("[planet]", "[planet]\nsun_distance_au = 1e-300", 1))
+    with pytest.raises(PresetError, match="sun_distance_au"):
+        load_preset(path)
+
+
+def test_non_finite_tables_are_never_written(tmp_path):
+    with pytest.raises(MieSkyError, match="non-finite"):
+        bundle_mod.write_bundle(tmp_path / "b", {}, {"t": {"RGB": np.full((2, 2, 3), np.nan)}})
+    assert not (tmp_path / "b").exists()
+
+
+# --- 3. bounded work --------------------------------------------------------------------------
+
+def test_bounded_work(tmp_path):
+    many = ",".join(str(360 + i * 0.5) for i in range(200))
+    status, _, err = main("bake", "--tier", "preview", "--wavelengths", many, "-o", tmp_path / "b")
+    assert "at most" in one_line_error(status, err)
+    status, _, err = main("sky", "--tier", "preview", "--altitude", ",".join(["0"] * 100),
+                          "--sun-zenith", ",".join(["30"] * 100), "--view-zenith",
+                          ",".join(["10"] * 100), "--azimuth", "0", "--cache", tmp_path / "c")
+    assert "combinations" in one_line_error(status, err)
+    status, _, err = main("mie", "--m", "1.5", "--x", "1", "--angles", ",".join(["1"] * 20000))
+    assert "at most" in one_line_error(status, err)
+    status, _, err = main("bake", "--tier", "preview", "--orders", "100000", "-o", tmp_path / "b")
+    assert "orders" in one_line_error(status, err)
+    assert not (tmp_path / "b").exists() and not (tmp_path / ".stages").exists()
+
+
+def test_a_failed_bake_leaves_nothing_in_the_cache(tmp_path, monkeypatch):
+    spec, settings = load_preset("earth-rayleigh"), resolve_settings("preview")
+
+    def broken(*a, **k):
+        raise MieSkyError("simulated failure after the stages")
+
+    monkeypatch.setattr(bake_mod, "assemble_images", broken)
+    with pytest.raises(MieSkyError, match="simulated"):
+        bake_mod.bake(spec, settings, tmp_path / "b", cache_dir=tmp_path / "stages")
+    assert not (tmp_path / "b").exists()
+    assert [p.name for p in (tmp_path / "stages").iterdir()] == []
+    assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
+
+
+# --- 4. caches that heal ----------------------------------------------------------------------
+
+def _stage_files(folder):
+    return {p.name.split("-")[0]: p for p in folder.glob("*.npz")}
+
+
+@pytest.mark.parametrize("damage", ["shape", "keys", "dtype", "garbage", "nan", "folder"])
+def test_a_damaged_stage_is_discarded_and_recomputed(tmp_path, capfd, damage):
+    spec, settings = load_preset("earth-rayleigh"), resolve_settings("preview")
+    stages = tmp_path / "stages"
+    good = bake_mod.compute_stages(spec, settings, stages)
+    path = _stage_files(stages)["transmittance"]
+    if damage == "shape":
+        np.savez(path, optical_length=np.zeros((3, 3, 1)))
+    elif damage == "keys":
+        np.savez(path, something_else=np.zeros(3))
+    elif damage == "dtype":
+        np.savez(path, optical_length=np.array(["a", "b"]))
+    elif damage == "garbage":
+        path.write_bytes(b"\x00garbage" * 100)
+    elif damage == "nan":
+        np.savez(path, optical_length=np.full(good["optical_length"].shape, np.nan))
+    else:
+        path.unlink()
+        path.mkdir()
+    capfd.readouterr()
+    again = bake_mod.compute_stages(spec, settings, stages)
+    err = capfd.readouterr().err
+    assert "discarding the cached transmittance stage" in err and len(err.splitlines()) == 1
+    assert not again["cached"]["transmittance"]
+    np.testing.assert_array_equal(again["optical_length"], good["optical_length"])
+    third = bake_mod.compute_stages(spec, settings, stages)
+    assert third["cached"]["transmittance"]
+
+
+def test_stale_temporaries_are_swept_and_live_ones_kept(tmp_path):
+    spec, settings = load_preset("earth-rayleigh"), resolve_settings("preview")
+    out = tmp_path / "b"
+    stages = tmp_path / "stages"
+    stages.mkdir()
+    dead = stages / ".optics-0123.tmp-999999999-abcd1234.npz"   # no such process
+    live = stages / f".optics-0123.tmp-{os.getpid()}-abcd1234.npz"
+    old_style = tmp_path / f".b.tmp-999999999-deadbeef"
+    for p in (dead, live):
+        p.write_bytes(b"partial")
+    old_style.mkdir()
+    (old_style / "scattering.exr").write_bytes(b"partial")
+    past = 1_000_000_000
+    for p in (dead, old_style):
+        os.utime(p, (past, past))  # long ago
+    bake_mod.bake(spec, settings, out, cache_dir=stages)
+    assert not dead.exists() and not old_style.exists() and live.exists()
+
+
+def test_an_orphaned_aside_bundle_is_recovered(tmp_path):
+    spec, settings = load_preset("earth-rayleigh"), resolve_settings("preview")
+    out = tmp_path / "b"
+    bake_mod.bake(spec, settings, out)
+    aside = tmp_path / ".b.old-999999999-0000abcd"  # a kill between the two renames
+    os.replace(out, aside)
+    assert not bake_mod.bake_locked(spec, settings, out)  # recovered, not re-baked
+    bundle_mod.verify_bundle(out)
+    assert not aside.exists()
+
+
+def test_wrong_metadata_structure_is_a_bundle_error_and_rebaked(tmp_path):
+    spec, settings = load_preset("earth-rayleigh"), resolve_settings("preview")
+    out = tmp_path / "b"
+    bake_mod.bake(spec, settings, out)
+    for bad in ("[1, 2]", '{"format_version": 2, "images": [1]}',
+                '{"format_version": 2, "images": {"x": {"file": "../../etc/passwd", '
+                '"sha256": "0", "channels": []}}}'):
+        (out / "metadata.json").write_text(bad)
+        with pytest.raises(MieSkyError):
+            bundle_mod.load_bundle(out)
+        assert bake_mod.bake_locked(spec, settings, out)  # replaced: it is ours
+        bundle_mod.verify_bundle(out)
+
+
+def test_lock_path_that_is_a_folder_heals(tmp_path):
+    spec, settings = load_preset("earth-rayleigh"), resolve_settings("preview")
+    out = tmp_path / "b"
+    (tmp_path / ".b.lock").mkdir()
+    bake_mod.bake(spec, settings, out)
+    bundle_mod.verify_bundle(out)
+
+
+def test_cli_bake_takes_the_bundle_lock(tmp_path):
+    """While another holder has the lock, the CLI bake waits for it."""
+    out = tmp_path / "b"
+    script = ("import sys, time; from mie_core.lut.bundle import bundle_lock\n"
+              f"with bundle_lock({str(out)!r}):\n"
+              "    print('LOCKED', flush=True); time.sleep(3)\n")
+    holder = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT, stdout=subprocess.PIPE,
+                              text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert holder.stdout.readline().strip() == "LOCKED"
+    import time
+    t0 = time.time()
+    status, _, err = main("bake", "--preset", "earth-rayleigh", "--tier", "preview", "-q", "-o", out)
+    assert status == 0, err
+    assert time.time() - t0 > 1.5  # waited for the holder
+    holder.wait(30)

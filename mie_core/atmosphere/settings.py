@@ -102,6 +102,20 @@ TIERS: dict[str, BakeSettings] = {
 DEFAULT_TIER = "production"
 
 
+#: Bounds on the work one bake may ask for (a clear error above them, instead of minutes
+#: of work that end in a MemoryError): at most MAX_WAVELENGTHS wavelengths, spectral
+#: 4D tables of at most MAX_SPECTRAL_TEXELS values (texels × wavelengths; the reference
+#: tier has 6.3e7), 2D tables of at most MAX_TABLE_TEXELS texels, and per axis, order and
+#: step count the limits below.
+MAX_WAVELENGTHS = 64
+MAX_SPECTRAL_TEXELS = 2.5e8
+MAX_TABLE_TEXELS = 4 * 1024 * 1024
+MAX_AXIS = 4096
+MAX_ORDERS = 50
+MAX_STEPS = 10000
+MAX_THETA_SAMPLES = 65536
+
+
 def resolve_settings(tier: str = DEFAULT_TIER, **overrides) -> BakeSettings:
     """The settings of ``tier`` with ``overrides`` (field=value) applied and validated.
 
@@ -136,6 +150,9 @@ def validate_settings(s: BakeSettings) -> None:
                           f"within 360–830 nm (the range of the solar and CIE tables)")
     if len(set(lam)) != len(lam):
         raise MieSkyError(f"wavelengths_nm = {list(lam)} has duplicates")
+    if len(lam) > MAX_WAVELENGTHS:
+        raise MieSkyError(f"{len(lam)} wavelengths: at most {MAX_WAVELENGTHS} (the reference "
+                          f"tier has {len(TIERS['reference'].wavelengths_nm)})")
     _positive_ints("transmittance_size", s.transmittance_size, 2)
     _positive_ints("scattering_size", s.scattering_size, 2)
     _positive_ints("irradiance_size", s.irradiance_size, 2)
@@ -167,6 +184,35 @@ def validate_settings(s: BakeSettings) -> None:
     _positive_ints("orders", (s.orders,), 1)
     _positive_ints("transmittance_steps", (s.transmittance_steps,), 2)
     _positive_ints("single_scattering_steps", (s.single_scattering_steps,), 2)
+    _check_bounds(s)
+
+
+def _check_bounds(s: BakeSettings) -> None:
+    import math
+
+    limits = {"orders": (s.orders, MAX_ORDERS), "theta_samples": (s.theta_samples, MAX_THETA_SAMPLES),
+              "transmittance_steps": (s.transmittance_steps, MAX_STEPS),
+              "single_scattering_steps": (s.single_scattering_steps, MAX_STEPS),
+              "multiple_scattering_steps": (s.multiple_scattering_steps, MAX_STEPS)}
+    for name, (value, limit) in limits.items():
+        if value > limit:
+            raise MieSkyError(f"bake setting {name} = {value}: at most {limit}")
+    for name in ("transmittance_size", "scattering_size", "irradiance_size",
+                 "multiple_scattering_size", "directions"):
+        sizes = getattr(s, name)
+        if max(sizes) > MAX_AXIS:
+            raise MieSkyError(f"bake setting {name} = {tuple(sizes)}: at most {MAX_AXIS} per axis")
+    for name in ("transmittance_size", "irradiance_size", "directions"):
+        if math.prod(getattr(s, name)) > MAX_TABLE_TEXELS:
+            raise MieSkyError(f"bake setting {name} = {tuple(getattr(s, name))}: at most "
+                              f"{MAX_TABLE_TEXELS} texels")
+    n_lam = len(s.wavelengths_nm)
+    for name in ("scattering_size", "multiple_scattering_size"):
+        n = math.prod(getattr(s, name)) * n_lam
+        if n > MAX_SPECTRAL_TEXELS:
+            raise MieSkyError(f"bake setting {name} = {tuple(getattr(s, name))} at {n_lam} "
+                              f"wavelengths is {n:.3g} values: at most {MAX_SPECTRAL_TEXELS:.3g} "
+                              "(fewer wavelengths or smaller tables)")
 
 
 def parse_wavelengths(text: str) -> tuple[float, ...]:
@@ -178,4 +224,6 @@ def parse_wavelengths(text: str) -> tuple[float, ...]:
                           f"e.g. 680,550,440") from None
     if not values:
         raise MieSkyError(f"--wavelengths {text!r}: no wavelengths given")
+    if len(values) > MAX_WAVELENGTHS:
+        raise MieSkyError(f"--wavelengths: {len(values)} wavelengths; at most {MAX_WAVELENGTHS}")
     return values

@@ -270,9 +270,16 @@ def load_preset(name_or_path: str | Path = DEFAULT_PRESET, _suffix_ok: bool = Fa
         raise PresetError(f"{path}: not a text file (TOML is UTF-8 text)") from None
     except OSError as exc:
         raise PresetError(f"{path}: cannot be read: {exc.strerror or exc}") from None
-    if "base" in data:
-        return _derived_spec(data, str(path), _depth)
-    return parse_spec(data, str(path))
+    try:
+        if "base" in data:
+            return _derived_spec(data, str(path), _depth)
+        return parse_spec(data, str(path))
+    except PresetError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        # a value of a type no check above expected: still one clear line, naming the file
+        raise PresetError(f"{path}: malformed preset ({type(exc).__name__}: {exc}); see "
+                          "presets/*.toml for the format") from None
 
 
 def _derived_spec(data: dict, where: str, depth: int) -> AtmosphereSpec:
@@ -420,7 +427,7 @@ def _parse_constituent(table, index: int, where: str) -> Constituent:
 
 def _parse_mode(table: dict, section: str, where: str) -> DensityMode:
     kind = table.get("kind")
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:
         raise PresetError(f"{where}: {section}: kind = {kind!r} is not known; allowed: "
                           f"{', '.join(sorted(KINDS))}")
     needed = KINDS[kind]

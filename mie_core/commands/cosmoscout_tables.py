@@ -50,6 +50,26 @@ def run(args) -> int:
 
     if not args.mie_settings and not args.density_settings:
         raise MieSkyError("give --mie-settings FILE.json and/or --density-settings FILE.json")
+    for name, value, lo, hi in (("--theta-samples", args.theta_samples, 2, 10000),
+                                ("--altitude-samples", args.altitude_samples, 2, 10_000_000)):
+        if not lo <= value <= hi:
+            raise MieSkyError(f"{name} {value}: allowed {lo} to {hi}")
+    for name, value in (("--tolerance", args.tolerance), ("--phase-tolerance", args.phase_tolerance)):
+        if not (np.isfinite(value) and 1e-12 <= value <= 1.0):
+            raise MieSkyError(f"{name} {value}: allowed 1e-12 to 1")
+    for name, value in (("--min-altitude", args.min_altitude), ("--max-altitude", args.max_altitude)):
+        if not (np.isfinite(value) and 0.0 <= value <= 1e7):
+            raise MieSkyError(f"{name} {value}: allowed 0 to 1e7 m")
+    from pathlib import Path
+
+    prefix = Path(args.output)
+    parent = prefix.parent if str(prefix.parent) else Path(".")
+    if not parent.is_dir():
+        raise MieSkyError(f"--output {args.output!r}: the folder {str(parent)!r} does not exist "
+                          "or is not a folder")
+    if prefix.is_dir():
+        raise MieSkyError(f"--output {args.output!r} is a folder; give a file prefix, e.g. "
+                          f"{str(prefix / 'haze')!r}")
     written = []
     if args.mie_settings:
         if args.lambdas:
@@ -60,9 +80,13 @@ def run(args) -> int:
                                   f"{args.lambdas!r}") from exc
         else:
             lam = default_wavelengths()
-        if lam.size == 0 or np.any(~np.isfinite(lam)) or np.any(lam <= 0) or np.any(lam > 1e-3):
+        if lam.size == 0 or lam.size > 1000 or np.any(~np.isfinite(lam)) or np.any(lam <= 0) \
+                or np.any(lam > 1e-3):
             raise MieSkyError(f"--lambdas must be wavelengths in metres (e.g. 440e-9), got "
                               f"{args.lambdas!r}")
+        if not (np.isfinite(args.number_density) and args.number_density <= 1e30):
+            raise MieSkyError(f"--number-density must be at most 1e30 per m³, got "
+                              f"{args.number_density}")
         if not 0 <= args.phase_flattening <= 1:
             raise MieSkyError(f"--phase-flattening must be in [0, 1], got {args.phase_flattening}")
         if not (np.isfinite(args.number_density) and args.number_density >= 0):
@@ -74,6 +98,8 @@ def run(args) -> int:
             except ValueError as exc:
                 raise MieSkyError(f"--radius-samples must be an integer >= 4 or 'auto', got "
                                   f"{args.radius_samples!r}") from exc
+            if not 4 <= rs <= 4097:
+                raise MieSkyError(f"--radius-samples {rs}: allowed 4 to 4097 or 'auto'")
         dist, index = cs.read_mie_settings(args.mie_settings)
         theta = cs.cosmoscout_theta(args.theta_samples)
         out = mie_bulk_optics(dist, index, args.number_density, lam, theta,

@@ -6,6 +6,8 @@ import itertools
 import json
 
 NAME = "sky"
+#: At most this many view rays (altitudes × sun zeniths × view zeniths × azimuths) in a call.
+MAX_COMBINATIONS = 100_000
 HELP = "sky radiance, transmittance and irradiance for view rays (bakes or reuses the cache)"
 
 
@@ -40,6 +42,8 @@ def _values(option: str, text: str, low: float, high: float):
         raise MieSkyError(f"{option} {text!r}: expected a number or a comma-separated list") from None
     if not values:
         raise MieSkyError(f"{option} {text!r}: no value given")
+    if len(values) > MAX_COMBINATIONS:
+        raise MieSkyError(f"{option}: {len(values)} values; at most {MAX_COMBINATIONS}")
     for v in values:
         if not low <= v <= high:
             raise MieSkyError(f"{option} {v:g} is out of range; allowed {low:g} to {high:g}")
@@ -54,6 +58,7 @@ def run(args) -> int:
     import numpy as np
 
     from mie_core.atmosphere.settings import parse_wavelengths, resolve_settings
+    from mie_core.errors import MieSkyError
     from mie_core.atmosphere.spec import load_preset
     from mie_core.runtime.spectral_sky import SpectralSky
 
@@ -61,12 +66,18 @@ def run(args) -> int:
     sun_z = _values("--sun-zenith", args.sun_zenith, 0.0, 180.0)
     view_z = _values("--view-zenith", args.view_zenith, 0.0, 180.0)
     azimuths = _values("--azimuth", args.azimuth, -360.0, 360.0)
+    n = len(altitudes) * len(sun_z) * len(view_z) * len(azimuths)
+    if n > MAX_COMBINATIONS:
+        raise MieSkyError(f"{n} combinations of --altitude, --sun-zenith, --view-zenith and "
+                          f"--azimuth: at most {MAX_COMBINATIONS}")
     spec = load_preset(args.preset)
     wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
     settings = resolve_settings(args.tier, wavelengths_nm=wavelengths, orders=args.orders,
                                 multiple_scattering=args.multiple_scattering)
     cache = Path(args.cache or (Path(os.environ["MIE_SKY_CACHE"]) / "stages"
                                 if os.environ.get("MIE_SKY_CACHE") else "out/cache"))
+    if cache.exists() and not cache.is_dir():
+        raise MieSkyError(f"--cache {str(cache)!r} is not a folder")
     sky = SpectralSky(spec, settings, cache)
     R0 = spec.planet.bottom_radius
     combos = list(itertools.product(altitudes, sun_z, view_z, azimuths))
@@ -88,6 +99,12 @@ def run(args) -> int:
         "sun_irradiance": e_sun[i].tolist(), "sky_irradiance": e_sky[i].tolist(),
         "rgb": rgb[i].tolist(), "luminance": float(lum[i]),
     } for i in range(len(combos))]
+    finite = all(math.isfinite(x) for rec in records
+                 for key in ("radiance", "transmittance", "sun_irradiance", "sky_irradiance", "rgb")
+                 for x in rec[key]) and all(math.isfinite(rec["luminance"]) for rec in records)
+    if not finite:
+        raise MieSkyError("the sky came out non-finite for these inputs (the preset's numbers "
+                          "are outside what the model can compute)")
     out = records[0] if len(records) == 1 else records
-    print(json.dumps(out, indent=1))
-    return 0 if all(math.isfinite(x) for rec in records for x in rec["radiance"]) else 1
+    print(json.dumps(out, indent=1, allow_nan=False))
+    return 0

@@ -239,8 +239,15 @@ def mars_sun_position(utc, latitude_deg, longitude_deg) -> MarsSunPosition:
     return MarsSunPosition(**fields)
 
 
+#: Mars sol dates this module computes: about the Earth years −2000 to 6000 (the range of
+#: the ΔT polynomials; Mars24's series are fits to recent centuries anyway).
+MSD_RANGE = (-1.4e6, 1.4e6)
+
+
 def utc_from_msd(msd) -> np.ndarray:
     """UTC Unix seconds of a Mars sol date (inverse of C-2 and A-1 to A-5)."""
+    msd = check_range("Mars sol date", msd, MSD_RANGE[0], MSD_RANGE[1],
+                      "sols (about the years −2000 to 6000)")
     d = (np.asarray(msd, dtype=float) - _MSD_OFFSET) * SOL_IN_DAYS + 4.5  # ΔtJ2000 (TT)
     tt_unix = (d + 2451545.0 - 2440587.5) * 86400.0
     t = tt_unix - 69.184
@@ -288,8 +295,11 @@ def utc_from_mission_sol(mission: str, sol, ltst_hours, sites=None) -> np.ndarra
             f"with one: {', '.join(_sites.missions_with_sol_epochs(sites))}"
         )
     sol = np.asarray(sol, dtype=float)
-    if np.any(sol != np.round(sol)):
+    if not np.all(np.isfinite(sol)) or np.any(sol != np.round(sol)):
         raise MieSkyError(f"sol {sol!r} is not a whole number")
+    if np.any(sol > site.landing_sol + 1.3e6):
+        raise MieSkyError(f"sol {float(np.max(sol)):g} of {site.name} is beyond the year 6000; "
+                          f"allowed: sol ≤ {site.landing_sol + 1.3e6:g}")
     if np.any(sol < site.landing_sol):
         first = float(np.min(sol))
         raise MieSkyError(

@@ -49,12 +49,18 @@ __all__ = [
 def _load_json(path) -> dict:
     p = Path(path)
     try:
-        with open(p) as fh:
+        with open(p, encoding="utf-8") as fh:
             data = json.load(fh)
     except FileNotFoundError as exc:
         raise MieSkyError(f"settings file {str(p)!r} not found") from exc
     except json.JSONDecodeError as exc:
         raise MieSkyError(f"{p}: not valid JSON ({exc})") from exc
+    except UnicodeDecodeError:
+        raise MieSkyError(f"{p}: not a text file (JSON is UTF-8 text)") from None
+    except IsADirectoryError:
+        raise MieSkyError(f"settings file {str(p)!r} is a folder, not a JSON file") from None
+    except OSError as exc:
+        raise MieSkyError(f"settings file {str(p)!r} cannot be read: {exc.strerror or exc}") from None
     if not isinstance(data, dict):
         raise MieSkyError(f"{p}: expected a JSON object at the top level")
     return data

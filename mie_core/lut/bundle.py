@@ -61,7 +61,13 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
 
     data = {name: np.ascontiguousarray(np.asarray(a, np.float32)[::-1]) for name, a in channels.items()}
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    OpenEXR.File(header, data).write(str(path))
+    try:
+        OpenEXR.File(header, data).write(str(path))
+    except OSError:
+        raise
+    except Exception as exc:  # OpenEXR's own (disk full, no permission, ...)
+        raise MieSkyError(f"cannot write the table {str(path)!r}: "
+                          f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
 
 
 def read_exr(path: Path) -> dict[str, np.ndarray]:
