@@ -397,5 +397,15 @@ def load_bundle(path: Path) -> Bundle:
     """Load and verify a bundle."""
     path = Path(path)
     meta = verify_bundle(path)
-    images = {name: read_exr(path / info["file"]) for name, info in meta["images"].items()}
-    return Bundle(path, meta, images)
+    try:
+        images = {name: read_exr(path / info["file"]) for name, info in meta["images"].items()}
+        bundle = Bundle(path, meta, images)
+        for name in meta["images"]:
+            if not np.all(np.isfinite(bundle.image(name))):
+                raise BundleError(f"bundle {path}: {name} holds non-finite values: re-bake it")
+    except BundleError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError) as exc:  # any other damage
+        raise BundleError(f"bundle {path} does not load ({type(exc).__name__}: {exc}): "
+                          "re-bake it") from None
+    return bundle
