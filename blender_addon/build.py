@@ -27,7 +27,7 @@ from . import place_time, sun
 from .cache import forget_preset_items, load_or_bake, user_presets_dir, world_bundle
 from .portable import LUT_STORAGE, make_portable
 from .scene_needs import saved_seconds
-from .world_state import (SkyRequest, check_request, overrides_of, panel_snapshot,
+from .world_state import (SkyRequest, check_request, expect_id, overrides_of, panel_snapshot,
                           request_from_world, reset_knobs, restore_snapshot, scene_of,
                           sky_group, store_request, sun_at, world_images)
 
@@ -54,12 +54,9 @@ def call_build_world(scene, bundle, world, altitude, direction, req=None):
 
 def check_scene_world(scene, world=None, what="setup_sky") -> None:
     """:class:`MieSkyError` unless ``scene`` is a Scene and ``world`` (if given) a World."""
-    if not isinstance(scene, bpy.types.Scene):
-        raise MieSkyError(f"{what}: expected a bpy.types.Scene, got {type(scene).__name__} "
-                          f"{scene!r}"[:200])
-    if world is not None and not isinstance(world, bpy.types.World):
-        raise MieSkyError(f"{what}: expected a bpy.types.World, got {type(world).__name__} "
-                          f"{world!r}"[:200])
+    expect_id(scene, "Scene", what)
+    if world is not None:
+        expect_id(world, "World", what)
 
 
 def build_sky(scene, world, req: SkyRequest, progress=None):
@@ -296,8 +293,7 @@ def set_sun(world, elevation_deg: float, azimuth_deg: float) -> None:
     """Move the sun of a Mie Sky world to manual angles (no re-bake); also the Sun lamp
     and the panel's settings when the add-on is registered. Raises :class:`MieSkyError`
     (changing nothing) for a non-finite or out-of-range angle (elevation −90…90°)."""
-    if not isinstance(world, bpy.types.World):
-        raise MieSkyError(f"set_sun: expected a bpy.types.World, got {type(world).__name__}")
+    expect_id(world, "World", "set_sun")
     for name, value, lim in (("elevation_deg", elevation_deg, 90.0),
                              ("azimuth_deg", azimuth_deg, 1e6)):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
@@ -321,6 +317,7 @@ def set_sun(world, elevation_deg: float, azimuth_deg: float) -> None:
 def sun_info(world, frame=None):
     """The sun of a world's settings at ``frame``: (elevation_deg, azimuth_deg, SunInfo or
     None for manual angles). Needs the add-on registered."""
+    expect_id(world, "World", "sun_info")
     _, e, a, info = sun_at(world, frame)
     return e, a, info
 
@@ -329,6 +326,7 @@ def bake_sun_animation(scene, frame_start=None, frame_end=None, step: int = 1) -
     """Write the sun's path over the frame range (default: the scene's) as plain
     keyframes on the world's sun node and the Sun lamp, so the .blend animates on a machine
     without the add-on. Returns the number of keyed frames."""
+    check_scene_world(scene, None, "bake_sun_animation")
     if scene.world is None:
         raise MieSkyError(f"scene {scene.name!r} has no world")
     return sun.bake_sun_path(scene, scene.world, frame_start, frame_end, step)
@@ -341,6 +339,7 @@ def save_preset(world, name: str, description: str = "", overwrite: bool = False
     :func:`mie_core.atmosphere.spec.save_user_preset`), and switch the world to it with the
     knobs back at the preset's values (they are in the preset now). Returns the file.
     Raises :class:`MieSkyError` naming a bad name or an existing preset."""
+    expect_id(world, "World", "save_preset")
     s = getattr(world, "mie_sky", None)
     if s is None:
         raise MieSkyError("the Mie Sky add-on is not registered")

@@ -12,7 +12,7 @@ import bpy
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.lut.bundle import verify_bundle
 
-from .world_state import world_images
+from .world_state import expect_id, world_images
 
 LUT_STORAGE = ("CACHE", "BLEND_DIR", "PACKED")
 BLEND_DIR_NAME = "mie_sky_luts"
@@ -47,6 +47,7 @@ def make_portable(world, mode: str = "PACKED") -> list:
 
     Returns the images touched. Raises :class:`MieSkyError` naming what is missing.
     """
+    expect_id(world, "World", "make_portable")
     if mode not in LUT_STORAGE:
         raise MieSkyError(f"mode {mode!r}; allowed: {', '.join(LUT_STORAGE)}")
     images = world_images(world)

@@ -14,6 +14,7 @@ from mie_core.lut.bundle import load_bundle
 from mie_core.runtime.evaluate import direction_from_angles, sky_rgb
 
 from .build import sun_direction
+from .world_state import expect_id
 
 
 def auto_exposure(world, sun_elevation_deg: float, sun_azimuth_deg: float,
@@ -63,6 +64,9 @@ def configure_cycles(scene, width: int = 512, height: int = 256, samples: int = 
 
 def render_still(scene, path: str | Path) -> Path:
     """Render the scene's camera to ``path`` (format from the suffix: .png or .exr)."""
+    expect_id(scene, "Scene", "render_still")
+    if not isinstance(path, (str, Path)) or not str(path):
+        raise MieSkyError(f"render_still: path must be a file name, got {path!r}")
     path = Path(path).resolve()
     if path.is_dir():
         raise MieSkyError(f"output {str(path)!r} is a folder: give a file name ending in .png "

@@ -239,6 +239,14 @@ def observer_altitude(world, scene=None) -> float:
         .observer_altitude()
 
 
+def expect_id(value, kind: str, what: str) -> None:
+    """:class:`MieSkyError` unless ``value`` is a ``bpy.types.<kind>`` (``"World"``,
+    ``"Scene"``): an API function given None, 42 or an Object says so in one line."""
+    if not isinstance(value, getattr(bpy.types, kind)):
+        raise MieSkyError(f"{what}: expected a bpy.types.{kind}, got "
+                          f"{type(value).__name__} {value!r}"[:200])
+
+
 def _finite(name, value, lo, hi, unit=""):
     try:
         v = float(value)

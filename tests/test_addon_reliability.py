@@ -349,6 +349,12 @@ def test_api_rejects_bad_input_before_any_change(bpy_module, addon, own_cache):
         lambda: api.set_sun(None, 10.0, 0.0),
         lambda: api.bake_world(scene, cube),
         lambda: api.bake_world(42),
+        lambda: api.make_portable(None, "PACKED"),
+        lambda: api.make_portable(cube, "PACKED"),
+        lambda: api.bake_sun_animation(42),
+        lambda: api.render_still(None, "x.png"),
+        lambda: api.save_preset(42, "mine"),
+        lambda: api.sun_info(cube),
     ]
     for i, call in enumerate(bad_calls):
         with pytest.raises(MieSkyError):

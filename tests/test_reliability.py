@@ -301,11 +301,18 @@ def test_stale_temporaries_are_swept_and_live_ones_kept(tmp_path):
         p.write_bytes(b"partial")
     old_style.mkdir()
     (old_style / "scattering.exr").write_bytes(b"partial")
+    other = tmp_path / ".other-bundle.tmp-999999999-0badf00d"  # another bundle's, killed
+    other.mkdir()
+    os.utime(other, (120.0, 120.0))
+    users = tmp_path / ".notes.tmp-keep"  # not a name of ours: never touched
+    users.mkdir()
+    os.utime(users, (120.0, 120.0))
     past = 1_000_000_000
     for p in (dead, old_style):
         os.utime(p, (past, past))  # long ago
     bake_mod.bake(spec, settings, out, cache_dir=stages)
     assert not dead.exists() and not old_style.exists() and live.exists()
+    assert not other.exists() and users.exists()
 
 
 def test_an_orphaned_aside_bundle_is_recovered(tmp_path):

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from mie_core.checks import check_range
+from mie_core.errors import MieSkyError
 from mie_core.ephemeris.spa_tables import B_TERMS, L_TERMS, NUT_ABCD, NUT_Y, R_TERMS
 from mie_core.ephemeris.time_scales import (decimal_year, delta_t_seconds, julian_day, local_to_utc,
                                             parse_utc)
@@ -170,6 +171,14 @@ def spa(
     check_range("year", year, -2000.0, 6000.0, "")
     if delta_t_s is None:
         delta_t_s = delta_t_seconds(t)
+        bad = ~(np.abs(np.asarray(delta_t_s, float)) <= 8000.0)
+        if np.any(bad):  # the date, not a ΔT the user gave: say so
+            year = float(np.asarray(decimal_year(t), float)[bad].ravel()[0]) \
+                if np.ndim(t) else float(decimal_year(t))
+            raise MieSkyError(f"year {year:.0f} is outside the dates NREL SPA computes with "
+                              f"its ΔT model (ΔT {float(np.asarray(delta_t_s)[bad].ravel()[0]):.0f} s, "
+                              "allowed ±8000 s: about the years 245 to 3400); pass delta_t_s "
+                              "(--delta-t) for an earlier or later date")
     dt = check_range("delta_t", delta_t_s, -8000.0, 8000.0, "s")
 
     # 3.1 Julian day, ephemeris day, centuries, millennium

@@ -216,7 +216,15 @@ def recover_bundle(target: Path) -> bool:
     for tmp in temps:
         if is_stale_temp(tmp):
             _remove(tmp)
+    # temporary folders of other bundles here that a killed process left (ours by name)
+    with contextlib.suppress(OSError):
+        for tmp in parent.glob(".*.tmp-*"):
+            if _OUR_TEMP.fullmatch(tmp.name) and tmp.is_dir() and is_stale_temp(tmp):
+                _remove(tmp)
     return recovered
+
+
+_OUR_TEMP = re.compile(r"\..+\.tmp-\d+-[0-9a-f]{8}")
 
 
 def _tag() -> str:
