@@ -363,3 +363,55 @@ def test_cli_bake_takes_the_bundle_lock(tmp_path):
     assert status == 0, err
     assert time.time() - t0 > 1.5  # waited for the holder
     holder.wait(30)
+
+
+# --- 5. one line and exit 2 for file-system errors --------------------------------------------
+
+def test_disk_full_is_one_line_naming_the_path(tmp_path, monkeypatch):
+    import errno
+
+    def full(path, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(bake_mod.np, "savez", full)  # the stage cache's save
+    status, _, err = main("bake", "--preset", "earth-rayleigh", "--tier", "preview", "-q",
+                          "--wavelengths", "550", "-o", tmp_path / "b")
+    line = one_line_error(status, err)
+    assert "No space left on device" in line and str(tmp_path) in line
+    monkeypatch.undo()
+    monkeypatch.setattr(bundle_mod, "write_exr", full)  # the bundle's tables
+    status, _, err = main("bake", "--preset", "earth-rayleigh", "--tier", "preview", "-q",
+                          "--wavelengths", "550", "-o", tmp_path / "c")
+    line = one_line_error(status, err)
+    assert "No space left on device" in line and ".exr" in line
+    assert not (tmp_path / "c").exists()
+    assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
+
+
+@pytest.mark.parametrize("argv", [
+    ["bake", "--tier", "preview", "-q", "-o", "/proc/mie-sky-test/b"],
+    ["bake", "--tier", "preview", "-q", "-o", "{file}/sub"],
+    ["sky", "--altitude", "0", "--sun-zenith", "30", "--view-zenith", "0", "--azimuth", "0",
+     "--tier", "preview", "--cache", "{file}"],
+    ["cosmoscout-tables", "--density-settings", "{folder}", "--output", "{tmp}/x"],
+    ["cosmoscout-tables", "--density-settings", "{binary}", "--output", "{tmp}/x"],
+    ["cosmoscout-tables", "--density-settings", "{den}", "--output", "{file}/x"],
+    ["bake", "--preset", "{binary}", "-o", "{tmp}/b"],
+    ["bake", "--preset", "{folder}", "-o", "{tmp}/b"],
+    ["bake", "--bogus"],
+    ["mie", "--m", "1.5"],
+])
+def test_file_system_and_usage_errors_are_one_line(tmp_path, argv):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    folder = tmp_path / "folder.toml"
+    folder.mkdir()
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(bytes(range(256)))
+    den = tmp_path / "den.json"
+    den.write_text('{"densityModes": [{"type": "exponential", "scaleHeight": 1200, '
+                   '"relativeNumberDensity": 1}]}')
+    argv = [a.format(file=f, folder=folder, binary=binary, tmp=tmp_path, den=den) for a in argv]
+    status, _, err = main(*argv)
+    one_line_error(status, err)
+    assert f.read_text() == "x"
