@@ -53,6 +53,10 @@ class Timeout(Exception):
 
 @contextlib.contextmanager
 def time_limit(seconds: float):
+    if not hasattr(signal, "setitimer"):  # Windows: no alarm; the subprocess cases still time out
+        yield
+        return
+
     def handler(signum, frame):
         raise Timeout(f"case ran past {seconds} s")
 
