@@ -521,5 +521,5 @@ def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereS
         from mie_core.atmosphere.optical_depth import with_optical_depth
 
         spec = with_optical_depth(spec, _number(overrides["optical_depth"], where,
-                                                "optical_depth", low=0))
+                                                "optical_depth", low=0, high=100))
     return spec
