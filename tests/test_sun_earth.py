@@ -73,6 +73,121 @@ def test_reda_andreas_table_a51(example, name, value, tol):
     assert abs(got - value) <= tol, (name, got, value)
 
 
+
+# --- Table A5.1 step by step: each per-section function of sun_earth on its own ---------------
+
+# (section, step function, its arguments by intermediate name, the name of a plain-array
+# result); the named-tuple results give their fields' names.
+SPA_STEPS = [
+    ("3.1", se.julian_times, ("unix_s", "delta_t_s"), None),
+    ("3.2", se.heliocentric_position, ("jme",), None),
+    ("3.3", se.geocentric_position, ("L", "B"), None),
+    ("3.4", se.nutation, ("jce",), None),
+    ("3.5", se.true_obliquity, ("jme", "delta_epsilon"), None),
+    ("3.6", se.aberration_correction, ("R",), "delta_tau"),
+    ("3.7", se.apparent_sun_longitude, ("theta", "delta_psi", "delta_tau"), "lamda"),
+    ("3.8", se.apparent_sidereal_time, ("jd", "jc", "delta_psi", "epsilon"), None),
+    ("3.9-3.10", se.geocentric_sun_coordinates, ("lamda", "epsilon", "beta"), None),
+    ("3.11", se.local_hour_angle, ("nu", "longitude_deg", "alpha"), "H"),
+    ("3.12-3.13", se.topocentric_sun_coordinates,
+     ("R", "latitude_deg", "elevation_m", "H", "alpha", "delta"), None),
+    ("3.14-e0", se.topocentric_elevation_angle,
+     ("latitude_deg", "delta_prime_rad", "H_prime"), "e0"),
+    ("3.14-refraction", se.refraction_correction,
+     ("e0", "pressure_pa", "temperature_k"), "delta_e"),
+    ("3.14-zenith", se.topocentric_zenith_angle, ("e0", "delta_e"), None),
+    ("3.15", se.topocentric_azimuth_angle, ("latitude_deg", "delta_prime_rad", "H_prime"), None),
+    ("3.16", se.incidence_angle,
+     ("theta_zenith", "Gamma", "slope_deg", "azimuth_rotation_deg"), "I"),
+    ("A.1", se.equation_of_time, ("jme", "alpha", "delta_psi", "epsilon"), None),
+]
+PUBLISHED = {name: (value, tol) for name, value, tol in TABLE_A51}
+
+
+def _example_inputs():
+    return dict(unix_s=ts.local_to_utc("2003-10-17T12:30:30", -7),
+                **{k: v for k, v in EXAMPLE.items()})
+
+
+def _run_step(fn, argnames, result_name, values):
+    out = fn(*(values[a] for a in argnames))
+    return out._asdict() if hasattr(out, "_asdict") else {result_name: out}
+
+
+@pytest.fixture(scope="module")
+def chained_steps():
+    """Every intermediate, each step called by itself on the previous steps' results."""
+    values = _example_inputs()
+    for _, fn, argnames, result_name in SPA_STEPS:
+        values.update(_run_step(fn, argnames, result_name, values))
+    return values
+
+
+def test_table_a51_steps_cover_the_table(chained_steps):
+    assert {name for name, _, _ in TABLE_A51} <= set(chained_steps)
+
+
+@pytest.mark.parametrize("section,fn,argnames,result_name", SPA_STEPS,
+                         ids=[s[0] for s in SPA_STEPS])
+def test_table_a51_step_by_step(chained_steps, example, section, fn, argnames, result_name):
+    # Source: Reda & Andreas (2008) NREL/TP-560-34302, Table A5.1, as above. Each step's
+    # outputs on the previous steps' outputs; spa is this chain and nothing else (its
+    # intermediates are the steps' results, bit for bit).
+    outputs = _run_step(fn, argnames, result_name, chained_steps)
+    for name, got in outputs.items():
+        if name in PUBLISHED:
+            value, tol = PUBLISHED[name]
+            assert abs(float(got) - value) <= tol, (section, name, float(got), value)
+        if name in example.intermediates:
+            assert float(got) == float(example.intermediates[name]), (section, name)
+
+
+def _published_inputs(argnames, chained):
+    """The step's inputs: the published value where Table A5.1 gives one (δ′ also in
+    radians), else ours; and the published rounding of each."""
+    values, tols = {}, {}
+    for a in argnames:
+        key = "delta_prime" if a == "delta_prime_rad" else a
+        if key in PUBLISHED:
+            value, tol = PUBLISHED[key]
+            if a == "delta_prime_rad":
+                value, tol = np.radians(value), np.radians(tol)
+            values[a], tols[a] = value, tol
+        else:
+            values[a] = chained[a]
+    return values, tols
+
+
+# The table publishes none of the outputs of 3.6 (Δτ), 3.8 (ν0, ν) and A.1 (M, E); 3.1's input
+# is the clock time, not a table value.
+STEPS_WITH_PUBLISHED_OUTPUTS = [s for s in SPA_STEPS if s[0] not in ("3.1", "3.6", "3.8", "A.1")]
+
+
+@pytest.mark.parametrize("section,fn,argnames,result_name", STEPS_WITH_PUBLISHED_OUTPUTS,
+                         ids=[s[0] for s in STEPS_WITH_PUBLISHED_OUTPUTS])
+def test_table_a51_each_step_from_published_inputs(chained_steps, section, fn, argnames,
+                                                   result_name):
+    # Source: Reda & Andreas (2008) Table A5.1. Each step alone, fed the table's own values
+    # of its inputs, gives the table's values of its outputs, within half a unit of the last
+    # published digit plus what the rounding of the published inputs moves them (first
+    # order: each input moved by its own half unit, the moves added).
+    values, tols = _published_inputs(argnames, chained_steps)
+    outputs = _run_step(fn, argnames, result_name, values)
+    slack = {name: 0.0 for name in outputs}
+    for a, tol in tols.items():
+        moves = [_run_step(fn, argnames, result_name, dict(values, **{a: values[a] + d}))
+                 for d in (-tol, tol)]
+        for name in outputs:
+            slack[name] += max(abs(float(m[name]) - float(outputs[name])) for m in moves)
+    checked = 0
+    for name, got in outputs.items():
+        if name in PUBLISHED:
+            value, tol = PUBLISHED[name]
+            assert abs(float(got) - value) <= tol + slack[name], (section, name, slack[name])
+            checked += 1
+    assert checked
+
+
 def test_example_public_fields(example):
     # Source: Reda & Andreas (2008) Table A5.1 (zenith 50.11162, azimuth 194.34024,
     # incidence 25.18700); spa_tester.c output quotes 50.111622, 194.340241, 25.187000.
