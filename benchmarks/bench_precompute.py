@@ -47,7 +47,7 @@ def bake_in_child(preset, tier, out, **overrides):
 
 
 def directions():
-    from mie_core.runtime.evaluate import direction_from_angles
+    from mie_core.frames import direction_from_angles
 
     vz = np.radians([0, 30, 60, 75, 85, 89])
     az = np.radians([0, 45, 90, 135, 180])
@@ -59,7 +59,8 @@ def errors(bundle, reference):
     """(mean, max) relative luminance error and (mean, max) ΔE2000 against ``reference``."""
     import colour
 
-    from mie_core.runtime.evaluate import direction_from_angles, sky_rgb
+    from mie_core.frames import direction_from_angles
+    from mie_core.runtime.evaluate import sky_rgb
     from mie_core.color.spectrum import xyz_to_rgb_matrix
 
     rgb_to_xyz = np.linalg.inv(xyz_to_rgb_matrix())

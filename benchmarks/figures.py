@@ -34,7 +34,8 @@ from mie_core.optics.base import theta_grid  # noqa: E402
 from mie_core.optics.models import build_distribution  # noqa: E402
 from mie_core.optics.refractive_index import maxwell_garnett, read_index_table  # noqa: E402
 from mie_core.optics.registry import compute_optics  # noqa: E402
-from mie_core.runtime.evaluate import direction_from_angles, sky_rgb  # noqa: E402
+from mie_core.frames import direction_from_angles  # noqa: E402
+from mie_core.runtime.evaluate import sky_rgb  # noqa: E402
 
 MARS_MODELS = ("mars-dust", "mars-collienne", "mars-costa")
 #: Linear Rec. 709 (Blender's scene-linear) to CIE 1931 XYZ, D65.

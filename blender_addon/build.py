@@ -16,7 +16,7 @@ from mie_core.atmosphere.spec import (DEFAULT_PRESET, apply_overrides, load_pres
 from mie_core.ephemeris.sites import get_site
 from mie_core.ephemeris.time_scales import local_clock_time
 from mie_core.errors import MieSkyError
-from mie_core.runtime.evaluate import GROUND_MODES, direction_from_angles
+from mie_core.runtime.evaluate import GROUND_MODES
 from mie_core.runtime.sky_view import AT_ANCHOR, plan_layout
 from shader_nodes import build_world, set_sun_direction
 from shader_nodes.aerial import apply_to_materials, build_aerial_group, enable_aovs
@@ -254,8 +254,8 @@ def setup_sky(scene, preset: str = DEFAULT_PRESET, tier: str = DEFAULT_TIER,
 
 def sun_direction(elevation_deg: float, azimuth_deg: float) -> np.ndarray:
     """Unit vector to the sun (x east, y north, z up) from elevation and azimuth (degrees,
-    azimuth from north, clockwise)."""
-    return direction_from_angles(math.radians(90.0 - elevation_deg), math.radians(azimuth_deg))
+    azimuth from north, clockwise): :func:`place_time.direction` with north along +Y."""
+    return place_time.direction(elevation_deg, azimuth_deg)
 
 
 def set_sun(world, elevation_deg: float, azimuth_deg: float) -> None:

@@ -21,6 +21,7 @@ from mie_core.ephemeris.sun_earth import spa
 from mie_core.ephemeris.sun_mars import mars_sun_position, utc_from_mission_sol, utc_from_msd
 from mie_core.ephemeris.time_scales import local_to_utc, parse_tz
 from mie_core.errors import MieSkyError
+from mie_core.frames import direction_from_angles
 
 BODIES = ("earth", "mars")
 #: Mars time modes: a mission's sol, a Mars Sol Date, or a UTC instant (Earth clock).
@@ -155,8 +156,8 @@ def direction(elevation_deg: float, azimuth_deg: float, north_offset_deg: float 
     """Unit vector to the sun in world axes (x east, y north, z up) from elevation and
     azimuth (degrees, from north, clockwise); ``north_offset_deg`` turns north from +Y
     towards −X (counter-clockwise seen from above, like Blender's Sun Position add-on)."""
-    e, a = math.radians(elevation_deg), math.radians(azimuth_deg - north_offset_deg)
-    return np.array([math.cos(e) * math.sin(a), math.cos(e) * math.cos(a), math.sin(e)])
+    return direction_from_angles(math.radians(90.0 - elevation_deg),
+                                 math.radians(azimuth_deg - north_offset_deg))
 
 
 def lamp_rotation(d) -> tuple[float, float, float]:

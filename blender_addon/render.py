@@ -11,7 +11,8 @@ import numpy as np
 
 from mie_core.errors import MieSkyError
 from mie_core.lut.bundle import load_bundle
-from mie_core.runtime.evaluate import direction_from_angles, sky_rgb
+from mie_core.frames import direction_from_angles
+from mie_core.runtime.evaluate import sky_rgb
 
 from .build import sun_direction
 

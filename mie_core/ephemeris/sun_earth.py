@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from mie_core.checks import check_range
+from mie_core.frames import direction_from_angles
 from mie_core.ephemeris.spa_tables import B_TERMS, L_TERMS, NUT_ABCD, NUT_Y, R_TERMS
 from mie_core.ephemeris.time_scales import (decimal_year, delta_t_seconds, julian_day, local_to_utc,
                                             parse_utc)
@@ -849,17 +850,20 @@ def sun_position(
 
 
 def sun_direction_enu(zenith_deg, azimuth_deg) -> np.ndarray:
-    """Unit vector(s) towards the sun in local (east, north, up) coordinates.
+    """Unit vector(s) towards the sun in local (east, north, up) coordinates, from angles in
+    degrees (:func:`mie_core.frames.direction_from_angles`, which takes radians).
 
-    Args:
-        zenith_deg: zenith angle [deg] from the local vertical.
-        azimuth_deg: azimuth [deg] from north, clockwise (east = 90°).
+    Parameters
+    ----------
+    zenith_deg : array_like
+        Zenith angle [deg] from the local vertical.
+    azimuth_deg : array_like
+        Azimuth [deg] from north, clockwise (east = 90°).
 
-    Returns:
-        ndarray of shape ``broadcast(zenith, azimuth).shape + (3,)``; ``(3,)`` for scalars.
+    Returns
+    -------
+    ndarray
+        Shape ``broadcast(zenith, azimuth).shape + (3,)``; ``(3,)`` for scalars [unitless].
     """
-    z = np.radians(np.asarray(zenith_deg, dtype=float))
-    a = np.radians(np.asarray(azimuth_deg, dtype=float))
-    z, a = np.broadcast_arrays(z, a)
-    s = np.sin(z)
-    return np.stack([s * np.sin(a), s * np.cos(a), np.cos(z)], axis=-1)
+    return direction_from_angles(np.radians(np.asarray(zenith_deg, dtype=float)),
+                                 np.radians(np.asarray(azimuth_deg, dtype=float)))

@@ -20,6 +20,7 @@ import numpy as np
 from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere.parametrisation import TableShape
 from mie_core.errors import MieSkyError
+from mie_core.frames import direction_from_angles  # noqa: F401  (its home; kept importable here)
 from mie_core.lut.bundle import Bundle
 from mie_core.ops import NumpyOps
 
@@ -257,11 +258,3 @@ def sun_irradiance_rgb(bundle: Bundle, sun_dir, altitude: float = 0.0) -> np.nda
     return np.asarray(model.sun_rgb) * t * float(sun_visibility(shape, r, mu_s,
                                                                  model.sun_angular_radius))
 
-
-def direction_from_angles(zenith_rad, azimuth_rad) -> np.ndarray:
-    """Unit vector (x east, y north, z up) for a zenith angle and an azimuth measured from
-    north towards east [rad]."""
-    zenith_rad, azimuth_rad = np.broadcast_arrays(np.asarray(zenith_rad, float),
-                                                  np.asarray(azimuth_rad, float))
-    sz = np.sin(zenith_rad)
-    return np.stack([sz * np.sin(azimuth_rad), sz * np.cos(azimuth_rad), np.cos(zenith_rad)], -1)
