@@ -112,8 +112,23 @@ def _parse_site(entry: dict, body: str, where: str) -> Site:
 
 
 def load_sites(path: str | Path | None = None) -> dict[str, list[Site]]:
-    """Sites by body (``{"earth": [...], "mars": [...]}``) from a TOML file (default:
-    ``presets/sites.toml``). A malformed file raises :class:`PresetError`."""
+    """Sites by body from a TOML file.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The TOML file; default ``presets/sites.toml``.
+
+    Returns
+    -------
+    dict of str to list of Site
+        ``{"earth": [...], "mars": [...]}`` (latitudes and longitudes [deg], elevations [m]).
+
+    Raises
+    ------
+    PresetError
+        A malformed file.
+    """
     return _load_cached(str(Path(path) if path else DEFAULT_SITES_PATH))
 
 
@@ -151,13 +166,35 @@ def _load_cached(path: str) -> dict[str, list[Site]]:
 
 
 def site_names(body: str | None = None, sites=None) -> list[str]:
-    """Names of the sites (of one body, or all)."""
+    """Names of the sites, of one body or all.
+
+    Parameters
+    ----------
+    body : str, optional
+        ``"earth"`` or ``"mars"``; default all.
+    sites : dict, optional
+        A mapping from :func:`load_sites`; default the shipped sites.
+
+    Returns
+    -------
+    list of str
+    """
     sites = sites if sites is not None else load_sites()
     return [s.name for b in BODIES if body in (None, b) for s in sites.get(b, [])]
 
 
 def missions_with_sol_epochs(sites=None) -> list[str]:
-    """Names of the Mars sites whose mission sol epoch is known."""
+    """Names of the Mars sites whose mission sol epoch is known.
+
+    Parameters
+    ----------
+    sites : dict, optional
+        A mapping from :func:`load_sites`; default the shipped sites.
+
+    Returns
+    -------
+    list of str
+    """
     sites = sites if sites is not None else load_sites()
     return [s.name for s in sites.get("mars", []) if s.has_sol_epoch]
 
@@ -165,7 +202,24 @@ def missions_with_sol_epochs(sites=None) -> list[str]:
 def get_site(name: str, body: str | None = None, sites=None) -> Site:
     """The site called ``name`` (or one of its aliases), optionally only on ``body``.
 
-    Raises :class:`MieSkyError` naming the value and the known sites if there is none.
+    Parameters
+    ----------
+    name : str
+        Site name or alias.
+    body : str, optional
+        ``"earth"`` or ``"mars"``; default either.
+    sites : dict, optional
+        A mapping from :func:`load_sites`; default the shipped sites.
+
+    Returns
+    -------
+    Site
+        Latitude and longitude [deg], elevation [m].
+
+    Raises
+    ------
+    MieSkyError
+        No such site (the message names the value and the known sites).
     """
     if body is not None and body not in BODIES:
         raise MieSkyError(f"body {body!r} is unknown; allowed: {', '.join(BODIES)}")

@@ -80,13 +80,35 @@ _EARTH_RADIUS_M = 6378140.0  # SPA's equatorial radius for the parallax terms
 # --- atmosphere defaults -----------------------------------------------------------------
 
 def standard_pressure_pa(elevation_m) -> np.ndarray:
-    """ICAO standard-atmosphere pressure [Pa] at ``elevation_m`` [m] (troposphere formula)."""
+    """ICAO standard-atmosphere pressure (troposphere formula).
+
+    Parameters
+    ----------
+    elevation_m : array_like
+        Elevation [m].
+
+    Returns
+    -------
+    ndarray
+        Pressure [Pa].
+    """
     h = np.asarray(elevation_m, dtype=float)
     return 101325.0 * np.power(np.clip(1.0 - 2.25577e-5 * h, 1e-6, None), 5.25588)
 
 
 def standard_temperature_k(elevation_m) -> np.ndarray:
-    """ICAO standard-atmosphere temperature [K] at ``elevation_m`` [m], floored at 216.65 K."""
+    """ICAO standard-atmosphere temperature, floored at 216.65 K.
+
+    Parameters
+    ----------
+    elevation_m : array_like
+        Elevation [m].
+
+    Returns
+    -------
+    ndarray
+        Temperature [K].
+    """
     h = np.asarray(elevation_m, dtype=float)
     return np.maximum(288.15 - 0.0065 * h, 216.65)
 
@@ -835,11 +857,34 @@ def sun_position(
 ) -> SolarPosition:
     """Sun position on Earth from a date and time (see :func:`spa` for the angles, in degrees).
 
-    ``when`` is UTC (ISO text, datetime, numpy datetime64 or Unix seconds, any sequence of
-    them) when ``tz`` is None; with ``tz`` (``"UTC"``, a fixed offset such as ``-7`` hours or
-    ``"+05:30"``, or an IANA zone such as ``"America/Denver"``) it is local clock time there,
-    daylight saving time included (see :func:`local_to_utc` for gaps and repeated hours).
-    Further keyword arguments go to :func:`spa`.
+    Parameters
+    ----------
+    when : str, datetime, datetime64, float or sequence of them
+        UTC (ISO text, datetime, numpy datetime64 or Unix seconds [s]) when ``tz`` is None;
+        with ``tz`` local clock time there, daylight saving time included (see
+        :func:`local_to_utc` for gaps and repeated hours).
+    latitude_deg, longitude_deg : array_like
+        Geodetic latitude and east longitude [deg].
+    elevation_m : array_like, optional
+        Observer elevation [m].
+    tz : optional
+        ``"UTC"``, a fixed offset such as ``-7`` hours or ``"+05:30"``, or an IANA zone such as
+        ``"America/Denver"``.
+    fold : int, optional
+        0 or 1: which of a repeated hour's two occurrences.
+    pressure_pa : array_like, optional
+        Air pressure [Pa].
+    temperature_k : array_like, optional
+        Air temperature [K].
+    delta_t_s : array_like, optional
+        ΔT [s].
+    **kwargs
+        Further keyword arguments of :func:`spa`.
+
+    Returns
+    -------
+    SolarPosition
+        Angles in degrees; azimuth from north, clockwise.
     """
     if tz is None:
         t = parse_utc(when)

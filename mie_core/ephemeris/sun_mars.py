@@ -69,7 +69,18 @@ _PBS = np.array([
 
 
 def j2000_tt_days(unix_s) -> np.ndarray:
-    """ΔtJ2000: days of TT since 2000-01-01 12:00 TT, from UTC Unix seconds (A-2 to A-5)."""
+    """ΔtJ2000: days of TT since 2000-01-01 12:00 TT (Allison & McEwen, A-2 to A-5).
+
+    Parameters
+    ----------
+    unix_s : array_like
+        UTC instants as Unix seconds [s].
+
+    Returns
+    -------
+    ndarray
+        ΔtJ2000 [d] (TT).
+    """
     t = np.asarray(unix_s, dtype=float)
     jd_ut = 2440587.5 + t / 86400.0
     return jd_ut - 2451545.0 + tt_minus_utc_seconds(t) / 86400.0
@@ -79,19 +90,33 @@ def j2000_tt_days(unix_s) -> np.ndarray:
 class MarsTime:
     """Planet-wide Mars time and solar geometry (Mars24 steps B to D). Degrees and hours.
 
-    Attributes:
-        j2000_days: ΔtJ2000 [days of TT]; tt_minus_utc_s: TT − UTC used [s].
-        mean_anomaly_deg (M), alpha_fms_deg (fictitious mean sun), pbs_deg (perturbations),
-        equation_of_centre_deg (ν − M), ls_deg (areocentric solar longitude L_s, 0…360),
-        eot_deg (equation of time, degrees; ×24/360 for hours): B-1 to C-1.
-        msd: Mars sol date; mtc_hours: coordinated Mars time (mean solar time at the prime
-            meridian), 0…24 (C-2).
-        subsolar_lon_deg: subsolar east longitude 0…360; subsolar_lon_west_deg: Mars24's
-            west-positive value (C-4).
-        declination_deg: planetographic solar declination δs (D-1).
-        sun_distance_au: heliocentric distance of Mars r [AU] (D-2).
-        heliocentric_longitude_deg, heliocentric_latitude_deg: of Mars (D-3, D-4).
-        mars_year: Mars Year (Clancy et al. 2000 numbering, MY 1 began 1955-04-11).
+    Attributes
+    ----------
+    j2000_days : ndarray
+        ΔtJ2000 [d of TT].
+    tt_minus_utc_s : ndarray
+        TT − UTC used [s].
+    mean_anomaly_deg, alpha_fms_deg, pbs_deg, equation_of_centre_deg : ndarray
+        Mean anomaly M, fictitious mean sun α_FMS, perturbations PBS, equation of centre ν − M
+        [deg] (B-1 to B-4).
+    ls_deg : ndarray
+        Areocentric solar longitude L_s [deg], 0…360 (B-5).
+    eot_deg : ndarray
+        Equation of time [deg]; ×24/360 for hours (C-1).
+    msd : ndarray
+        Mars sol date [sol].
+    mtc_hours : ndarray
+        Coordinated Mars time (mean solar time at the prime meridian) [h], 0…24 (C-2).
+    subsolar_lon_deg, subsolar_lon_west_deg : ndarray
+        Subsolar east longitude [deg], 0…360, and Mars24's west-positive value (C-4).
+    declination_deg : ndarray
+        Planetographic solar declination δs [deg] (D-1).
+    sun_distance_au : ndarray
+        Heliocentric distance of Mars r [AU] (D-2).
+    heliocentric_longitude_deg, heliocentric_latitude_deg : ndarray
+        Of Mars [deg] (D-3, D-4).
+    mars_year : ndarray
+        Mars Year (Clancy et al. 2000 numbering, MY 1 began 1955-04-11).
     """
 
     j2000_days: np.ndarray
@@ -114,7 +139,20 @@ class MarsTime:
 
 
 def mars_time_from_j2000(j2000_days, tt_minus_utc_s=np.nan) -> MarsTime:
-    """:class:`MarsTime` from ΔtJ2000 (days of TT since J2000), vectorised."""
+    """:class:`MarsTime` from ΔtJ2000, vectorised.
+
+    Parameters
+    ----------
+    j2000_days : array_like
+        ΔtJ2000 [d]: days of TT since J2000.0.
+    tt_minus_utc_s : array_like, optional
+        TT − UTC [s] used, kept in the result (NaN when unknown).
+
+    Returns
+    -------
+    MarsTime
+        Mars's orbital angles [deg] and the Mars sol date and clocks at those instants.
+    """
     d = np.asarray(j2000_days, dtype=float)
     # B-1 mean anomaly, B-2 fictitious mean sun, B-3 perturbers
     m = 19.3871 + 0.52402073 * d
@@ -154,15 +192,36 @@ def mars_time_from_j2000(j2000_days, tt_minus_utc_s=np.nan) -> MarsTime:
 
 
 def mars_time(utc) -> MarsTime:
-    """:class:`MarsTime` at UTC instants (ISO text, datetime, datetime64 or Unix seconds)."""
+    """:class:`MarsTime` at UTC instants.
+
+    Parameters
+    ----------
+    utc : str, datetime, datetime64, float or sequence of them
+        UTC instants (ISO text, datetime, datetime64 or Unix seconds [s]).
+
+    Returns
+    -------
+    MarsTime
+        Mars's orbital angles [deg] and the Mars sol date and clocks.
+    """
     t = np.asarray(parse_utc(utc), dtype=float)
     return mars_time_from_j2000(j2000_tt_days(t), tt_minus_utc_seconds(t))
 
 
 def planetographic_latitude(planetocentric_deg) -> np.ndarray:
-    """Planetographic latitude [deg] from planetocentric latitude [deg] on the IAU ellipsoid.
+    """Planetographic latitude from planetocentric latitude on the IAU ellipsoid.
 
     tan φg = (a/b)² tan φc; equal at the equator and the poles, up to 0.34° apart between.
+
+    Parameters
+    ----------
+    planetocentric_deg : array_like
+        Planetocentric latitude φc [deg], −90…90.
+
+    Returns
+    -------
+    ndarray
+        Planetographic latitude φg [deg].
     """
     phi = np.radians(np.asarray(planetocentric_deg, dtype=float))
     k = (MARS_EQUATORIAL_RADIUS_M / MARS_POLAR_RADIUS_M) ** 2
@@ -173,12 +232,19 @@ def planetographic_latitude(planetocentric_deg) -> np.ndarray:
 class MarsSunPosition(MarsTime):
     """:class:`MarsTime` plus the sun at a site. Degrees and hours.
 
-    Attributes:
-        latitude_deg (planetocentric), planetographic_latitude_deg, longitude_deg (east).
-        lmst_hours, ltst_hours: local mean / true solar time, 0…24 (C-3, C-4).
-        hour_angle_deg: Mars24's hour angle H = Λ − Λs (west longitudes, −180…180;
-            positive before local noon).
-        zenith_deg, elevation_deg (= 90 − zenith), azimuth_deg (from north, clockwise).
+    Attributes
+    ----------
+    latitude_deg, planetographic_latitude_deg : ndarray
+        The site's planetocentric and planetographic latitude [deg].
+    longitude_deg : ndarray
+        The site's east longitude [deg].
+    lmst_hours, ltst_hours : ndarray
+        Local mean / true solar time [h], 0…24 (C-3, C-4).
+    hour_angle_deg : ndarray
+        Mars24's hour angle H = Λ − Λs [deg] (west longitudes, −180…180; positive before
+        local noon).
+    zenith_deg, elevation_deg, azimuth_deg : ndarray
+        Zenith angle, elevation (= 90 − zenith) and azimuth (from north, clockwise) [deg].
     """
 
     latitude_deg: np.ndarray = None
@@ -220,13 +286,19 @@ def _site_geometry(mt: MarsTime, lat_c, lon_e) -> dict:
 def mars_sun_position(utc, latitude_deg, longitude_deg) -> MarsSunPosition:
     """The sun seen from a site on Mars at UTC instants; everything broadcasts.
 
-    Args:
-        utc: UTC instants (ISO text, datetime, datetime64, Unix seconds, or sequences).
-        latitude_deg: planetocentric latitude [deg], −90…90.
-        longitude_deg: east longitude [deg], −180…360.
+    Parameters
+    ----------
+    utc : str, datetime, datetime64, float or sequence of them
+        UTC instants (ISO text, datetime, datetime64, Unix seconds [s]).
+    latitude_deg : array_like
+        Planetocentric latitude [deg], −90…90.
+    longitude_deg : array_like
+        East longitude [deg], −180…360.
 
-    Returns:
-        :class:`MarsSunPosition`: degrees (azimuth from north, clockwise) and hours.
+    Returns
+    -------
+    MarsSunPosition
+        Angles in degrees (azimuth from north, clockwise), clocks in hours.
     """
     t = np.asarray(parse_utc(utc), dtype=float)
     t, lat, lon = np.broadcast_arrays(t, np.asarray(latitude_deg, float),
@@ -240,7 +312,18 @@ def mars_sun_position(utc, latitude_deg, longitude_deg) -> MarsSunPosition:
 
 
 def utc_from_msd(msd) -> np.ndarray:
-    """UTC Unix seconds of a Mars sol date (inverse of C-2 and A-1 to A-5)."""
+    """UTC instant of a Mars sol date (inverse of C-2 and A-1 to A-5).
+
+    Parameters
+    ----------
+    msd : array_like
+        Mars sol date [sol].
+
+    Returns
+    -------
+    ndarray
+        UTC Unix seconds [s].
+    """
     d = (np.asarray(msd, dtype=float) - _MSD_OFFSET) * SOL_IN_DAYS + 4.5  # ΔtJ2000 (TT)
     tt_unix = (d + 2451545.0 - 2440587.5) * 86400.0
     t = tt_unix - 69.184
@@ -267,19 +350,35 @@ def _ltst_to_utc(sol_start_lsd, ltst_hours, lon_east_deg, clock: str) -> np.ndar
 
 
 def utc_from_mission_sol(mission: str, sol, ltst_hours, sites=None) -> np.ndarray:
-    """UTC Unix seconds of a mission sol and local true solar time at its landing site.
-
-    Args:
-        mission: a Mars site name with a published sol epoch (see :mod:`mie_core.ephemeris.sites`,
-            e.g. ``"Curiosity"``); matched case-insensitively.
-        sol: mission sol number(s); must not precede the landing sol.
-        ltst_hours: local true solar time [h], 0 ≤ t < 24.
-        sites: a site mapping as returned by :func:`mie_core.ephemeris.sites.load_sites` (default: the
-            shipped ``presets/sites.toml``).
+    """UTC instant of a mission sol and local true solar time at its landing site.
 
     The sol count starts at the landing sol (numbered 0 or 1 by each mission) at the mission
     clock's longitude; missions counting in mean solar days (``sol_clock = "LMST"``) start a
     sol at local mean midnight, those counting true solar days (MER) at true midnight.
+
+    Parameters
+    ----------
+    mission : str
+        A Mars site name with a published sol epoch (see :mod:`mie_core.ephemeris.sites`,
+        e.g. ``"Curiosity"``); matched case-insensitively.
+    sol : array_like
+        Mission sol number(s) [sol]; must not precede the landing sol.
+    ltst_hours : array_like
+        Local true solar time [h], 0 ≤ t < 24.
+    sites : dict, optional
+        A site mapping as returned by :func:`mie_core.ephemeris.sites.load_sites` (default:
+        the shipped ``presets/sites.toml``).
+
+    Returns
+    -------
+    ndarray
+        UTC Unix seconds [s].
+
+    Raises
+    ------
+    MieSkyError
+        Unknown mission, a mission without a sol epoch, a sol before landing or a time out of
+        range.
     """
     site = _sites.get_site(mission, body="mars", sites=sites)
     if site.landing_utc is None or site.landing_sol is None:

@@ -43,16 +43,37 @@ _DELTA_T_AT_TABLE_END = 69.2  # s, observed ΔT at 2025.0 (IERS), used to anchor
 
 
 def decimal_year(unix_s: np.ndarray) -> np.ndarray:
-    """Decimal year (Julian years of 365.25 d counted from J2000.0) of Unix seconds."""
+    """Decimal year (Julian years of 365.25 d counted from J2000.0).
+
+    Parameters
+    ----------
+    unix_s : array_like
+        UTC instants as Unix seconds [s].
+
+    Returns
+    -------
+    ndarray
+        The year [a], e.g. 2000.0 at J2000.0.
+    """
     return 2000.0 + (np.asarray(unix_s, dtype=float) / 86400.0 + 2440587.5 - 2451545.0) / 365.25
 
 
 def tt_minus_utc_seconds(unix_s) -> np.ndarray:
-    """TT − UTC in seconds at the given UTC instants (Unix seconds).
+    """TT − UTC at UTC instants.
 
     From 1972 on: 32.184 s + TAI − UTC from the leap-second table (constant after the last
     leap second, 2017-01-01: 69.184 s, as Mars24 does). Before 1972, where UTC had no whole
     leap seconds, ΔT from :func:`delta_t_seconds` is returned.
+
+    Parameters
+    ----------
+    unix_s : array_like
+        UTC instants as Unix seconds [s].
+
+    Returns
+    -------
+    ndarray
+        TT − UTC [s].
     """
     t = np.asarray(unix_s, dtype=float)
     idx = np.searchsorted(_LEAP_UNIX, t, side="right") - 1
@@ -89,7 +110,7 @@ def _delta_t_polynomial(y: np.ndarray) -> np.ndarray:
 
 
 def delta_t_seconds(unix_s) -> np.ndarray:
-    """ΔT = TT − UT1 in seconds, at UTC instants given as Unix seconds.
+    """ΔT = TT − UT1 at UTC instants.
 
     - before 1972: Espenak & Meeus polynomials (fits to the observed ΔT, 1900–1972 to ~1 s);
     - 1972 to 2025.0: 32.184 s + TAI − UTC from the leap-second table, which IERS keeps
@@ -99,6 +120,16 @@ def delta_t_seconds(unix_s) -> np.ndarray:
       a prediction: by 2100 it is uncertain by tens of seconds (about 0.1° of hour angle).
 
     Pass an explicit ``delta_t_s`` to :func:`spa` where a measured value is known.
+
+    Parameters
+    ----------
+    unix_s : array_like
+        UTC instants as Unix seconds [s].
+
+    Returns
+    -------
+    ndarray
+        ΔT [s].
     """
     t = np.asarray(unix_s, dtype=float)
     y = decimal_year(t)
@@ -109,8 +140,20 @@ def delta_t_seconds(unix_s) -> np.ndarray:
 
 
 def julian_day(unix_s) -> np.ndarray:
-    """Julian day (UT) of UTC instants given as Unix seconds: 2440587.5 + s / 86400.
+    """Julian day (UT) of UTC instants: 2440587.5 + s / 86400.
 
+    Parameters
+    ----------
+    unix_s : array_like
+        UTC instants as Unix seconds [s].
+
+    Returns
+    -------
+    ndarray
+        JD [d].
+
+    Examples
+    --------
     >>> print(julian_day(parse_utc("2000-01-01T12:00:00")))  # J2000.0
     2451545.0
     """
@@ -121,12 +164,23 @@ _OFFSET_RE = re.compile(r"^(?:UTC|GMT)?\s*([+-])(\d{1,2})(?::?(\d{2}))?$", re.IG
 
 
 def parse_tz(tz) -> _dt.tzinfo:
-    """A :class:`datetime.tzinfo` from ``tz``.
+    """A :class:`datetime.tzinfo` from a time-zone specification.
 
-    Accepted: ``None``/``"UTC"``/``"Z"`` (UTC); a fixed offset as hours (``-7``, ``5.5``) or as
-    text (``"+05:30"``, ``"-07"``, ``"UTC+1"``); an IANA zone name (``"Europe/Berlin"``) through
-    the standard library's :mod:`zoneinfo`, daylight saving time included. Anything else
-    raises :class:`~mie_core.errors.MieSkyError`.
+    Parameters
+    ----------
+    tz : None, str or float
+        ``None``/``"UTC"``/``"Z"`` (UTC); a fixed offset as hours [h] (``-7``, ``5.5``) or as
+        text (``"+05:30"``, ``"-07"``, ``"UTC+1"``); an IANA zone name (``"Europe/Berlin"``)
+        through the standard library's :mod:`zoneinfo`, daylight saving time included.
+
+    Returns
+    -------
+    datetime.tzinfo
+
+    Raises
+    ------
+    MieSkyError
+        Anything else.
     """
     if tz is None or isinstance(tz, _dt.tzinfo):
         return tz or _dt.timezone.utc
@@ -165,9 +219,26 @@ def parse_tz(tz) -> _dt.tzinfo:
 
 
 def parse_datetime(text: str, what: str = "time") -> _dt.datetime:
-    """A :class:`datetime.datetime` from ISO 8601 text (a trailing ``Z`` is UTC; naive
-    without an offset); ``what`` names the value in the error.
+    """A :class:`datetime.datetime` from ISO 8601 text.
 
+    Parameters
+    ----------
+    text : str
+        ISO 8601 date and time; a trailing ``Z`` is UTC; naive without an offset.
+    what : str, optional
+        What the value is, named in the error.
+
+    Returns
+    -------
+    datetime.datetime
+
+    Raises
+    ------
+    MieSkyError
+        Malformed text.
+
+    Examples
+    --------
     >>> parse_datetime("2003-10-17T19:30:30Z")
     datetime.datetime(2003, 10, 17, 19, 30, 30, tzinfo=datetime.timezone.utc)
     """
@@ -184,10 +255,24 @@ def parse_datetime(text: str, what: str = "time") -> _dt.datetime:
 
 
 def local_clock_time(time, tz=None) -> _dt.datetime:
-    """The naive local clock time in ``tz`` (see :func:`parse_tz`) of ``time``: ISO text
-    (see :func:`parse_datetime`), a datetime or a date (noon); an aware time (or text with
-    an offset) is converted to the local clock of ``tz``, a naive one is that clock.
+    """The naive local clock time in a time zone.
 
+    Parameters
+    ----------
+    time : str, datetime.datetime or datetime.date
+        ISO text (see :func:`parse_datetime`), a datetime or a date (noon); an aware time (or
+        text with an offset) is converted to the local clock of ``tz``, a naive one is that
+        clock.
+    tz : optional
+        Time zone (see :func:`parse_tz`); default UTC.
+
+    Returns
+    -------
+    datetime.datetime
+        Naive local clock time.
+
+    Examples
+    --------
     >>> local_clock_time("2024-06-21T19:30Z", "+02:00")
     datetime.datetime(2024, 6, 21, 21, 30)
     """
@@ -209,14 +294,33 @@ def _datetime_to_unix(d: _dt.datetime) -> float:
 
 
 def local_to_utc(local, tz=None, fold: int = 0) -> np.ndarray:
-    """Unix seconds (UTC) of local clock times in time zone ``tz`` (see :func:`parse_tz`).
+    """UTC instants of local clock times in a time zone.
 
-    ``local``: a naive :class:`datetime.datetime`, ISO text, or a sequence/array of either
-    (numpy ``datetime64`` values are read as local clock readings). Aware datetimes or text
-    with an explicit offset keep their own offset. For IANA zones daylight saving time is
-    applied; a clock time that does not exist (skipped by a spring-forward transition)
-    raises :class:`MieSkyError`; one that occurs twice (autumn) takes the first occurrence
-    (daylight time) for ``fold=0`` and the second for ``fold=1``.
+    For IANA zones daylight saving time is applied; a clock time that does not exist (skipped
+    by a spring-forward transition) raises :class:`MieSkyError`; one that occurs twice
+    (autumn) takes the first occurrence (daylight time) for ``fold=0`` and the second for
+    ``fold=1``.
+
+    Parameters
+    ----------
+    local : datetime.datetime, str, datetime64 or sequence of them
+        Naive local clock times or ISO text (numpy ``datetime64`` values are read as local
+        clock readings). Aware datetimes or text with an explicit offset keep their own
+        offset.
+    tz : optional
+        Time zone (see :func:`parse_tz`); default UTC.
+    fold : int, optional
+        0 or 1: which of a repeated hour's two occurrences.
+
+    Returns
+    -------
+    ndarray
+        UTC Unix seconds [s], the shape of ``local``.
+
+    Raises
+    ------
+    MieSkyError
+        Malformed text, an unknown zone or a clock time that does not exist there.
     """
     zone = parse_tz(tz)
     fixed = isinstance(zone, _dt.timezone)
@@ -254,9 +358,22 @@ def local_to_utc(local, tz=None, fold: int = 0) -> np.ndarray:
 def parse_utc(when) -> np.ndarray:
     """Unix seconds from UTC instants.
 
-    ``when``: ISO text (``"2003-10-17T19:30:30"``, a trailing ``Z`` or offset allowed), a
-    :class:`datetime.datetime` (naive = UTC), numpy ``datetime64`` (UTC), a number (already
-    Unix seconds), or a sequence/array of these. Malformed text raises :class:`MieSkyError`.
+    Parameters
+    ----------
+    when : str, datetime.datetime, datetime64, float or sequence of them
+        ISO text (``"2003-10-17T19:30:30"``, a trailing ``Z`` or offset allowed), a
+        :class:`datetime.datetime` (naive = UTC), numpy ``datetime64`` (UTC), a number (already
+        Unix seconds [s]), or a sequence/array of these.
+
+    Returns
+    -------
+    ndarray
+        UTC Unix seconds [s].
+
+    Raises
+    ------
+    MieSkyError
+        Malformed text.
     """
     if isinstance(when, np.ndarray):
         if np.issubdtype(when.dtype, np.datetime64):
