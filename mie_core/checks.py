@@ -12,6 +12,29 @@ __all__ = ["check_range"]
 def check_range(name: str, value, lo: float, hi: float, unit: str) -> np.ndarray:
     """``value`` as a float array, if every element lies in [lo, hi] (NaN does not).
 
+    Parameters
+    ----------
+    name : str
+        What the value is, named in the error.
+    value : array_like
+        The value(s), in ``unit``.
+    lo, hi : float
+        The allowed range, inclusive, in ``unit``.
+    unit : str
+        The unit, named in the error.
+
+    Returns
+    -------
+    ndarray
+        ``value`` as float.
+
+    Raises
+    ------
+    MieSkyError
+        An element outside [lo, hi] or NaN (the message names the first).
+
+    Examples
+    --------
     >>> float(check_range("latitude", 45.0, -90.0, 90.0, "deg"))
     45.0
     >>> check_range("latitude", [10, 95], -90.0, 90.0, "deg")

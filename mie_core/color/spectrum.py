@@ -34,18 +34,40 @@ def _solar_table(filename: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def read_data_table(path) -> np.ndarray:
-    """Numbers of a ``presets/data`` CSV: ``#`` comment lines, one header row, then rows."""
+    """Numbers of a ``presets/data`` CSV: ``#`` comment lines, one header row, then rows.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+
+    Returns
+    -------
+    ndarray, shape (rows, columns)
+        The numbers, in the units the file's header names.
+    """
     lines = [line for line in path.read_text(encoding="utf-8").splitlines()
              if line.strip() and not line.startswith("#")]
     return np.array([[float(v) for v in line.split(",")] for line in lines[1:]], ndmin=2)
 
 
 def solar_irradiance(source, wavelengths_nm: np.ndarray, distance_au: float = 1.0) -> np.ndarray:
-    """Extraterrestrial solar spectral irradiance [W·m⁻²·nm⁻¹] at the given wavelengths [nm].
+    """Extraterrestrial solar spectral irradiance at the given wavelengths.
 
-    ``source`` is a data file name in ``presets/data`` (10 nm bins, value of the bin that
-    starts at λ, interpolated linearly between bin starts) or a constant. The irradiance is
-    scaled by 1/distance_au².
+    Parameters
+    ----------
+    source : str or float
+        A data file name in ``presets/data`` (10 nm bins, value of the bin that starts at λ,
+        interpolated linearly between bin starts) or a constant [W·m⁻²·nm⁻¹].
+    wavelengths_nm : array_like
+        Wavelengths [nm].
+    distance_au : float, optional
+        Sun distance [AU]; the irradiance is scaled by 1/distance_au².
+
+    Returns
+    -------
+    ndarray
+        Spectral irradiance [W·m⁻²·nm⁻¹].
     """
     wavelengths_nm = np.asarray(wavelengths_nm, dtype=float)
     if isinstance(source, str):
@@ -80,6 +102,20 @@ def spectral_to_xyz_weights(wavelengths_nm, solar_source, distance_au: float = 1
 
     The spectrum between samples is E_sun(λ)·f(λ) with f linear in λ between the samples
     L_i/E_sun(λ_i) and constant outside them (Bruneton's demo makes the same assumption).
+
+    Parameters
+    ----------
+    wavelengths_nm : array_like, shape (N,)
+        Sample wavelengths [nm].
+    solar_source : str or float
+        The solar spectrum (see :func:`solar_irradiance`).
+    distance_au : float, optional
+        Sun distance [AU].
+
+    Returns
+    -------
+    ndarray, shape (3, N)
+        W [cd·m⁻² per W·m⁻²·sr⁻¹·nm⁻¹].
     """
     lam = np.asarray(wavelengths_nm, dtype=float)
     order = np.argsort(lam)
@@ -96,12 +132,40 @@ def spectral_to_xyz_weights(wavelengths_nm, solar_source, distance_au: float = 1
 
 
 def spectral_to_rgb_weights(wavelengths_nm, solar_source, distance_au: float = 1.0) -> np.ndarray:
-    """3 × N matrix taking radiance samples [W·m⁻²·sr⁻¹·nm⁻¹] to Blender RGB (XYZ/683 in
-    linear Rec.709)."""
+    """3 × N matrix taking radiance samples to Blender RGB (XYZ/683 in linear Rec.709).
+
+    Parameters
+    ----------
+    wavelengths_nm : array_like, shape (N,)
+        Sample wavelengths [nm].
+    solar_source : str or float
+        The solar spectrum (see :func:`solar_irradiance`).
+    distance_au : float, optional
+        Sun distance [AU].
+
+    Returns
+    -------
+    ndarray, shape (3, N)
+        Weights from radiance [W·m⁻²·sr⁻¹·nm⁻¹] to Blender RGB radiance (XYZ [cd/m²] / 683,
+        in linear Rec. 709).
+    """
     return xyz_to_rgb_matrix() @ spectral_to_xyz_weights(wavelengths_nm, solar_source,
                                                          distance_au) / K_M
 
 
 def luminance(xyz_weights: np.ndarray, radiance: np.ndarray) -> np.ndarray:
-    """Luminance [cd/m²] of spectral radiance samples (last axis = wavelengths)."""
+    """Luminance of spectral radiance samples.
+
+    Parameters
+    ----------
+    xyz_weights : ndarray, shape (3, N)
+        From :func:`spectral_to_xyz_weights`.
+    radiance : array_like, shape (..., N)
+        Spectral radiance [W·m⁻²·sr⁻¹·nm⁻¹] (last axis = wavelengths).
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Luminance [cd/m²].
+    """
     return radiance @ xyz_weights[1]

@@ -58,7 +58,18 @@ class SkyModel:
 
 
 def bundle_shape(bundle: Bundle) -> TableShape:
-    """The :class:`TableShape` recorded in a bundle's metadata."""
+    """The :class:`TableShape` recorded in a bundle's metadata.
+
+    Parameters
+    ----------
+    bundle : Bundle
+        A loaded LUT bundle.
+
+    Returns
+    -------
+    TableShape
+        Radii [m], μ_s range, table sizes.
+    """
     s = bundle.metadata["shape"]
     rho = s.get("rho_range")
     return TableShape(s["bottom_radius"], s["top_radius"], s["mu_s_min"],
@@ -67,8 +78,21 @@ def bundle_shape(bundle: Bundle) -> TableShape:
 
 
 def observer_radius(shape: TableShape, altitude: float) -> float:
-    """Radius [m] of an observer at ``altitude`` [m] above the ground (any height ≥ 0; above
-    the top of the atmosphere the sky is seen from space)."""
+    """Radius of an observer above the ground (any height ≥ 0; above the top of the atmosphere
+    the sky is seen from space).
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape (the planet's radius).
+    altitude : float
+        Observer altitude above the ground [m].
+
+    Returns
+    -------
+    float
+        Radius [m].
+    """
     if not np.isfinite(altitude) or altitude < 0:
         raise MieSkyError(f"observer altitude {altitude!r} m: allowed a finite height >= 0 m")
     return shape.bottom_radius + float(altitude)
@@ -76,7 +100,28 @@ def observer_radius(shape: TableShape, altitude: float) -> float:
 
 def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits):
     """A 2D-packed 4D table at rays (r, μ, μ_s, ν): four filtered lookups blended in ν and r
-    (see :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords`)."""
+    (see :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords`).
+
+    Parameters
+    ----------
+    ops : Ops
+        The arithmetic back end.
+    shape : TableShape
+        The tables' shape.
+    name : str
+        The image's name in the bundle.
+    r : ops value
+        Radius [m].
+    mu, mu_s, nu : ops value
+        Cosines of the view zenith, sun zenith and view–sun angles [unitless].
+    hits : ops value
+        1 where the ray hits the ground, else 0.
+
+    Returns
+    -------
+    ops colour
+        The table's RGB value (radiance per unit phase function, Blender units).
+    """
     uvwz = geo.scattering_uvwz(shape, r, mu, mu_s, nu, hits, ops)
     u0, u1, f_nu, v0, v1, f_r = geo.packed_scattering_coords(shape, uvwz, ops)
 
@@ -93,19 +138,54 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits):
 
 
 def transmittance_to_top(ops, shape: TableShape, r, mu):
-    """RGB transmittance from (r, μ) to the top of the atmosphere (table lookup)."""
+    """RGB transmittance from (r, μ) to the top of the atmosphere (table lookup).
+
+    Parameters
+    ----------
+    ops : Ops
+        The arithmetic back end.
+    shape : TableShape
+        The tables' shape.
+    r : ops value
+        Radius [m].
+    mu : ops value
+        Cosine of the view zenith angle [unitless].
+
+    Returns
+    -------
+    ops colour
+        Transmittance [unitless].
+    """
     u, v = geo.transmittance_uv(shape, r, mu, ops)
     return ops.texture("transmittance", u, v)
 
 
 def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "lit"):
-    """Radiance arriving at an observer at radius ``r`` [m] (a number) from view rays
-    (μ, μ_s, ν): molecular and multiple scattering × Rayleigh phase, each particle
-    constituent's single scattering × its tabulated phase function, and for rays that hit
-    the planet (``ground="lit"``) the light reflected by the ground.
+    """Radiance arriving at an observer from view rays.
 
-    An observer above the atmosphere is moved along each ray to where it enters the
-    atmosphere (Bruneton's GetSkyRadiance); rays that miss the atmosphere get 0.
+    Molecular and multiple scattering × Rayleigh phase, each particle constituent's single
+    scattering × its tabulated phase function, and for rays that hit the planet
+    (``ground="lit"``) the light reflected by the ground. An observer above the atmosphere is
+    moved along each ray to where it enters the atmosphere (Bruneton's GetSkyRadiance); rays
+    that miss the atmosphere get 0.
+
+    Parameters
+    ----------
+    model : SkyModel
+        The bundle's tables and constants.
+    ops : Ops
+        The arithmetic back end.
+    r : float
+        Observer radius [m] (a number).
+    mu, mu_s, nu : ops value
+        Cosines of the view zenith, sun zenith and view–sun angles [unitless].
+    ground : str, optional
+        One of :data:`GROUND_MODES`.
+
+    Returns
+    -------
+    ops colour
+        RGB radiance (Blender units), without the sun's disc.
     """
     if ground not in GROUND_MODES:
         raise MieSkyError(f"ground mode {ground!r}: allowed {', '.join(GROUND_MODES)}")
@@ -132,9 +212,26 @@ def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "li
 
 
 def ground_light(model: SkyModel, ops, r, mu, mu_s, nu):
-    """Light reflected by the Lambertian ground where the rays (r, μ) hit it, as it reaches
-    the observer: (sun + sky irradiance at the ground point) × albedo/π × the transmittance
-    observer → ground (Bruneton's GetSkyRadiance… ground shading in his demo)."""
+    """Light reflected by the Lambertian ground where the rays (r, μ) hit it, as it reaches the
+    observer: (sun + sky irradiance at the ground point) × albedo/π × the transmittance
+    observer → ground (Bruneton's GetSkyRadiance… ground shading in his demo).
+
+    Parameters
+    ----------
+    model : SkyModel
+        The bundle's tables and constants.
+    ops : Ops
+        The arithmetic back end.
+    r : ops value
+        Observer radius [m].
+    mu, mu_s, nu : ops value
+        Cosines of the view zenith, sun zenith and view–sun angles [unitless].
+
+    Returns
+    -------
+    ops colour
+        RGB radiance (Blender units); meaningful where the rays hit the ground.
+    """
     from mie_core.atmosphere.parametrisation import irradiance_uv
 
     shape = model.shape
@@ -154,8 +251,25 @@ def ground_light(model: SkyModel, ops, r, mu, mu_s, nu):
 
 
 def particle_phase(ops, phase: str, samples: int, theta):
-    """A particle constituent's RGB phase function [1/sr] at scattering angle ``theta``
-    [rad], from its 1 × ``samples`` table over [0, π] (full angular resolution)."""
+    """A particle constituent's RGB phase function from its 1 × ``samples`` table over [0, π]
+    (full angular resolution).
+
+    Parameters
+    ----------
+    ops : Ops
+        The arithmetic back end.
+    phase : str
+        The phase image's name in the bundle.
+    samples : int
+        The table's width.
+    theta : ops value
+        Scattering angle [rad].
+
+    Returns
+    -------
+    ops colour
+        Phase function [1/sr].
+    """
     return ops.texture(phase, geo.tex_coord(theta / np.pi, samples), 0.5)
 
 
@@ -173,10 +287,29 @@ def _inscatter(model: SkyModel, ops, r, mu, mu_s, nu, hits):
 
 
 def aerial_perspective(model: SkyModel, ops, r: float, mu, mu_s, nu, d):
-    """(in-scattered radiance, transmittance) between an observer inside the atmosphere at
-    radius ``r`` [m] (a number) and the point at distance ``d`` [m] along the view ray:
-    Bruneton's GetSkyRadianceToPoint, the difference of two table lookups,
-    S(x) − T(x, p) S(p), and the ratio of two transmittance lookups."""
+    """(in-scattered radiance, transmittance) between an observer inside the atmosphere and the
+    point at distance ``d`` along the view ray: Bruneton's GetSkyRadianceToPoint, the
+    difference of two table lookups, S(x) − T(x, p) S(p), and the ratio of two transmittance
+    lookups.
+
+    Parameters
+    ----------
+    model : SkyModel
+        The bundle's tables and constants.
+    ops : Ops
+        The arithmetic back end.
+    r : float
+        Observer radius [m] (a number).
+    mu, mu_s, nu : ops value
+        Cosines of the view zenith, sun zenith and view–sun angles [unitless].
+    d : ops value
+        Distance to the point [m].
+
+    Returns
+    -------
+    tuple of ops colour
+        RGB in-scattered radiance (Blender units) and transmittance [unitless].
+    """
     shape = model.shape
     R0, R1 = shape.bottom_radius, shape.top_radius
     r = min(r, R1)
@@ -196,9 +329,28 @@ def aerial_perspective(model: SkyModel, ops, r: float, mu, mu_s, nu, d):
 
 
 def radiance_to_point_rgb(bundle: Bundle, view_dirs, distance, sun_dir, altitude: float = 0.0):
-    """(in-scattered radiance, transmittance), RGB (..., 3) each, between the observer and
-    points at ``distance`` [m] along ``view_dirs``: a surface of radiance L there is seen as
-    L × transmittance + in-scattered radiance (aerial perspective)."""
+    """(in-scattered radiance, transmittance) between the observer and points along view rays: a
+    surface of radiance L there is seen as L × transmittance + in-scattered radiance (aerial
+    perspective).
+
+    Parameters
+    ----------
+    bundle : Bundle
+        A loaded LUT bundle.
+    view_dirs : array_like, shape (..., 3)
+        Unit view directions (x east, y north, z up).
+    distance : array_like
+        Distance to the points [m].
+    sun_dir : array_like, shape (3,)
+        Unit direction towards the sun.
+    altitude : float, optional
+        Observer altitude above the ground [m].
+
+    Returns
+    -------
+    tuple of ndarray, shape (..., 3) each
+        RGB in-scattered radiance (Blender units) and transmittance [unitless].
+    """
     model, ops, r, mu, mu_s, nu = _rays(bundle, view_dirs, sun_dir, altitude)
     d = np.broadcast_to(np.asarray(distance, float), mu.shape)
     return aerial_perspective(model, ops, r, mu, mu_s, nu, d)
@@ -242,9 +394,24 @@ def sky_rgb(bundle: Bundle, view_dirs, sun_dir, altitude: float = 0.0,
 
 
 def sun_irradiance_rgb(bundle: Bundle, sun_dir, altitude: float = 0.0) -> np.ndarray:
-    """RGB irradiance of the sun's disc on a surface facing the sun at the observer [Blender
-    W/m²]: the solar irradiance times the transmittance to the top of the atmosphere and the
-    fraction of the disc above the horizon. This is the Sun lamp's colour × strength."""
+    """RGB irradiance of the sun's disc on a surface facing the sun at the observer: the solar
+    irradiance times the transmittance to the top of the atmosphere and the fraction of the
+    disc above the horizon. This is the Sun lamp's colour × strength.
+
+    Parameters
+    ----------
+    bundle : Bundle
+        A loaded LUT bundle.
+    sun_dir : array_like, shape (3,)
+        Unit direction towards the sun.
+    altitude : float, optional
+        Observer altitude above the ground [m].
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Irradiance [Blender W/m²].
+    """
     from mie_core.atmosphere.parametrisation import sun_visibility
 
     model = SkyModel.from_bundle(bundle)
