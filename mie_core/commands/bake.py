@@ -36,17 +36,9 @@ def run(args) -> int:
     from pathlib import Path
 
     from mie_core.atmosphere.bake import bake
-    from mie_core.atmosphere.settings import parse_wavelengths, resolve_settings
-    from mie_core.atmosphere.spec import load_preset
+    from mie_core.commands._atmosphere import spec_and_settings
 
-    spec = load_preset(args.preset)
-    if args.optical_depth is not None:
-        from mie_core.atmosphere.spec import apply_overrides
-
-        spec = apply_overrides(spec, {"optical_depth": args.optical_depth})
-    wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
-    settings = resolve_settings(args.tier, wavelengths_nm=wavelengths, orders=args.orders,
-                                multiple_scattering=args.multiple_scattering)
+    spec, settings = spec_and_settings(args)
     out = Path(args.output or f"out/bundles/{spec.name}-{args.tier}")
 
     def progress(stage, fraction):

@@ -57,22 +57,14 @@ def run(args) -> int:
 
     import numpy as np
 
-    from mie_core.atmosphere.settings import parse_wavelengths, resolve_settings
-    from mie_core.atmosphere.spec import load_preset
+    from mie_core.commands._atmosphere import spec_and_settings
     from mie_core.runtime.spectral_sky import SpectralSky
 
     altitudes = _values("--altitude", args.altitude, 0.0, 1e9)
     sun_z = _values("--sun-zenith", args.sun_zenith, 0.0, 180.0)
     view_z = _values("--view-zenith", args.view_zenith, 0.0, 180.0)
     azimuths = _values("--azimuth", args.azimuth, -360.0, 360.0)
-    spec = load_preset(args.preset)
-    if args.optical_depth is not None:
-        from mie_core.atmosphere.spec import apply_overrides
-
-        spec = apply_overrides(spec, {"optical_depth": args.optical_depth})
-    wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
-    settings = resolve_settings(args.tier, wavelengths_nm=wavelengths, orders=args.orders,
-                                multiple_scattering=args.multiple_scattering)
+    spec, settings = spec_and_settings(args)
     cache = Path(args.cache or (Path(os.environ["MIE_SKY_CACHE"]) / "stages"
                                 if os.environ.get("MIE_SKY_CACHE") else "out/cache"))
     sky = SpectralSky(spec, settings, cache)
