@@ -37,17 +37,10 @@ def run(args) -> int:
     from pathlib import Path
 
     from mie_core.atmosphere.bake import bake
-    from mie_core.atmosphere.settings import parse_wavelengths, resolve_settings
-    from mie_core.atmosphere.spec import load_preset, safe_name
+    from mie_core.atmosphere.spec import safe_name
+    from mie_core.commands._atmosphere import spec_and_settings
 
-    spec = load_preset(args.preset)
-    if args.optical_depth is not None:
-        from mie_core.atmosphere.spec import apply_overrides
-
-        spec = apply_overrides(spec, {"optical_depth": args.optical_depth})
-    wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
-    settings = resolve_settings(args.tier, wavelengths_nm=wavelengths, orders=args.orders,
-                                multiple_scattering=args.multiple_scattering)
+    spec, settings = spec_and_settings(args)
     # The default folder is built from the (validated, and once more sanitised) name; a given
     # one must be new, empty or a bundle of ours (checked before any work, in bake()).
     out = Path(args.output or f"out/bundles/{safe_name(spec.name)}-{args.tier}")
