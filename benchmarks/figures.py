@@ -287,6 +287,79 @@ def fig_fisheye(out: Path, elevations=(90.0, 45.0, 10.0, 2.0), size: int = 192) 
     return ["fisheye.png"]
 
 
+BUILTIN_CHILD = r"""
+import math, sys
+import numpy as np
+import bpy
+sys.path.insert(0, {root!r})
+from blender_addon import api
+from mie_core.lut.bundle import read_exr
+bpy.ops.wm.read_homefile(use_empty=True)
+scene = bpy.context.scene
+world = bpy.data.worlds.new("builtin")
+world.use_nodes = True
+scene.world = world
+tree = world.node_tree
+sky = tree.nodes.new("ShaderNodeTexSky")
+types = [e.identifier for e in sky.bl_rna.properties["sky_type"].enum_items]
+sky.sky_type = "MULTIPLE_SCATTERING" if "MULTIPLE_SCATTERING" in types else "NISHITA"
+sky.sun_disc = False
+sky.sun_elevation = math.radians({elevation!r})
+sky.sun_rotation = math.radians({azimuth!r})  # measured: 90° puts the sun where our azimuth 90° (east) is
+tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+api.add_fisheye_camera(scene)
+api.configure_cycles(scene, {size!r}, {size!r}, 8)
+exr = {out!r} + ".linear.exr"
+api.render_still(scene, exr)
+rgb = read_exr(exr).get("RGBA")[..., :3]
+n = rgb.shape[0]
+y, x = np.mgrid[0:n, 0:n]
+dome = (x - n / 2 + 0.5) ** 2 + (y - n / 2 + 0.5) ** 2 < (n / 2) ** 2
+lum = float(np.mean(rgb[dome] @ np.array([0.2126, 0.7152, 0.0722])))
+ev = math.log2(0.3 / max(lum, 1e-12))  # the paper's constant: the sky's mean to 0.3
+print(ev)
+"""
+
+
+def fig_builtin(out: Path, elevations=(90.0, 45.0, 10.0, 2.0), size: int = 192) -> list[str]:
+    """`earth-clear` next to Blender's built-in Sky Texture (multiple scattering, or Nishita
+    before 4.5) at the same suns: fisheye renders, each exposed so that its own mean sky
+    luminance maps to 0.3 (the paper's tone mapping), as in :func:`fig_fisheye`."""
+    import os
+
+    from blender_addon.render import paper_tonemap
+    from mie_core.lut.bundle import read_exr
+
+    plt = _plt()
+    tiles = out / "fisheye"
+    tiles.mkdir(exist_ok=True)
+    fig, ax = plt.subplots(2, len(elevations), figsize=(2.2 * len(elevations), 4.6))
+    for k, e in enumerate(elevations):
+        ours = tiles / f"earth-clear-{e:.0f}.png"
+        if not ours.exists():
+            subprocess.run([sys.executable, "-m", "blender_addon", "render", "--preset",
+                            "earth-clear", "--sun-elevation", str(e), "--sun-azimuth", "90",
+                            "--camera", "fisheye", "--tonemap", "paper", "--resolution",
+                            f"{size}x{size}", "--samples", "8", "-o", str(ours)], check=True,
+                           cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        base = str(tiles / f"builtin-{e:.0f}")
+        code = BUILTIN_CHILD.format(root=str(ROOT), elevation=e, azimuth=90.0, size=size, out=base)
+        res = subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
+                             capture_output=True, text=True)
+        ev = float(res.stdout.strip().splitlines()[-1])
+        rgb = read_exr(base + ".linear.exr").get("RGBA")[..., :3]
+        os.remove(base + ".linear.exr")
+        builtin = paper_tonemap(rgb, ev)[::-1]  # EXR rows bottom first
+        plt.imsave(base + ".png", builtin)
+        for row, (img, name) in enumerate(((plt.imread(ours), "Mie Sky earth-clear"),
+                                           (builtin, "Blender Sky Texture"))):
+            a = ax[row, k]
+            a.imshow(img); a.set_xticks([]); a.set_yticks([])
+            a.set_title(f"{name}, sun {e:.0f}°", fontsize=7)
+    fig.tight_layout(); fig.savefig(out / "earth_vs_builtin.png", dpi=100); plt.close(fig)
+    return ["earth_vs_builtin.png"]
+
+
 STATEMENTS = {
     "refractive_index.png": "Figs. 3–4: hematite absorbs strongly in the blue and weakly in "
     "the red; 3 % of it mixed into feldspar (n = 1.5) by Maxwell-Garnett gives a k that falls "
@@ -307,6 +380,11 @@ STATEMENTS = {
     "rainbow.png": "Rainbow (`earth-rain`): the primary bow near 42° from the antisolar "
     "point with its red outside its blue, Alexander's dark band, and the secondary bow near "
     "51° with the order reversed.",
+    "earth_vs_builtin.png": "Fig. 13's comparison on Earth: `earth-clear` (Rayleigh gas with "
+    "depolarisation, ozone, Mie haze) next to Blender's built-in Sky Texture (Rayleigh and Mie "
+    "by Nishita's model, multiple scattering where the Blender has it) at the same suns, each "
+    "exposed for its own mean sky; the Mie haze brightens and whitens the aureole and the "
+    "horizon.",
     "fisheye.png": "Fig. 13: full-sky fisheye renders (the paper's tone mapping: linear × "
     "constant, γ 1/2.2) of the three Mars models and Earth at several sun elevations; the Mie "
     "dust shows the bright, bluish aureole and reddish sky away from the sun.",
@@ -336,7 +414,7 @@ def main(argv=None) -> int:
     figures, timings = [], {}
     steps = [fig_optics, fig_pathfinder, fig_chromaticity, fig_rainbow]
     if not args.skip_renders:
-        steps.append(fig_fisheye)
+        steps += [fig_fisheye, fig_builtin]
     for step in steps:
         t0 = time.perf_counter()
         figures += step(out)
