@@ -14,8 +14,8 @@ from mie_core.atmosphere.bake import bake_locked as _bake_locked
 from mie_core.atmosphere.settings import DEFAULT_TIER, resolve_settings
 from mie_core.atmosphere.spec import (DEFAULT_PRESET, apply_overrides, list_presets,
                                       load_preset, preset_path, safe_name)
-from mie_core.errors import BundleError
-from mie_core.lut.bundle import bundle_lock, load_bundle
+from mie_core.errors import BundleError, MieSkyError
+from mie_core.lut.bundle import bundle_lock, load_bundle, recover_bundle
 
 ADDON_PACKAGE = __package__ or "blender_addon"
 
@@ -96,7 +96,15 @@ def world_bundle(world):
     try:
         key = (path, os.stat(os.path.join(path, "metadata.json")).st_mtime_ns)
     except OSError:
-        return None
+        # A bake killed between its two renames leaves the old bundle aside: put it back
+        # (under the bundle's lock, as a bake would) before giving up.
+        try:
+            with bundle_lock(Path(path)):
+                if not recover_bundle(Path(path)):
+                    return None
+            key = (path, os.stat(os.path.join(path, "metadata.json")).st_mtime_ns)
+        except (OSError, MieSkyError):
+            return None
     if key not in _BUNDLES:
         try:
             bundle = load_bundle(path)

@@ -394,3 +394,20 @@ def test_preset_by_path_is_stored_as_that_path(bpy_module, addon, own_cache, tmp
     world = api.setup_sky(bpy.context.scene, str(path), "preview", 15.0, 0.0)
     assert world.mie_sky.preset_name == str(path)
     assert request_from_world(world).preset == str(path)
+
+
+def test_render_time_loader_recovers_a_bundle_left_aside(bpy_module, tmp_path):
+    """A bake killed between its two renames leaves the world's bundle aside as
+    ``.NAME.old-*``: the loader the add-on renders from (``cache.world_bundle``) puts it back
+    instead of rendering without tables."""
+    from blender_addon.cache import world_bundle
+    from mie_core.atmosphere.bake import bake
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
+
+    out = tmp_path / "b"
+    bake(load_preset("earth-rayleigh"), resolve_settings("preview"), out)
+    aside = tmp_path / ".b.old-999999999-0000abcd"
+    os.replace(out, aside)
+    bundle = world_bundle({"mie_sky_bundle": str(out)})  # the world's custom property
+    assert bundle is not None and (out / "metadata.json").is_file() and not aside.exists()
