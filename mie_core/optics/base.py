@@ -71,7 +71,15 @@ class ConstituentOptics:
     def phase_at(self, cos_theta: np.ndarray) -> np.ndarray:
         """Phase function [1/sr] at cos θ, linearly interpolated in θ.
 
-        Returns an array of shape ``(L,) + cos_theta.shape``.
+        Parameters
+        ----------
+        cos_theta : ndarray
+            Cosines of the scattering angles (clipped to [-1, 1]).
+
+        Returns
+        -------
+        ndarray, shape (L,) + cos_theta.shape
+            Phase function [1/sr].
         """
         theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
         t = theta / np.pi * (self.theta.size - 1)
@@ -83,6 +91,23 @@ class ConstituentOptics:
 def theta_grid(samples: int) -> np.ndarray:
     """Even grid of scattering angles [rad] from 0 to π with ``samples`` points (≥ 2).
 
+    Parameters
+    ----------
+    samples : int
+        Number of angles, ≥ 2.
+
+    Returns
+    -------
+    ndarray, shape (samples,)
+        Scattering angles [rad], 0 to π inclusive.
+
+    Raises
+    ------
+    MieSkyError
+        ``samples`` < 2.
+
+    Examples
+    --------
     >>> [round(float(t), 6) for t in theta_grid(3)]
     [0.0, 1.570796, 3.141593]
     """
@@ -99,9 +124,22 @@ def rayleigh_phase(cos_theta, depolarization: float = 0.0):
     γ = δ/(2 − δ): P = 3/(16π(1 + 2γ)) · ((1 + 3γ) + (1 − γ) cos²θ); it integrates to 1
     for every δ (Chandrasekhar 1950; Penndorf 1957).
 
-    ``cos_theta`` is a number, a sequence, an array or a value of an ops back end
-    (:mod:`mie_core.ops`: shader-node sockets, OSL expressions): only + and × are used.
+    Parameters
+    ----------
+    cos_theta : float, sequence, ndarray or ops value
+        Cosine of the scattering angle: a number, a sequence, an array or a value of an ops
+        back end (:mod:`mie_core.ops`: shader-node sockets, OSL expressions): only + and ×
+        are used.
+    depolarization : float, optional
+        Depolarisation factor δ (dimensionless), default 0.
 
+    Returns
+    -------
+    float, ndarray or ops value
+        Phase function [1/sr], of the type of ``cos_theta`` (an array for a sequence).
+
+    Examples
+    --------
     >>> print(f"{rayleigh_phase(1.0):.6f} {rayleigh_phase(0.0):.6f}")  # 3/(8π), 3/(16π)
     0.119366 0.059683
     >>> print(f"{rayleigh_phase(0.0, depolarization=0.0279):.6f}")  # air: flatter
@@ -120,10 +158,19 @@ def rayleigh_phase(cos_theta, depolarization: float = 0.0):
 class ModelSpec:
     """A constituent optics model that presets can name.
 
-    ``function`` is ``"module:function"`` (imported when first used, so that heavy models
-    cost nothing until a preset uses them) or a callable with the model signature.
-    ``required`` names the parameters a preset must give; ``optional`` maps the others to
-    their defaults. ``molecular`` marks Rayleigh-like (wavelength-independent phase) models.
+    Attributes
+    ----------
+    function : str or callable
+        ``"module:function"`` (imported when first used, so that heavy models cost nothing
+        until a preset uses them) or a callable with the model signature.
+    required : tuple of str
+        The parameters a preset must give.
+    optional : dict
+        The other parameters, mapped to their defaults.
+    molecular : bool
+        Marks Rayleigh-like (wavelength-independent phase) models.
+    doc : str
+        A description of the model.
     """
 
     function: str | Callable[..., Any]
@@ -133,6 +180,7 @@ class ModelSpec:
     doc: str = ""
 
     def resolve(self) -> Callable[..., Any]:
+        """The model function, imported from ``"module:function"`` if need be."""
         if callable(self.function):
             return self.function
         module, _, name = self.function.partition(":")

@@ -57,7 +57,23 @@ def _depol(delta):
 
 
 def king_factor(depolarization: float) -> float:
-    """King correction factor F_K = (6 + 3δ)/(6 − 7δ) (dimensionless)."""
+    """King correction factor F_K = (6 + 3δ)/(6 − 7δ) (dimensionless).
+
+    Parameters
+    ----------
+    depolarization : float
+        Depolarisation factor δ (dimensionless), in [0, 6/7).
+
+    Returns
+    -------
+    float
+        F_K (dimensionless).
+
+    Raises
+    ------
+    MieSkyError
+        δ outside [0, 6/7) or not finite.
+    """
     d = _depol(depolarization)
     return (6 + 3 * d) / (6 - 7 * d)
 
@@ -69,6 +85,11 @@ def penndorf_refractivity(wavelengths) -> np.ndarray:
     ----------
     wavelengths : array_like
         Vacuum wavelengths [m], valid about 0.2–20 µm.
+
+    Returns
+    -------
+    ndarray
+        n − 1 (dimensionless).
     """
     lam = _wl(wavelengths)
     s2 = (1e-6 / lam) ** 2  # σ² in µm⁻²
@@ -76,7 +97,13 @@ def penndorf_refractivity(wavelengths) -> np.ndarray:
 
 
 def penndorf_table():
-    """Penndorf's Table I/III rows: (λ [m], n − 1, β_sca at 0 °C [1/m]) arrays."""
+    """Penndorf's Table I/III rows.
+
+    Returns
+    -------
+    wavelengths, refractivity, beta_sca : ndarray
+        λ [m], n − 1 (dimensionless) and β_sca at 0 °C [1/m].
+    """
     p = find_data_file("penndorf_standard_air.csv")
     rows = []
     with open(p, newline="") as fh:
@@ -103,6 +130,16 @@ def rayleigh_cross_section(wavelengths, refractivity, number_density,
         Molecules per m³ at which ``refractivity`` holds [1/m³].
     depolarization : float
         δ (dimensionless).
+
+    Returns
+    -------
+    ndarray
+        σ(λ) [m²].
+
+    Raises
+    ------
+    MieSkyError
+        ``number_density`` not > 0, or n − 1 outside (0, 1].
     """
     lam = _wl(wavelengths)
     nm1 = np.broadcast_to(np.asarray(refractivity, dtype=float), lam.shape)
@@ -141,7 +178,17 @@ def rayleigh_gas_optics(wavelengths, theta, number_density, refractivity=None,
 
     Returns
     -------
-    beta_sca [1/m] (L,), beta_abs [1/m] (L,) (zeros), phase [1/sr] (L, T)
+    beta_sca : ndarray, shape (L,)
+        Scattering coefficient [1/m].
+    beta_abs : ndarray, shape (L,)
+        Absorption coefficient [1/m] (zeros).
+    phase : ndarray, shape (L, T)
+        Phase function [1/sr].
+
+    Raises
+    ------
+    MieSkyError
+        An unknown ``phase``, or a value out of range.
     """
     lam = _wl(wavelengths)
     nm1 = penndorf_refractivity(lam) if refractivity is None else refractivity

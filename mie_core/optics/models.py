@@ -65,9 +65,23 @@ def _mode(spec: dict, i: int):
 def build_distribution(size_modes):
     """A :class:`~mie_core.optics.size_distribution.Multimodal` from a preset's ``size_modes``.
 
-    Each entry: ``{type = "lognormal", mean_ln_r, sigma_ln_r}`` (ln of r in metres) or
-    ``{type = "modified_lognormal" | "modified_gamma", effective_radius [m],
-    effective_variance}``, with optional ``relative_number_density`` (default 1).
+    Parameters
+    ----------
+    size_modes : list of dict, or dict
+        The size modes (one dict is one mode). Each entry: ``{type = "lognormal",
+        mean_ln_r, sigma_ln_r}`` (ln of r in metres) or ``{type = "modified_lognormal" |
+        "modified_gamma", effective_radius [m], effective_variance}``, with optional
+        ``relative_number_density`` (default 1).
+
+    Returns
+    -------
+    Multimodal
+        The mixture of the modes.
+
+    Raises
+    ------
+    MieSkyError
+        An empty or malformed list, or a mode lacking a parameter.
     """
     if isinstance(size_modes, dict):
         size_modes = [size_modes]
@@ -96,8 +110,22 @@ def _index_source(value, what):
 def build_index(params: dict):
     """m(λ) from ``refractive_index`` and optional ``inclusion = {index|file, fraction}``.
 
-    ``inclusion.host_real_only`` (default false) uses only the host's real part, as
-    CosmoScout VR does when an inclusion is present.
+    Parameters
+    ----------
+    params : dict
+        The model's parameters: ``refractive_index`` ([n, k], a number, or the name of a
+        data file) and optional ``inclusion``. ``inclusion.host_real_only`` (default false)
+        uses only the host's real part, as CosmoScout VR does when an inclusion is present.
+
+    Returns
+    -------
+    ConstantIndex, TabulatedIndex or MaxwellGarnettIndex
+        The refractive index m(λ) (dimensionless).
+
+    Raises
+    ------
+    MieSkyError
+        ``refractive_index`` missing, or a malformed ``inclusion``.
     """
     if "refractive_index" not in params:
         raise MieSkyError("the mie model needs refractive_index ([n, k] or a data file name)")
@@ -120,7 +148,32 @@ def build_index(params: dict):
 
 def mie_model(params: dict, wavelengths: np.ndarray, theta: np.ndarray):
     """Constituent model ``"mie"``: :func:`~mie_core.optics.particles.mie_bulk_optics` of
-    the preset's size distribution and refractive index."""
+    the preset's size distribution and refractive index.
+
+    Parameters
+    ----------
+    params : dict
+        The preset's parameters: ``size_modes`` (see :func:`build_distribution`),
+        ``refractive_index`` and ``inclusion`` (see :func:`build_index`),
+        ``number_density`` and the optional ``radius_samples``, ``tolerance``,
+        ``phase_tolerance``, ``forward_peak`` and ``phase_flattening`` (in [0, 1]).
+    wavelengths : ndarray, shape (L,)
+        Wavelengths [m].
+    theta : ndarray, shape (T,)
+        Scattering angles [rad].
+
+    Returns
+    -------
+    beta_sca, beta_abs : ndarray, shape (L,)
+        Scattering and absorption coefficients [1/m].
+    phase : ndarray, shape (L, T)
+        Phase function [1/sr].
+
+    Raises
+    ------
+    MieSkyError
+        ``phase_flattening`` outside [0, 1], or an invalid parameter.
+    """
     dist = build_distribution(params["size_modes"])
     index = build_index(params)
     rs = params.get("radius_samples")

@@ -60,13 +60,20 @@ class BulkOptics:
 
     Attributes
     ----------
-    wavelengths : (L,) [m]
-    theta : (T,) [rad]
-    beta_sca, beta_abs : (L,) [1/m]
-    phase : (L, T) [1/sr]
-    g : (L,) asymmetry parameter (dimensionless, from the series, exact in θ)
-    radii : (K,) [m] the quadrature radii used
-    radius_samples : int, radii per mode used (the last grid)
+    wavelengths : ndarray, shape (L,)
+        Wavelengths [m].
+    theta : ndarray, shape (T,)
+        Scattering angles [rad].
+    beta_sca, beta_abs : ndarray, shape (L,)
+        Scattering and absorption coefficients [1/m].
+    phase : ndarray, shape (L, T)
+        Phase function [1/sr].
+    g : ndarray, shape (L,)
+        Asymmetry parameter (dimensionless, from the series, exact in θ).
+    radii : ndarray, shape (K,)
+        The quadrature radii used [m].
+    radius_samples : int
+        Radii per mode used (the last grid).
     """
 
     wavelengths: np.ndarray
@@ -84,6 +91,16 @@ def linear_phase_weights(theta: np.ndarray) -> np.ndarray:
 
     Exact for the piecewise-linear interpolant in θ (with the sin θ of dΩ = 2π sin θ dθ):
     over [a, b] with h = b − a, ∫ (b−θ)/h sin θ dθ and ∫ (θ−a)/h sin θ dθ in closed form.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (T,)
+        Scattering angles [rad], increasing.
+
+    Returns
+    -------
+    ndarray, shape (T,)
+        Weights w_i [sr].
     """
     th = np.asarray(theta, dtype=float)
     a, b = th[:-1], th[1:]
@@ -104,8 +121,15 @@ def phase_integral(theta, phase) -> np.ndarray:
 
     Parameters
     ----------
-    theta : (T,) [rad], increasing from 0 to π
-    phase : (..., T) [1/sr]
+    theta : array_like, shape (T,)
+        Scattering angles [rad], increasing from 0 to π.
+    phase : array_like, shape (..., T)
+        Phase function [1/sr].
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ∫ P dΩ (dimensionless).
     """
     return np.asarray(phase) @ linear_phase_weights(theta)
 

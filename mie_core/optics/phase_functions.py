@@ -51,7 +51,18 @@ def _mu(cos_theta):
 
 
 def isotropic_phase(cos_theta) -> np.ndarray:
-    """Isotropic phase function 1/(4π) [1/sr]."""
+    """Isotropic phase function 1/(4π) [1/sr].
+
+    Parameters
+    ----------
+    cos_theta : array_like
+        cos θ (dimensionless); only its shape is used.
+
+    Returns
+    -------
+    ndarray
+        1/(4π) [1/sr], shaped like ``cos_theta``.
+    """
     return np.full(np.shape(cos_theta), 1.0 / _4PI)
 
 
@@ -64,6 +75,16 @@ def henyey_greenstein(cos_theta, g) -> np.ndarray:
         cos θ (dimensionless), θ = 0 forward.
     g : float or array_like
         Asymmetry parameter, −1 < g < 1, broadcast with ``cos_theta``.
+
+    Returns
+    -------
+    ndarray
+        Phase function [1/sr].
+
+    Raises
+    ------
+    MieSkyError
+        cos θ outside [-1, 1] or g outside (−1, 1).
     """
     mu, g = _mu(cos_theta), _g("g", g)
     return (1 - g * g) / (_4PI * (1 + g * g - 2 * g * mu) ** 1.5)
@@ -84,6 +105,16 @@ def double_henyey_greenstein(cos_theta, g1, g2, alpha) -> np.ndarray:
         Backward-lobe asymmetry (positive = backward), −1 < g₂ < 1.
     alpha : float or array_like
         Weight of the forward lobe, 0 ≤ α ≤ 1.
+
+    Returns
+    -------
+    ndarray
+        Phase function [1/sr].
+
+    Raises
+    ------
+    MieSkyError
+        α outside [0, 1], or g₁, g₂ or cos θ out of range.
     """
     a = np.asarray(alpha, dtype=float)
     if not np.all(np.isfinite(a)) or np.any(a < 0) or np.any(a > 1):
@@ -102,6 +133,16 @@ def cornette_shanks(cos_theta, g) -> np.ndarray:
         cos θ (dimensionless).
     g : float or array_like
         Parameter −1 < g < 1 (tends to Rayleigh for g → 0).
+
+    Returns
+    -------
+    ndarray
+        Phase function [1/sr].
+
+    Raises
+    ------
+    MieSkyError
+        cos θ outside [-1, 1] or g outside (−1, 1).
     """
     mu, g = _mu(cos_theta), _g("g", g)
     return (3 * (1 - g * g) * (1 + mu * mu)
@@ -113,6 +154,21 @@ def penndorf_phase(cos_theta) -> np.ndarray:
 
     As used by Costa et al. (2021) for Martian molecules (paper Table 1). It integrates
     to 0.7629 (1 + 0.932/3) = 1.00000 over the sphere (to the 4 digits given).
+
+    Parameters
+    ----------
+    cos_theta : array_like
+        cos θ (dimensionless).
+
+    Returns
+    -------
+    ndarray
+        Phase function [1/sr].
+
+    Raises
+    ------
+    MieSkyError
+        cos θ outside [-1, 1].
     """
     mu = _mu(cos_theta)
     return 0.7629 / _4PI * (1 + 0.932 * mu * mu)

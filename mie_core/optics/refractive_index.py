@@ -41,7 +41,23 @@ def data_dir() -> Path:
 
 
 def find_data_file(name: str | Path) -> Path:
-    """Path of a data file: as given if it exists, else looked up in ``presets/data``."""
+    """Path of a data file: as given if it exists, else looked up in ``presets/data``.
+
+    Parameters
+    ----------
+    name : str or Path
+        A path, or the name of a file in ``presets/data``.
+
+    Returns
+    -------
+    Path
+        The file found.
+
+    Raises
+    ------
+    MieSkyError
+        Neither exists (the message lists the available CSV files).
+    """
     p = Path(name)
     if p.is_file():
         return p
@@ -77,7 +93,13 @@ def _wavelengths(lam) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ConstantIndex:
-    """Wavelength-independent refractive index m = n + ik (dimensionless)."""
+    """Wavelength-independent refractive index m = n + ik (dimensionless).
+
+    Parameters
+    ----------
+    m : complex, number or pair [n, k]
+        The index, n finite and > 0, k finite and ≥ 0 (dimensionless).
+    """
 
     m: complex
 
@@ -85,7 +107,18 @@ class ConstantIndex:
         object.__setattr__(self, "m", _complex(self.m))
 
     def __call__(self, wavelengths) -> np.ndarray:
-        """m at the wavelengths [m] (complex array)."""
+        """m at the wavelengths [m] (complex array).
+
+        Parameters
+        ----------
+        wavelengths : array_like
+            Wavelengths [m], finite and > 0.
+
+        Returns
+        -------
+        ndarray, complex
+            m (dimensionless), one per wavelength.
+        """
         return np.full(_wavelengths(wavelengths).shape, self.m, dtype=complex)
 
 
@@ -191,8 +224,15 @@ def maxwell_garnett(host, inclusion, fraction):
 class MaxwellGarnettIndex:
     """Host index with an inclusion mixed by :func:`maxwell_garnett`, both of λ [m].
 
-    ``host_real_only`` uses only the real part of the host (as the CosmoScout VR
-    generator does when an inclusion is present).
+    Parameters
+    ----------
+    host, inclusion : callable
+        Refractive indices m(λ) of the host and of the inclusion (λ [m], dimensionless m).
+    fraction : float
+        Volume fraction of the inclusion (validated by :func:`maxwell_garnett`).
+    host_real_only : bool
+        Use only the real part of the host (as the CosmoScout VR generator does when an
+        inclusion is present).
     """
 
     host: object
@@ -204,7 +244,18 @@ class MaxwellGarnettIndex:
         maxwell_garnett(1.5, 1.5, self.fraction)  # validates the fraction
 
     def __call__(self, wavelengths) -> np.ndarray:
-        """Effective m at the wavelengths [m] (complex array)."""
+        """Effective m at the wavelengths [m] (complex array).
+
+        Parameters
+        ----------
+        wavelengths : array_like
+            Wavelengths [m].
+
+        Returns
+        -------
+        ndarray, complex
+            Effective m (dimensionless).
+        """
         h = self.host(wavelengths)
         if self.host_real_only:
             h = h.real + 0j
@@ -220,6 +271,16 @@ def read_index_table(path, extrapolate: str = "error") -> TabulatedIndex:
         File, or a name in ``presets/data``.
     extrapolate : {"error", "clamp"}
         See :class:`TabulatedIndex`.
+
+    Returns
+    -------
+    TabulatedIndex
+        The table.
+
+    Raises
+    ------
+    MieSkyError
+        File not found, a malformed row, or no rows.
     """
     p = find_data_file(path)
     rows = []

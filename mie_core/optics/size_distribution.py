@@ -93,18 +93,51 @@ class LogNormal:
         object.__setattr__(self, "sigma_ln_r", s)
 
     def log_density_ln_r(self, s: np.ndarray) -> np.ndarray:
-        """ln of the density of s = ln r (per unit ln r)."""
+        """ln of the density of s = ln r (per unit ln r).
+
+        Parameters
+        ----------
+        s : ndarray
+            ln r [ln m].
+
+        Returns
+        -------
+        ndarray
+            ln of the density per unit ln r.
+        """
         z = (np.asarray(s) - self.mean_ln_r) / self.sigma_ln_r
         return -0.5 * z * z - math.log(self.sigma_ln_r * math.sqrt(2 * math.pi))
 
     def pdf(self, r) -> np.ndarray:
-        """Number density n(r) [1/m] (normalised to 1) at radii r [m]."""
+        """Number density n(r) [1/m] (normalised to 1) at radii r [m].
+
+        Parameters
+        ----------
+        r : array_like
+            Radii [m] (0 where r ≤ 0).
+
+        Returns
+        -------
+        ndarray
+            n(r) [1/m].
+        """
         r = np.asarray(r, dtype=float)
         rr = np.maximum(r, 1e-300)
         return np.where(r > 0, np.exp(self.log_density_ln_r(np.log(rr))) / rr, 0.0)
 
     def moment(self, k: float) -> float:
-        """<r^k> [m^k] (analytic: exp(kμ + k²σ²/2))."""
+        """<r^k> [m^k] (analytic: exp(kμ + k²σ²/2)).
+
+        Parameters
+        ----------
+        k : float
+            Order of the moment.
+
+        Returns
+        -------
+        float
+            <r^k> [m^k].
+        """
         return math.exp(k * self.mean_ln_r + 0.5 * (k * self.sigma_ln_r) ** 2)
 
     @property
@@ -119,7 +152,18 @@ class LogNormal:
 
     def support_ln_r(self, moments=_MOMENTS) -> tuple[float, float]:
         """Interval of ln r outside which the tail of every r^k-weighted density (k in
-        ``moments``) is below ~1e-6 of its peak (~1e-7 of the moment)."""
+        ``moments``) is below ~1e-6 of its peak (~1e-7 of the moment).
+
+        Parameters
+        ----------
+        moments : sequence of float
+            The orders k.
+
+        Returns
+        -------
+        lo, hi : float
+            The interval of ln r [ln m].
+        """
         t = math.sqrt(-2 * math.log(_TAIL))
         s2 = self.sigma_ln_r ** 2
         lo = self.mean_ln_r + min(moments) * s2 - t * self.sigma_ln_r
@@ -189,25 +233,69 @@ class ModifiedGamma:
         return self.effective_radius * self.effective_variance
 
     def log_density_ln_r(self, s: np.ndarray) -> np.ndarray:
-        """ln of the density of s = ln r: α s − e^s/b − α ln b − lnΓ(α)."""
+        """ln of the density of s = ln r: α s − e^s/b − α ln b − lnΓ(α).
+
+        Parameters
+        ----------
+        s : ndarray
+            ln r [ln m].
+
+        Returns
+        -------
+        ndarray
+            ln of the density per unit ln r.
+        """
         s = np.asarray(s, dtype=float)
         a, b = self.shape, self.scale
         return a * (s - math.log(b)) - np.exp(s) / b - math.lgamma(a)
 
     def pdf(self, r) -> np.ndarray:
-        """Number density n(r) [1/m] (normalised to 1) at radii r [m]."""
+        """Number density n(r) [1/m] (normalised to 1) at radii r [m].
+
+        Parameters
+        ----------
+        r : array_like
+            Radii [m] (0 where r ≤ 0).
+
+        Returns
+        -------
+        ndarray
+            n(r) [1/m].
+        """
         r = np.asarray(r, dtype=float)
         rr = np.maximum(r, 1e-300)
         return np.where(r > 0, np.exp(self.log_density_ln_r(np.log(rr))) / rr, 0.0)
 
     def moment(self, k: float) -> float:
-        """<r^k> [m^k] = b^k Γ(α + k)/Γ(α)."""
+        """<r^k> [m^k] = b^k Γ(α + k)/Γ(α).
+
+        Parameters
+        ----------
+        k : float
+            Order of the moment.
+
+        Returns
+        -------
+        float
+            <r^k> [m^k].
+        """
         a, b = self.shape, self.scale
         return math.exp(k * math.log(b) + math.lgamma(a + k) - math.lgamma(a))
 
     def support_ln_r(self, moments=_MOMENTS) -> tuple[float, float]:
         """Interval of ln r outside which the tail of every r^k-weighted density (k in
-        ``moments``) is below ~1e-6 of its peak (~1e-7 of the moment)."""
+        ``moments``) is below ~1e-6 of its peak (~1e-7 of the moment).
+
+        Parameters
+        ----------
+        moments : sequence of float
+            The orders k.
+
+        Returns
+        -------
+        lo, hi : float
+            The interval of ln r [ln m].
+        """
         a, b = self.shape, self.scale
         # scan the log-density of ln r weighted by r^k on a generous grid
         s = np.linspace(math.log(b) - 60.0 / max(a, 0.5) - 10, math.log(b * (a + 7)) + 6, 6000)
@@ -257,11 +345,33 @@ class Multimodal:
         return w / w.sum()
 
     def pdf(self, r) -> np.ndarray:
-        """Mixture number density n(r) [1/m] (normalised to 1)."""
+        """Mixture number density n(r) [1/m] (normalised to 1).
+
+        Parameters
+        ----------
+        r : array_like
+            Radii [m].
+
+        Returns
+        -------
+        ndarray
+            n(r) [1/m].
+        """
         return sum(f * m.pdf(r) for f, m in zip(self.fractions, self.modes))
 
     def moment(self, k: float) -> float:
-        """<r^k> [m^k] of the mixture."""
+        """<r^k> [m^k] of the mixture.
+
+        Parameters
+        ----------
+        k : float
+            Order of the moment.
+
+        Returns
+        -------
+        float
+            <r^k> [m^k].
+        """
         return float(sum(f * m.moment(k) for f, m in zip(self.fractions, self.modes)))
 
 
@@ -276,10 +386,29 @@ def _modes_and_fractions(distribution):
 def ln_r_nodes(mode, intervals: int, midpoints_only: bool = False, moments=_MOMENTS):
     """Even nodes s = ln r [ln m] of the trapezoid rule over a mode's support.
 
-    With ``midpoints_only`` only the nodes that the rule with ``intervals`` has and the rule
-    with ``intervals/2`` lacks (the nested refinement). Returns (s, density of s per unit
-    ln r, node spacing h); the trapezoid weights are h·density (the end nodes, where the
-    density is ~1e-6 of its peak, are not halved).
+    The trapezoid weights are h·density (the end nodes, where the density is ~1e-6 of its
+    peak, are not halved).
+
+    Parameters
+    ----------
+    mode : LogNormal or ModifiedGamma
+        The size mode.
+    intervals : int
+        Number of intervals of the rule.
+    midpoints_only : bool
+        Only the nodes that the rule with ``intervals`` has and the rule with
+        ``intervals/2`` lacks (the nested refinement).
+    moments : sequence of float
+        The orders k whose r^k-weighted tails bound the support (see ``support_ln_r``).
+
+    Returns
+    -------
+    s : ndarray
+        The nodes ln r [ln m].
+    density : ndarray
+        Density of s per unit ln r.
+    h : float
+        Node spacing [ln m].
     """
     lo, hi = mode.support_ln_r(moments)
     h = (hi - lo) / intervals
