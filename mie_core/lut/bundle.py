@@ -46,7 +46,18 @@ METADATA = "metadata.json"
 
 
 def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
+    """Hex SHA-256 of a file's bytes.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+
+    Returns
+    -------
+    str
+        The hex digest.
+    """
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -55,8 +66,15 @@ def sha256_file(path: Path) -> str:
 
 
 def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
-    """Write float32 channels (arrays [row, column] or an ``RGB`` [row, column, 3]) to an EXR,
-    flipping rows so that row 0 is the bottom scanline."""
+    """Write float32 channels to an EXR, flipping rows so that row 0 is the bottom scanline.
+
+    Parameters
+    ----------
+    path : Path
+        The EXR file.
+    channels : dict of str to ndarray
+        Arrays [row, column] or an ``RGB`` [row, column, 3], by channel name.
+    """
     import OpenEXR
 
     data = {name: np.ascontiguousarray(np.asarray(a, np.float32)[::-1]) for name, a in channels.items()}
@@ -71,7 +89,18 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
 
 
 def read_exr(path: Path) -> dict[str, np.ndarray]:
-    """Read the channels of an EXR written by :func:`write_exr` (row 0 = bottom)."""
+    """Read the channels of an EXR written by :func:`write_exr` (row 0 = bottom).
+
+    Parameters
+    ----------
+    path : Path
+        The EXR file.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The channels, by name (``RGB`` as one [row, column, 3] array).
+    """
     import OpenEXR
 
     try:
@@ -84,15 +113,35 @@ def read_exr(path: Path) -> dict[str, np.ndarray]:
 
 @dataclass
 class Bundle:
-    """A loaded, verified bundle: its folder, metadata and images (float32 arrays)."""
+    """A loaded, verified bundle: its folder, metadata and images (float32 arrays).
+
+    Attributes
+    ----------
+    path : Path
+        The bundle's folder.
+    metadata : dict
+        The contents of ``metadata.json``.
+    images : dict of str to dict of str to ndarray
+        The channels of each image (float32 arrays), by image name and channel name.
+    """
 
     path: Path
     metadata: dict
     images: dict[str, dict[str, np.ndarray]]
 
     def image(self, name: str) -> np.ndarray:
-        """An image as one (H, W, C) array: ``RGB`` as stored, other channels stacked in the
-        order the metadata lists them."""
+        """An image as one (H, W, C) array.
+
+        Parameters
+        ----------
+        name : str
+            The image name (file stem).
+
+        Returns
+        -------
+        ndarray, shape (H, W, C)
+            ``RGB`` as stored, other channels stacked in the order the metadata lists them.
+        """
         channels = self.images[name]
         if "RGB" in channels:
             return channels["RGB"]
@@ -110,8 +159,21 @@ _BUNDLE_FILE = re.compile(
 
 def is_bundle_folder(path: Path) -> bool:
     """Whether ``path`` is a folder holding a bundle of ours (of any format version, also a
-    damaged one): it has a ``metadata.json`` and nothing but the plain files a bundle has
-    (a file of anyone else's in it, or a subfolder, and it is not ours alone)."""
+    damaged one).
+
+    It has a ``metadata.json`` and nothing but the plain files a bundle has (a file of anyone
+    else's in it, or a subfolder, and it is not ours alone).
+
+    Parameters
+    ----------
+    path : Path
+        The folder.
+
+    Returns
+    -------
+    bool
+        Whether it holds a bundle of ours.
+    """
     path = Path(path)
     try:
         if path.is_symlink() or not (path / METADATA).is_file():
@@ -124,10 +186,22 @@ def is_bundle_folder(path: Path) -> bool:
 
 
 def check_bundle_target(target: Path) -> None:
-    """Raise :class:`MieSkyError` naming ``target`` unless a bundle may be written there: a
-    path that does not exist yet (its parent, if it exists, a folder), an empty folder, or
-    a folder holding a bundle of ours (:func:`is_bundle_folder`). Never a file, and never a
-    folder with anything else in it: those are the user's."""
+    """Raise :class:`MieSkyError` naming ``target`` unless a bundle may be written there.
+
+    Allowed: a path that does not exist yet (its parent, if it exists, a folder), an empty
+    folder, or a folder holding a bundle of ours (:func:`is_bundle_folder`). Never a file,
+    and never a folder with anything else in it: those are the user's.
+
+    Parameters
+    ----------
+    target : Path
+        Where the bundle would be written.
+
+    Raises
+    ------
+    MieSkyError
+        A bundle may not be written there (the message names ``target``).
+    """
     target = Path(target)
     if target.is_symlink() or (target.exists() and not target.is_dir()):
         raise MieSkyError(f"output {str(target)!r} exists and is not a folder: choose a new "
@@ -163,9 +237,22 @@ STALE_AFTER_S = 6 * 3600.0
 
 
 def is_stale_temp(path: Path, now: float | None = None) -> bool:
-    """Whether a temporary ``path`` (named ``...tmp-PID-HEX`` or ``...old-PID-HEX`` by this
-    module and the stage cache) was left by a process that is gone (older than a minute),
-    or is older than :data:`STALE_AFTER_S`."""
+    """Whether a temporary ``path`` was left by a process that is gone.
+
+    Parameters
+    ----------
+    path : Path
+        A temporary path, named ``...tmp-PID-HEX`` or ``...old-PID-HEX`` by this module and
+        the stage cache.
+    now : float, optional
+        The current time [s since the epoch]; default the clock's.
+
+    Returns
+    -------
+    bool
+        True if its process is gone (and it is older than a minute), or it is older than
+        :data:`STALE_AFTER_S`.
+    """
     try:
         age = (now or time.time()) - path.lstat().st_mtime
     except OSError:
@@ -187,9 +274,21 @@ def _remove(path: Path) -> None:
 
 
 def recover_bundle(target: Path) -> bool:
-    """After a kill between the two renames of :func:`write_bundle` (no bundle at
-    ``target``, its old copy set aside as ``.NAME.old-*``): rename the aside copy back.
-    Also removes stale temporary folders of ``target``. Returns whether it recovered."""
+    """Rename the aside copy of a bundle back, after a kill between the two renames of
+    :func:`write_bundle` (no bundle at ``target``, its old copy set aside as ``.NAME.old-*``).
+
+    Also removes stale temporary folders of ``target``.
+
+    Parameters
+    ----------
+    target : Path
+        The bundle's folder.
+
+    Returns
+    -------
+    bool
+        Whether it recovered.
+    """
     target = Path(target)
     parent = target.parent
     if not parent.is_dir():
@@ -243,11 +342,23 @@ def _lock_file(path: Path) -> Path:
 
 @contextlib.contextmanager
 def bundle_lock(path: Path):
-    """An exclusive lock on the bundle at ``path`` across processes (the lock file
-    ``.NAME.lock`` beside it), re-entrant within a process: a thread that holds it may take
-    it again (e.g. a bake's progress callback that asks for the same bundle); other threads
-    of the process wait, as other processes do. A lock path that is an empty folder is
-    replaced; anything else there is an error naming it."""
+    """An exclusive lock on the bundle at ``path`` across processes (a context manager).
+
+    The lock file is ``.NAME.lock`` beside the bundle. It is re-entrant within a process: a
+    thread that holds it may take it again (e.g. a bake's progress callback that asks for
+    the same bundle); other threads of the process wait, as other processes do. A lock path
+    that is an empty folder is replaced; anything else there is an error naming it.
+
+    Parameters
+    ----------
+    path : Path
+        The bundle's folder.
+
+    Raises
+    ------
+    MieSkyError
+        The folder cannot be created, or the lock path holds something else.
+    """
     path = Path(path)
     lock_path = _lock_file(path)
     try:
@@ -320,8 +431,25 @@ def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.nd
     """Atomically write a bundle folder at ``target`` (replacing an existing bundle; see
     :func:`check_bundle_target` for what it refuses to replace).
 
-    ``images`` maps an image name (file stem) to its channels, each checked finite. The
-    metadata gets the format version and, per image, its file name, channel names and SHA-256.
+    Parameters
+    ----------
+    target : Path
+        The bundle's folder.
+    metadata : dict
+        The metadata; it gets the format version and, per image, its file name, channel
+        names and SHA-256.
+    images : dict of str to dict of str to ndarray
+        Maps an image name (file stem) to its channels, each checked finite.
+
+    Returns
+    -------
+    Path
+        ``target``.
+
+    Raises
+    ------
+    MieSkyError
+        ``target`` may not be written, or a channel holds non-finite values.
     """
     target = Path(target)
     check_bundle_target(target)
@@ -363,7 +491,23 @@ def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.nd
 
 
 def read_metadata(path: Path) -> dict:
-    """The metadata of the bundle at ``path``; :class:`BundleError` if missing or invalid."""
+    """The metadata of the bundle at ``path``.
+
+    Parameters
+    ----------
+    path : Path
+        The bundle's folder.
+
+    Returns
+    -------
+    dict
+        The metadata.
+
+    Raises
+    ------
+    BundleError
+        The metadata is missing or invalid (or of another format version).
+    """
     meta_path = Path(path) / METADATA
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
@@ -389,7 +533,23 @@ def read_metadata(path: Path) -> dict:
 
 
 def verify_bundle(path: Path) -> dict:
-    """Check every image file's SHA-256 against the metadata; returns the metadata."""
+    """Check every image file's SHA-256 against the metadata.
+
+    Parameters
+    ----------
+    path : Path
+        The bundle's folder.
+
+    Returns
+    -------
+    dict
+        The metadata.
+
+    Raises
+    ------
+    BundleError
+        Invalid metadata, or a file missing or not matching its hash.
+    """
     meta = read_metadata(path)
     for name, info in meta["images"].items():
         file = Path(path) / info["file"]
@@ -402,7 +562,23 @@ def verify_bundle(path: Path) -> dict:
 
 
 def load_bundle(path: Path) -> Bundle:
-    """Load and verify a bundle."""
+    """Load and verify a bundle.
+
+    Parameters
+    ----------
+    path : Path
+        The bundle's folder.
+
+    Returns
+    -------
+    Bundle
+        The bundle, its images read.
+
+    Raises
+    ------
+    BundleError
+        A missing, truncated, corrupt or stale bundle, or one with non-finite values.
+    """
     path = Path(path)
     meta = verify_bundle(path)
     try:

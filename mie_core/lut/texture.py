@@ -25,6 +25,7 @@ def sample_bilinear(image: np.ndarray, u, v) -> np.ndarray:
     Returns
     -------
     ndarray, shape (..., C)
+        The filtered values, ``...`` the broadcast shape of ``u`` and ``v``.
     """
     height, width = image.shape[:2]
     u, v = np.broadcast_arrays(np.asarray(u, float), np.asarray(v, float))
@@ -50,25 +51,61 @@ def pack_4d(table: np.ndarray) -> np.ndarray:
 
     Tile (i_ν, i_r) holds the (μ_s across, μ up) slice; see
     :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords` for the lookup.
+
+    Parameters
+    ----------
+    table : ndarray, shape (n_r, n_μ, n_μs, n_ν, C)
+        The 4D table.
+
+    Returns
+    -------
+    ndarray, shape (n_r·n_μ, n_ν·n_μs, C)
+        The packed image.
     """
     n_r, n_mu, n_mu_s, n_nu, c = table.shape
     return table.transpose(0, 1, 3, 2, 4).reshape(n_r * n_mu, n_nu * n_mu_s, c)
 
 
 def unpack_4d(image: np.ndarray, n_r: int, n_mu: int, n_mu_s: int, n_nu: int) -> np.ndarray:
-    """Inverse of :func:`pack_4d`."""
+    """Inverse of :func:`pack_4d`.
+
+    Parameters
+    ----------
+    image : ndarray, shape (n_r·n_μ, n_ν·n_μs, C)
+        The packed image.
+    n_r, n_mu, n_mu_s, n_nu : int
+        The table sizes in r, μ, μ_s and ν.
+
+    Returns
+    -------
+    ndarray, shape (n_r, n_μ, n_μs, n_ν, C)
+        The 4D table.
+    """
     c = image.shape[-1]
     return image.reshape(n_r, n_mu, n_nu, n_mu_s, c).transpose(0, 1, 3, 2, 4)
 
 
 def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
     """Quadrilinear lookup in an unpacked 4D table ``[r, μ, μ_s, ν, C]`` at Bruneton texture
-    coordinates ``(u_ν, u_μs, u_μ, u_r)`` (as :func:`mie_core.atmosphere.parametrisation.scattering_uvwz`
-    returns them: texel centres for r, μ, μ_s; ν samples at both ends).
+    coordinates.
 
     The μ coordinate of a ray stays inside its half of the table (ground or sky), because the
     parametrisation maps each half onto its own texel centres, so the filter never blends
     light from below the horizon with light from above it.
+
+    Parameters
+    ----------
+    table : ndarray, shape (n_r, n_μ, n_μs, n_ν, C)
+        The unpacked 4D table.
+    uvwz : sequence of 4 array_like
+        ``(u_ν, u_μs, u_μ, u_r)`` in [0, 1] (as
+        :func:`mie_core.atmosphere.parametrisation.scattering_uvwz` returns them: texel
+        centres for r, μ, μ_s; ν samples at both ends), broadcast together.
+
+    Returns
+    -------
+    ndarray, shape (..., C)
+        The interpolated values.
     """
     n_r, n_mu, n_mu_s, n_nu, c = table.shape
     u_nu, u_mu_s, u_mu, u_r = (np.asarray(a, float) for a in uvwz)
