@@ -84,12 +84,23 @@ def _ior_table(entries, where):
 def read_mie_settings(path):
     """Read a CosmoScout Mie settings JSON.
 
+    Parameters
+    ----------
+    path : str or Path
+        The settings file.
+
     Returns
     -------
     distribution : Multimodal
         Size distribution (radii in metres).
     index : callable
         m(λ [m]) -> complex ndarray.
+
+    Raises
+    ------
+    MieSkyError
+        A malformed file: no size modes, an unsupported or incomplete mode, a bad ``ior``
+        or ``inclusion``.
     """
     from mie_core.optics.refractive_index import MaxwellGarnettIndex
     from mie_core.optics.size_distribution import LogNormal, ModifiedGamma, Multimodal, \
@@ -140,6 +151,21 @@ def mie_settings_to_params(path) -> dict:
 
     Index tables are not written to files: a constant index becomes ``[n, k]``; tabulated
     ones are reported in an error with the advice to save them as a CSV in presets/data.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CosmoScout Mie settings JSON.
+
+    Returns
+    -------
+    dict
+        ``size_modes`` and ``refractive_index`` of the ``mie`` model.
+
+    Raises
+    ------
+    MieSkyError
+        A tabulated ``ior``.
     """
     data = _load_json(path)
     names = {"logNormal": ("lognormal", "mean", "sigma", "mean_ln_r", "sigma_ln_r"),
@@ -161,7 +187,23 @@ def mie_settings_to_params(path) -> dict:
 
 
 def read_density_settings(path) -> list[dict]:
-    """Read a CosmoScout density settings JSON; returns its ``densityModes``, checked."""
+    """Read a CosmoScout density settings JSON.
+
+    Parameters
+    ----------
+    path : str or Path
+        The settings file.
+
+    Returns
+    -------
+    list of dict
+        Its ``densityModes``, checked.
+
+    Raises
+    ------
+    MieSkyError
+        No modes, an unknown type, a missing key, or a scale height or width not > 0 [m].
+    """
     data = _load_json(path)
     modes = data.get("densityModes")
     if not isinstance(modes, list) or not modes:
@@ -183,7 +225,25 @@ def read_density_settings(path) -> list[dict]:
 
 
 def sample_density(modes, altitudes) -> np.ndarray:
-    """Relative density Σ rel_i f_i(h) / Σ rel_i at altitudes h [m] (dimensionless)."""
+    """Relative density Σ rel_i f_i(h) / Σ rel_i at altitudes h [m] (dimensionless).
+
+    Parameters
+    ----------
+    modes : list of dict
+        CosmoScout density modes (as :func:`read_density_settings` returns them).
+    altitudes : array_like
+        Altitudes h [m].
+
+    Returns
+    -------
+    ndarray
+        Relative density (dimensionless).
+
+    Raises
+    ------
+    MieSkyError
+        The relative number densities sum to 0.
+    """
     h = np.asarray(altitudes, dtype=float)
     total = np.zeros_like(h)
     wsum = 0.0
@@ -203,7 +263,23 @@ def sample_density(modes, altitudes) -> np.ndarray:
 
 
 def cosmoscout_theta(theta_samples: int) -> np.ndarray:
-    """CosmoScout's angle grid [rad]: ``theta_samples`` from 0 to 90° → 2T − 1 to 180°."""
+    """CosmoScout's angle grid [rad]: ``theta_samples`` from 0 to 90° → 2T − 1 to 180°.
+
+    Parameters
+    ----------
+    theta_samples : int
+        T, the angles from 0 to 90°, ≥ 2.
+
+    Returns
+    -------
+    ndarray, shape (2T − 1,)
+        Scattering angles [rad], 0 to π.
+
+    Raises
+    ------
+    MieSkyError
+        T < 2.
+    """
     t = int(theta_samples)
     if t < 2:
         raise MieSkyError(f"theta samples must be >= 2 (angles from 0 to 90°), got {t}")
@@ -215,7 +291,19 @@ def _fmt(v: float) -> str:
 
 
 def write_phase_csv(path, wavelengths, theta, phase) -> None:
-    """Write ``lambda,θ_deg...`` rows: λ [m], P [1/sr] at θ [rad] (header in degrees)."""
+    """Write ``lambda,θ_deg...`` rows (header in degrees).
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    wavelengths : array_like, shape (L,)
+        λ [m].
+    theta : array_like, shape (T,)
+        Scattering angles θ [rad].
+    phase : array_like, shape (L, T)
+        P [1/sr] at θ.
+    """
     th_deg = np.degrees(np.asarray(theta, dtype=float))
     n = th_deg.size
     header = ["lambda"] + [_fmt(180.0 * t / (n - 1)) for t in range(n)]
@@ -226,7 +314,19 @@ def write_phase_csv(path, wavelengths, theta, phase) -> None:
 
 
 def write_coefficient_csv(path, wavelengths, values, name) -> None:
-    """Write ``lambda,<name>`` rows (λ [m], value [1/m])."""
+    """Write ``lambda,<name>`` rows.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    wavelengths : array_like, shape (L,)
+        λ [m].
+    values : array_like, shape (L,)
+        The coefficient [1/m].
+    name : str
+        The column name.
+    """
     with open(path, "w", newline="") as fh:
         fh.write(f"lambda,{name}\n")
         for lam, v in zip(np.atleast_1d(wavelengths), np.atleast_1d(values)):
@@ -234,7 +334,15 @@ def write_coefficient_csv(path, wavelengths, values, name) -> None:
 
 
 def write_density_csv(path, densities) -> None:
-    """Write ``density`` then one value per altitude (dimensionless)."""
+    """Write ``density`` then one value per altitude.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    densities : array_like
+        Relative densities (dimensionless), one per altitude.
+    """
     with open(path, "w", newline="") as fh:
         fh.write("density\n")
         for d in np.atleast_1d(densities):
@@ -260,10 +368,26 @@ def _read_csv(path):
 def read_tables(prefix):
     """Read PREFIX_phase.csv, PREFIX_scattering.csv, PREFIX_absorption.csv.
 
+    Parameters
+    ----------
+    prefix : str or Path
+        The common prefix of the files (also looked up in ``presets/data``).
+
     Returns
     -------
-    wavelengths (L,) [m], theta (T,) [rad], phase (L, T) [1/sr], beta_sca (L,) [1/m],
-    beta_abs (L,) [1/m]
+    wavelengths : ndarray, shape (L,)
+        Wavelengths [m].
+    theta : ndarray, shape (T,)
+        Scattering angles [rad].
+    phase : ndarray, shape (L, T)
+        Phase function [1/sr].
+    beta_sca, beta_abs : ndarray, shape (L,)
+        Scattering and absorption coefficients [1/m].
+
+    Raises
+    ------
+    MieSkyError
+        A file missing or malformed, or tables that list different wavelengths.
     """
     from mie_core.optics.refractive_index import data_dir
     pre = str(prefix)
@@ -290,7 +414,29 @@ def read_tables(prefix):
 
 def tables_model(params, wavelengths, theta):
     """Model ``cosmoscout_tables``: tables interpolated linearly in λ (no extrapolation
-    beyond 1e-9 relative) and θ, the phase renormalised to 1 over the sphere."""
+    beyond 1e-9 relative) and θ, the phase renormalised to 1 over the sphere.
+
+    Parameters
+    ----------
+    params : dict
+        The preset's parameters: ``prefix`` (see :func:`read_tables`).
+    wavelengths : ndarray, shape (L,)
+        Wavelengths [m].
+    theta : ndarray, shape (T,)
+        Scattering angles [rad].
+
+    Returns
+    -------
+    beta_sca, beta_abs : ndarray, shape (L,)
+        Scattering and absorption coefficients [1/m].
+    phase : ndarray, shape (L, T)
+        Phase function [1/sr].
+
+    Raises
+    ------
+    MieSkyError
+        Wavelengths outside the tables.
+    """
     from mie_core.optics.particles import phase_integral
     lam0, th0, ph0, bs0, ba0 = read_tables(params["prefix"])
     lam = np.atleast_1d(np.asarray(wavelengths, dtype=float))
