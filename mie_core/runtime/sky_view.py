@@ -104,6 +104,10 @@ FORMAT = 4  # 4: ν on the tables' axis (crowded towards the sun)
 class SkyViewLayout:
     """Where the sky-view images lie, and the constants of their lookup.
 
+    Attributes
+    ----------
+    shape : TableShape
+        The bundle's table shape.
     altitude : float
         Observer altitude [m] above the ground (at most the top of the atmosphere).
     n_nu, n_view : int
@@ -191,6 +195,17 @@ class SkyViewLayout:
 
     @classmethod
     def from_json(cls, d: dict) -> "SkyViewLayout":
+        """The layout from :meth:`to_json`'s dict.
+
+        Parameters
+        ----------
+        d : dict
+            As :meth:`to_json` returns it.
+
+        Returns
+        -------
+        SkyViewLayout
+        """
         s = dict(d["shape"])
         shape = TableShape(s["bottom_radius"], s["top_radius"], s["mu_s_min"],
                            tuple(s["transmittance"]), tuple(s["scattering"]),
@@ -207,13 +222,40 @@ def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
                 sun_direction=(0.0, 0.0, 1.0), n_nu: int = 128, n_view: int | None = None,
                 anchor_size=(256, 512), tiles_per_texel: int = 3) -> SkyViewLayout:
     """The layout of a sky view of ``bundle`` for an observer at ``altitude`` [m], anchored
-    at the sun ``sun_direction`` (unit vector, x east, y north, z up).
+    at the sun ``sun_direction``.
 
-    ``n_view`` defaults to twice the bundle's μ resolution (the bundle's texels are laid
-    out for a whole range of altitudes; at one altitude and with the upper sky given more
-    of them, this keeps the resampling within 0.7 % of the tables, see the tests). Raises :class:`MieSkyError` for an
-    observer above the atmosphere (seen from space, the sky is a thin limb that this
-    parametrisation does not resolve: use the full node sky) or a bad size.
+    Parameters
+    ----------
+    bundle : Bundle
+        The LUT bundle.
+    altitude : float
+        Observer altitude [m] above the ground.
+    ground : str
+        One of :data:`mie_core.runtime.evaluate.GROUND_MODES`.
+    sun_direction : sequence of 3 float
+        Unit vector (x east, y north, z up) of the anchor sun.
+    n_nu : int
+        Texels over ν per tile, ≥ 2.
+    n_view : int, optional
+        Texels over μ per tile, even, ≥ 4. Defaults to twice the bundle's μ resolution (the
+        bundle's texels are laid out for a whole range of altitudes; at one altitude and
+        with the upper sky given more of them, this keeps the resampling within 0.7 % of
+        the tables, see the tests).
+    anchor_size : (int, int)
+        (width, height) of the anchor images, ≥ 4, the height even.
+    tiles_per_texel : int
+        Tiles per μ_s texel interval of the bundle, ≥ 1.
+
+    Returns
+    -------
+    SkyViewLayout
+
+    Raises
+    ------
+    MieSkyError
+        An observer above the atmosphere (seen from space, the sky is a thin limb that this
+        parametrisation does not resolve: use the full node sky), a bad size, an unknown
+        ground mode or a sun direction that is not a unit vector.
     """
     shape = bundle_shape(bundle)
     if ground not in GROUND_MODES:
@@ -255,6 +297,20 @@ def tile_blend(layout: SkyViewLayout, ops, mu_s):
     blending the two tiles around the sun reproduces them (the finer grid serves the lit
     ground, whose light is computed per ray, not interpolated, and changes fast at
     twilight). Both depend on the sun alone: Cycles folds them per frame.
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+    ops : ops back end
+        :mod:`mie_core.ops` back end the values belong to.
+    mu_s : float or ops value
+        Cosine of the sun's zenith angle.
+
+    Returns
+    -------
+    i, f : ops value
+        Tile index and blend factor towards tile i + 1.
     """
     last = layout.grid_size - 1.0
     t = ops.clamp(geo.mu_s_unit(layout.shape, mu_s, ops) * last, 0.0, last)
@@ -263,14 +319,45 @@ def tile_blend(layout: SkyViewLayout, ops, mu_s):
 
 
 def horizon_zenith(shape: TableShape, r: float) -> float:
-    """Zenith angle θ_h [rad] of the horizon seen from radius ``r`` [m] (≥ π/2)."""
+    """Zenith angle θ_h [rad] of the horizon seen from radius ``r`` [m] (≥ π/2).
+
+    Parameters
+    ----------
+    shape : TableShape
+        Its ``bottom_radius`` [m] is the ground's.
+    r : float
+        Radius of the observer [m].
+
+    Returns
+    -------
+    float
+        θ_h [rad].
+    """
     return math.pi - math.asin(min(shape.bottom_radius / r, 1.0))
 
 
 def view_coord(layout: SkyViewLayout, ops, mu, hits):
-    """Coordinate v within a tile of view rays of cosine μ (``hits``: 1 for rays that hit
-    the ground): √(1 − θ/θ_h) over the sky half, √((θ − θ_h)/(π − θ_h)) over the ground
-    half, each on its own texel centres."""
+    """Coordinate v within a tile of view rays of cosine μ.
+
+    √(1 − θ/θ_h) over the sky half, √((θ − θ_h)/(π − θ_h)) over the ground half, each on
+    its own texel centres.
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+    ops : ops back end
+        :mod:`mie_core.ops` back end.
+    mu : ops value
+        Cosine of the view ray's zenith angle.
+    hits : ops value
+        1 for rays that hit the ground.
+
+    Returns
+    -------
+    ops value
+        v in [0, 1].
+    """
     half = layout.n_view / 2
     th = horizon_zenith(layout.shape, layout.radius)
     theta = ops.arccos(mu)
@@ -281,7 +368,22 @@ def view_coord(layout: SkyViewLayout, ops, mu, hits):
 
 
 def view_mu(layout: SkyViewLayout, v):
-    """Inverse of :func:`view_coord` (numpy): (μ, hits) at tile coordinates ``v``."""
+    """Inverse of :func:`view_coord` (numpy).
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+    v : array_like
+        Tile coordinates.
+
+    Returns
+    -------
+    mu : ndarray
+        Cosine of the view zenith angle.
+    hits : ndarray of bool
+        Whether the ray hits the ground.
+    """
     half = layout.n_view / 2
     th = horizon_zenith(layout.shape, layout.radius)
     v = np.asarray(v, float)
@@ -292,7 +394,23 @@ def view_mu(layout: SkyViewLayout, v):
 
 
 def view_coords(layout: SkyViewLayout, ops, mu, mu_s, nu):
-    """(u over ν, v within a tile) of view rays (μ, μ_s, ν) at the layout's observer."""
+    """(u over ν, v within a tile) of view rays (μ, μ_s, ν) at the layout's observer.
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+    ops : ops back end
+        :mod:`mie_core.ops` back end.
+    mu, mu_s, nu : ops value
+        Cosines of the view zenith angle, of the sun zenith angle and of the angle between
+        view and sun.
+
+    Returns
+    -------
+    u, v : ops value
+        Texture coordinates within a tile.
+    """
     shape, r = layout.shape, layout.radius
     hits = geo.ray_hits_ground(shape, r, mu, ops)
     v = view_coord(layout, ops, mu, hits)
@@ -301,8 +419,24 @@ def view_coords(layout: SkyViewLayout, ops, mu, mu_s, nu):
 
 
 def phases(layout: SkyViewLayout, ops, nu) -> list:
-    """Each particle constituent's RGB phase function at the rays' scattering angle, from
-    its phase image (rows v = 1 − γ/π, read at u = v: its two columns are equal)."""
+    """Each particle constituent's RGB phase function at the rays' scattering angle.
+
+    Read from its phase image (rows v = 1 − γ/π, read at u = v: its two columns are equal).
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+    ops : ops back end
+        :mod:`mie_core.ops` back end.
+    nu : ops value
+        Cosine of the scattering angle.
+
+    Returns
+    -------
+    list
+        One RGB phase function [1/sr] per particle constituent.
+    """
     if not layout.particles:
         return []
     v = ops.arccos(nu) * (-1.0 / np.pi) + 1.0  # one Multiply Add node
@@ -310,9 +444,27 @@ def phases(layout: SkyViewLayout, ops, nu) -> list:
 
 
 def sky_view_radiance(layout: SkyViewLayout, ops, mu, mu_s, nu, phase_colors=None):
-    """Sky radiance (Blender RGB) along view rays (μ, μ_s, ν) from the sky-view tiles:
+    """Sky radiance (Blender RGB) along view rays (μ, μ_s, ν) from the sky-view tiles.
+
     base + Σ particle single scattering × phase(θ), each a blend of two μ_s tiles.
-    ``phase_colors``: :func:`phases` of the rays, if already computed."""
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+    ops : ops back end
+        :mod:`mie_core.ops` back end whose textures are the sky-view images.
+    mu, mu_s, nu : ops value
+        Cosines of the view zenith angle, of the sun zenith angle and of the angle between
+        view and sun.
+    phase_colors : list, optional
+        :func:`phases` of the rays, if already computed.
+
+    Returns
+    -------
+    ops value
+        RGB radiance (Blender RGB).
+    """
     u, v = view_coords(layout, ops, mu, mu_s, nu)
     i, f = tile_blend(layout, ops, mu_s)
     columns, rows = layout.tile_grid
@@ -334,8 +486,23 @@ def sky_view_radiance(layout: SkyViewLayout, ops, mu, mu_s, nu, phase_colors=Non
 
 
 def anchor_uv(layout: SkyViewLayout, view_dirs):
-    """(u, v) of unit view vectors in the anchor images: what the Image Texture node's
-    Sphere projection computes from :meth:`SkyViewLayout.anchor_vector` (numpy)."""
+    """(u, v) of unit view vectors in the anchor images (numpy).
+
+    What the Image Texture node's Sphere projection computes from
+    :meth:`SkyViewLayout.anchor_vector`.
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+    view_dirs : array_like, shape (..., 3)
+        Unit view vectors (x east, y north, z up).
+
+    Returns
+    -------
+    u, v : ndarray, shape (...)
+        Texture coordinates.
+    """
     v = np.asarray(view_dirs, float)
     q = np.stack([v[..., 0], layout.flip_y * v[..., 1],
                   STRETCH * (v[..., 2] - layout.horizon_mu)], -1)
@@ -345,8 +512,19 @@ def anchor_uv(layout: SkyViewLayout, view_dirs):
 
 
 def anchor_directions(layout: SkyViewLayout) -> np.ndarray:
-    """Unit view vectors (height, width, 3) at the texel centres of the anchor images
-    (inverse of :func:`anchor_uv`)."""
+    """Unit view vectors at the texel centres of the anchor images (inverse of
+    :func:`anchor_uv`).
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+
+    Returns
+    -------
+    ndarray, shape (height, width, 3)
+        Unit view vectors (x east, y north, z up).
+    """
     width, height = layout.anchor_size
     u = (np.arange(width) + 0.5) / width
     w = (np.arange(height) + 0.5) / height
@@ -378,10 +556,25 @@ def _light(model, ops, layout, mu, mu_s, nu, hits) -> dict:
 
 def compute_sky_view(bundle: Bundle, layout: SkyViewLayout, part: str = "all") -> dict[str, np.ndarray]:
     """The sky-view images of ``layout`` from the bundle's tables (numpy evaluator at every
-    texel centre): tiles, name → (rows · n_view, columns · n_nu, 3) (tile k at row
-    ⌊k / columns⌋, column k mod columns of :attr:`SkyViewLayout.tile_grid`), and phase
-    images (``part`` "tiles"); anchor images, ``ANCHOR + name`` → (height, width, 3)
-    (``part`` "anchor"); both by default; float32, row 0 at the bottom."""
+    texel centre).
+
+    Parameters
+    ----------
+    bundle : Bundle
+        The LUT bundle.
+    layout : SkyViewLayout
+        The sky view.
+    part : {"all", "tiles", "anchor"}
+        "tiles": the tiles, name → (rows · n_view, columns · n_nu, 3) (tile k at row
+        ⌊k / columns⌋, column k mod columns of :attr:`SkyViewLayout.tile_grid`), and phase
+        images; "anchor": the anchor images, ``ANCHOR + name`` → (height, width, 3); both
+        by default.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The images, float32, row 0 at the bottom.
+    """
     model = SkyModel.from_bundle(bundle)
     ops = NumpyOps({n: bundle.image(n) for n in model.table_names()})
     out = {}
@@ -472,9 +665,24 @@ def _ensure_part(bundle: Bundle, layout: SkyViewLayout, key: str, part: str,
 
 def ensure_sky_view(bundle: Bundle, layout: SkyViewLayout) -> dict[str, Path]:
     """The sky-view images of ``layout``, computed and written into the bundle folder where
-    they are not already there: the tiles and phase images under one key, the anchor
-    images under another (:func:`_keys`), so a new anchor reuses the tiles. Keeps the
-    :data:`KEEP` most recently used sets. Returns image name → path."""
+    they are not already there.
+
+    The tiles and phase images are kept under one key, the anchor images under another
+    (:func:`_keys`), so a new anchor reuses the tiles. Keeps the :data:`KEEP` most
+    recently used sets.
+
+    Parameters
+    ----------
+    bundle : Bundle
+        The LUT bundle (its folder receives the images).
+    layout : SkyViewLayout
+        The sky view.
+
+    Returns
+    -------
+    dict of str to Path
+        Image name → path.
+    """
     tiles_key, anchor_key = _keys(bundle, layout)
     names = layout.image_names()
     anchors = [n for n in names if n.startswith(ANCHOR)]
@@ -494,13 +702,39 @@ def _recorded_sha256(path: Path) -> str:
 
 
 def sky_view_hashes(paths: dict[str, Path]) -> dict[str, str]:
-    """SHA-256 recorded for each sky-view image (from its ``skyview-<key>.json``)."""
+    """SHA-256 recorded for each sky-view image (from its ``skyview-<key>.json``).
+
+    Parameters
+    ----------
+    paths : dict of str to Path
+        Image name → path (as :func:`ensure_sky_view` returns them).
+
+    Returns
+    -------
+    dict of str to str
+        Image name → hex SHA-256.
+
+    Raises
+    ------
+    OSError, ValueError, KeyError
+        A missing or malformed ``skyview-<key>.json``.
+    """
     return {name: _recorded_sha256(Path(path)) for name, path in paths.items()}
 
 
 def verify_sky_view_file(path: Path) -> bool:
-    """Whether a sky-view image file matches the SHA-256 its metadata records (False for a
-    truncated, corrupt or orphaned file)."""
+    """Whether a sky-view image file matches the SHA-256 its metadata records.
+
+    Parameters
+    ----------
+    path : Path
+        A ``skyview-<key>-<name>.exr`` file.
+
+    Returns
+    -------
+    bool
+        False for a truncated, corrupt or orphaned file.
+    """
     try:
         return sha256_file(Path(path)) == _recorded_sha256(Path(path))
     except (OSError, ValueError, KeyError):
@@ -518,7 +752,23 @@ def _clean(folder: Path, keep: int) -> None:
 
 
 def load_sky_view(paths: dict[str, Path]) -> dict[str, np.ndarray]:
-    """Read sky-view images written by :func:`ensure_sky_view` (name → (H, W, 3))."""
+    """Read sky-view images written by :func:`ensure_sky_view`.
+
+    Parameters
+    ----------
+    paths : dict of str to Path
+        Image name → path.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Name → (H, W, 3).
+
+    Raises
+    ------
+    BundleError
+        An image without RGB channels.
+    """
     out = {}
     for name, path in paths.items():
         channels = read_exr(path)
@@ -530,11 +780,30 @@ def load_sky_view(paths: dict[str, Path]) -> dict[str, np.ndarray]:
 
 def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs, sun_dir,
                  lighting: bool = False):
-    """Numpy reference of the sky-view world: radiance (..., 3) along ``view_dirs`` (unit
-    vectors, x east, y north, z up) for a sun along ``sun_dir``: the anchor images for the
-    anchor sun, the tiles for any other. ``lighting``: what the rays that light the scene
-    see (diffuse bounces, light sampling): at the anchor sun the :data:`LIGHTING` image, at
-    any other the tiles, as for every ray."""
+    """Numpy reference of the sky-view world: the anchor images for the anchor sun, the tiles
+    for any other.
+
+    Parameters
+    ----------
+    bundle : Bundle
+        The LUT bundle.
+    layout : SkyViewLayout
+        The sky view.
+    images : dict of str to ndarray
+        The sky-view images (as :func:`load_sky_view` returns them).
+    view_dirs : array_like, shape (..., 3)
+        Unit view vectors (x east, y north, z up).
+    sun_dir : array_like, shape (3,)
+        Unit vector towards the sun.
+    lighting : bool
+        What the rays that light the scene see (diffuse bounces, light sampling): at the
+        anchor sun the :data:`LIGHTING` image, at any other the tiles, as for every ray.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Radiance (Blender RGB).
+    """
     from mie_core.lut.texture import sample_bilinear
 
     v = np.asarray(view_dirs, float)
