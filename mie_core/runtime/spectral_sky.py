@@ -22,8 +22,14 @@ class SpectralSky:
 
     Parameters
     ----------
-    spec, settings :
-        What to bake (the stages are computed, or loaded from ``cache_dir``).
+    spec : AtmosphereSpec
+        The atmosphere to bake.
+    settings : Settings
+        How to bake it (the stages are computed, or loaded from ``cache_dir``).
+    cache_dir : str or Path, optional
+        The stage cache.
+    progress : callable, optional
+        Progress callback, passed to :func:`mie_core.atmosphere.bake.compute_stages`.
     """
 
     def __init__(self, spec, settings, cache_dir=None, progress=None):
@@ -66,15 +72,44 @@ class SpectralSky:
         return np.where(outside, R1, r), mu2, mu_s2, visible
 
     def sky_radiance(self, r, mu, mu_s, nu):
-        """Spectral radiance (..., L) along view rays, without the sun's disc; for rays that
-        hit the ground, the light scattered between the observer and the ground only."""
+        """Spectral radiance along view rays, without the sun's disc.
+
+        For rays that hit the ground, the light scattered between the observer and the
+        ground only.
+
+        Parameters
+        ----------
+        r : array_like
+            Radius of the observer [m] (above the atmosphere: moved to where the ray enters).
+        mu, mu_s, nu : array_like
+            Cosines of the view zenith angle, of the sun zenith angle and of the angle
+            between view and sun, broadcast with ``r``.
+
+        Returns
+        -------
+        ndarray, shape (..., L)
+            Radiance [W·m⁻²·sr⁻¹·nm⁻¹].
+        """
         r, mu, mu_s, nu = np.broadcast_arrays(*(np.asarray(a, float) for a in (r, mu, mu_s, nu)))
         r2, mu2, mu_s2, visible = self._enter(r, mu, mu_s, nu)
         return self._radiance_inside(r2, mu2, mu_s2, nu) * visible[..., None]
 
     def transmittance(self, r, mu):
-        """Transmittance (..., L) along view rays to the top of the atmosphere; 0 for rays
-        that hit the ground, 1 for rays from space that miss the atmosphere."""
+        """Transmittance along view rays to the top of the atmosphere.
+
+        Parameters
+        ----------
+        r : array_like
+            Radius of the observer [m].
+        mu : array_like
+            Cosine of the view zenith angle.
+
+        Returns
+        -------
+        ndarray, shape (..., L)
+            Transmittance (dimensionless); 0 for rays that hit the ground, 1 for rays from
+            space that miss the atmosphere.
+        """
         r, mu = np.broadcast_arrays(np.asarray(r, float), np.asarray(mu, float))
         r2, mu2, _, visible = self._enter(r, mu, mu, np.ones_like(mu))
         t = ms.transmittance_to_top(self.atm, self.stages["optical_length"], r2, mu2)
@@ -83,21 +118,65 @@ class SpectralSky:
         return np.where(visible[..., None], t, 1.0)
 
     def sun_irradiance(self, r, mu_s):
-        """Direct solar irradiance (..., L) on a horizontal surface at radius r."""
+        """Direct solar irradiance on a horizontal surface at radius r.
+
+        Parameters
+        ----------
+        r : array_like
+            Radius [m] (clamped to the top of the atmosphere).
+        mu_s : array_like
+            Cosine of the sun zenith angle.
+
+        Returns
+        -------
+        ndarray, shape (..., L)
+            Irradiance [W·m⁻²·nm⁻¹].
+        """
         r = np.minimum(np.asarray(r, float), self.shape.top_radius)
         return ms.direct_irradiance(self.atm, self.stages["optical_length"], r, np.asarray(mu_s, float))
 
     def sky_irradiance(self, r, mu_s):
-        """Irradiance (..., L) from the sky (all orders but the last) on a horizontal
-        surface at radius r (Bruneton's GetSkyIrradiance)."""
+        """Irradiance from the sky (all orders but the last) on a horizontal surface at
+        radius r (Bruneton's GetSkyIrradiance).
+
+        Parameters
+        ----------
+        r : array_like
+            Radius [m] (clamped to the top of the atmosphere).
+        mu_s : array_like
+            Cosine of the sun zenith angle.
+
+        Returns
+        -------
+        ndarray, shape (..., L)
+            Irradiance [W·m⁻²·nm⁻¹].
+        """
         r = np.minimum(np.asarray(r, float), self.shape.top_radius)
         u, v = geo.irradiance_uv(self.shape, r, np.asarray(mu_s, float))
         return sample_bilinear(self.stages["irradiance"], u, v)
 
     def radiance_to_point(self, r, mu, mu_s, nu, d):
-        """In-scattered radiance (..., L) between the observer and a point at distance d [m]
-        along the view ray, and the transmittance to it (Bruneton's GetSkyRadianceToPoint:
-        the difference of two table lookups)."""
+        """In-scattered radiance between the observer and a point at distance d [m] along
+        the view ray, and the transmittance to it (Bruneton's GetSkyRadianceToPoint: the
+        difference of two table lookups).
+
+        Parameters
+        ----------
+        r : array_like
+            Radius of the observer [m].
+        mu, mu_s, nu : array_like
+            Cosines of the view zenith angle, of the sun zenith angle and of the angle
+            between view and sun.
+        d : array_like
+            Distance to the point [m].
+
+        Returns
+        -------
+        radiance : ndarray, shape (..., L)
+            In-scattered radiance [W·m⁻²·sr⁻¹·nm⁻¹].
+        transmittance : ndarray, shape (..., L)
+            Transmittance to the point (dimensionless).
+        """
         r, mu, mu_s, nu, d = np.broadcast_arrays(*(np.asarray(a, float) for a in (r, mu, mu_s, nu, d)))
         shape = self.shape
         r_p = np.clip(np.sqrt(d * d + 2 * r * mu * d + r * r), shape.bottom_radius, shape.top_radius)
@@ -115,9 +194,31 @@ class SpectralSky:
         return np.maximum(l0 - t * lp, 0.0), t
 
     def rgb(self, radiance):
-        """Blender RGB of spectral radiance (last axis wavelengths)."""
+        """Blender RGB of spectral radiance.
+
+        Parameters
+        ----------
+        radiance : ndarray, shape (..., L)
+            Spectral radiance [W·m⁻²·sr⁻¹·nm⁻¹] (last axis wavelengths).
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            Blender RGB.
+        """
         return radiance @ self.rgb_weights.T
 
     def luminance(self, radiance):
-        """Luminance [cd/m²] of spectral radiance."""
+        """Luminance [cd/m²] of spectral radiance.
+
+        Parameters
+        ----------
+        radiance : ndarray, shape (..., L)
+            Spectral radiance [W·m⁻²·sr⁻¹·nm⁻¹].
+
+        Returns
+        -------
+        ndarray, shape (...)
+            Luminance [cd/m²].
+        """
         return radiance @ self.xyz_weights[1]
