@@ -16,8 +16,10 @@ from mie_core.errors import MieSkyError
 
 @dataclass(frozen=True)
 class DensityMode:
-    """One term of a density profile.
+    """One term of a density profile; call it with altitudes h [m] for its ρ(h) (unitless).
 
+    Attributes
+    ----------
     kind : str
         ``exponential`` ρ = exp(−h/H); ``double_exponential`` ρ = exp(1 − exp(h/H)) (Mars
         dust, CosmoScout's "doubleExponential"); ``tent`` ρ = max(0, 1 − |h − peak|/half_width)
@@ -28,6 +30,8 @@ class DensityMode:
         Multiplies the mode.
     scale_height, peak_altitude, half_width, top : float
         Lengths [m], as the kind needs.
+    altitudes, values : tuple of float
+        The ``tabulated`` kind's altitudes [m] and densities (unitless).
     """
 
     kind: str
@@ -68,7 +72,15 @@ KINDS = {
 
 @dataclass(frozen=True)
 class DensityProfile:
-    """Sum of :class:`DensityMode` terms; call it with altitudes [m] for ρ(h) (unitless)."""
+    """Sum of :class:`DensityMode` terms; call it with altitudes [m] for ρ(h) (unitless).
+
+    The sum is floored at 0.
+
+    Attributes
+    ----------
+    modes : tuple of DensityMode
+        The terms.
+    """
 
     modes: tuple[DensityMode, ...]
 

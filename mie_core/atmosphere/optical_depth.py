@@ -35,7 +35,23 @@ REFERENCE_WAVELENGTH = {"mars": 880e-9, "earth": 550e-9}
 
 
 def reference_wavelength(body: str) -> float:
-    """:data:`REFERENCE_WAVELENGTH` of ``body`` [m]."""
+    """:data:`REFERENCE_WAVELENGTH` of ``body`` [m].
+
+    Parameters
+    ----------
+    body : str
+        The body (``"earth"``, ``"mars"``).
+
+    Returns
+    -------
+    float
+        Wavelength [m].
+
+    Raises
+    ------
+    PresetError
+        An unknown body.
+    """
     try:
         return REFERENCE_WAVELENGTH[body]
     except KeyError:
@@ -45,13 +61,40 @@ def reference_wavelength(body: str) -> float:
 
 def is_particle(constituent) -> bool:
     """Whether the optical-depth (and amount) knob scales this constituent: not the
-    molecules, not a pure absorbing gas."""
+    molecules, not a pure absorbing gas.
+
+    Parameters
+    ----------
+    constituent : Constituent
+        A constituent of a spec.
+
+    Returns
+    -------
+    bool
+    """
     return not MODELS[constituent.model].molecular and constituent.model != "gas_absorption"
 
 
 def column_integral(profile, height: float, intervals: int = 20000) -> float:
-    """∫₀^height ρ(h) dh [m] by composite Simpson on ``intervals`` (even) intervals; for the
-    presets' smooth profiles (scale heights ≥ 100 m over ≤ 100 km) relative error < 1e-9."""
+    """∫₀^height ρ(h) dh [m] by composite Simpson on ``intervals`` (even) intervals.
+
+    For the presets' smooth profiles (scale heights ≥ 100 m over ≤ 100 km) the relative
+    error is < 1e-9.
+
+    Parameters
+    ----------
+    profile : callable
+        ρ(h) (unitless) of altitudes h [m], e.g. a ``DensityProfile``.
+    height : float
+        Upper limit [m].
+    intervals : int
+        Number of intervals (an odd number is raised by one).
+
+    Returns
+    -------
+    float
+        The column integral [m].
+    """
     n = intervals + intervals % 2
     h = np.linspace(0.0, float(height), n + 1)
     w = np.ones(n + 1)
@@ -68,7 +111,25 @@ def _extinction(name: str, model: str, params_json: str, wavelength: float) -> f
 
 def extinction(constituent, wavelength: float) -> float:
     """β_ext = β_sca + β_abs [1/m] of a constituent where ρ = 1, amount 1, at one
-    wavelength [m] (from its optics model; cached by its parameters)."""
+    wavelength [m] (from its optics model; cached by its parameters).
+
+    Parameters
+    ----------
+    constituent : Constituent
+        A constituent of a spec.
+    wavelength : float
+        Wavelength [m].
+
+    Returns
+    -------
+    float
+        β_ext [1/m].
+
+    Raises
+    ------
+    PresetError
+        The optics model cannot give the extinction at that wavelength.
+    """
     try:
         return _extinction(constituent.name, constituent.model,
                            json.dumps(constituent.params, sort_keys=True, default=list),
@@ -80,7 +141,20 @@ def extinction(constituent, wavelength: float) -> float:
 
 def particle_optical_depth(spec, wavelength: float | None = None) -> float:
     """Vertical optical depth of ``spec``'s particles from the ground to the top of the
-    atmosphere at ``wavelength`` [m] (default: the body's :data:`REFERENCE_WAVELENGTH`)."""
+    atmosphere.
+
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    wavelength : float, optional
+        Wavelength [m] (default: the body's :data:`REFERENCE_WAVELENGTH`).
+
+    Returns
+    -------
+    float
+        Optical depth τ (dimensionless).
+    """
     lam = reference_wavelength(spec.body) if wavelength is None else float(wavelength)
     height = spec.planet.top_radius - spec.planet.bottom_radius
     return float(sum(c.amount * extinction(c, lam) * column_integral(c.density, height)
@@ -89,9 +163,27 @@ def particle_optical_depth(spec, wavelength: float | None = None) -> float:
 
 def with_optical_depth(spec, tau: float, wavelength: float | None = None):
     """A copy of ``spec`` whose particles' amounts are scaled by one factor so that their
-    vertical optical depth at ``wavelength`` (default: the body's reference) is ``tau``.
+    vertical optical depth at ``wavelength`` is ``tau``.
 
-    Raises :class:`PresetError` where τ < 0 or the preset has no particles to scale."""
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    tau : float
+        The optical depth τ wanted (dimensionless), finite and ≥ 0.
+    wavelength : float, optional
+        Wavelength [m] (default: the body's reference).
+
+    Returns
+    -------
+    AtmosphereSpec
+        The copy.
+
+    Raises
+    ------
+    PresetError
+        τ < 0 (or not finite), or the preset has no particles to scale.
+    """
     tau = float(tau)
     if not np.isfinite(tau) or tau < 0:
         raise PresetError(f"preset {spec.name!r}: optical depth {tau!r} is not allowed: "
