@@ -23,6 +23,8 @@ PAPER_WAVELENGTHS_NM = tuple(float(w) for w in np.linspace(360.0, 830.0, 15))
 class BakeSettings:
     """What a bake computes and at which resolution.
 
+    Attributes
+    ----------
     wavelengths_nm : tuple of float
         Wavelengths of the spectral precompute [nm].
     transmittance_size : (int, int)
@@ -119,6 +121,18 @@ MAX_THETA_SAMPLES = 65536
 def resolve_settings(tier: str = DEFAULT_TIER, **overrides) -> BakeSettings:
     """The settings of ``tier`` with ``overrides`` (field=value) applied and validated.
 
+    Parameters
+    ----------
+    tier : str
+        A quality tier, a key of ``TIERS``.
+    **overrides
+        :class:`BakeSettings` fields and their values (None: keep the tier's).
+
+    Returns
+    -------
+    BakeSettings
+        The validated settings.
+
     Raises
     ------
     MieSkyError
@@ -143,7 +157,18 @@ def _positive_ints(name, values, minimum):
 
 
 def validate_settings(s: BakeSettings) -> None:
-    """Raise :class:`MieSkyError` naming the first bad field of ``s``."""
+    """Raise :class:`MieSkyError` naming the first bad field of ``s``.
+
+    Parameters
+    ----------
+    s : BakeSettings
+        The settings to check.
+
+    Raises
+    ------
+    MieSkyError
+        A field out of range (the first, named in the message).
+    """
     lam = s.wavelengths_nm
     if len(lam) < 1 or any(not np.isfinite(w) or w < 360.0 or w > 830.0 for w in lam):
         raise MieSkyError(f"wavelengths_nm = {list(lam)}: give at least one wavelength, each "
@@ -216,7 +241,23 @@ def _check_bounds(s: BakeSettings) -> None:
 
 
 def parse_wavelengths(text: str) -> tuple[float, ...]:
-    """Parse ``"680,550,440"`` [nm] (CLI form) into a tuple; clear error on bad input."""
+    """Parse ``"680,550,440"`` [nm] (CLI form) into a tuple; clear error on bad input.
+
+    Parameters
+    ----------
+    text : str
+        Comma-separated wavelengths [nm].
+
+    Returns
+    -------
+    tuple of float
+        Wavelengths [nm].
+
+    Raises
+    ------
+    MieSkyError
+        Non-numeric input, no wavelengths, or more than ``MAX_WAVELENGTHS``.
+    """
     try:
         values = tuple(float(t) for t in text.split(",") if t.strip())
     except ValueError:
