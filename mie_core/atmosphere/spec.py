@@ -51,7 +51,27 @@ AMOUNT_MAX = 1.0e12
 
 
 def check_name(name, where: str, what: str = "name") -> str:
-    """``name`` if it is an identifier (:data:`NAME_PATTERN`), else :class:`PresetError`."""
+    """``name`` if it is an identifier (:data:`NAME_PATTERN`), else :class:`PresetError`.
+
+    Parameters
+    ----------
+    name : str
+        The name to check.
+    where : str
+        Where it comes from, named in the error.
+    what : str
+        What it names, named in the error.
+
+    Returns
+    -------
+    str
+        ``name``.
+
+    Raises
+    ------
+    PresetError
+        Not an identifier.
+    """
     import re
 
     if not isinstance(name, str) or not re.fullmatch(NAME_PATTERN, name):
@@ -60,9 +80,21 @@ def check_name(name, where: str, what: str = "name") -> str:
 
 
 def safe_name(name) -> str:
-    """A file-name-safe form of ``name``: characters outside letters, digits, '-' and '_'
-    replaced by '_', at most 64 (the cache paths are built from this and a content hash,
-    never from raw text)."""
+    """A file-name-safe form of ``name``.
+
+    Characters outside letters, digits, '-' and '_' are replaced by '_', at most 64 (the
+    cache paths are built from this and a content hash, never from raw text).
+
+    Parameters
+    ----------
+    name : object
+        The name (converted with ``str``).
+
+    Returns
+    -------
+    str
+        The safe form (``"preset"`` if nothing is left).
+    """
     import re
 
     text = re.sub(r"[^A-Za-z0-9_-]", "_", str(name))[:64].lstrip("-_")
@@ -85,6 +117,8 @@ def _check_finite_params(value, where: str, key: str) -> None:
 class Planet:
     """The planet and its sun.
 
+    Attributes
+    ----------
     bottom_radius, top_radius : float
         Radii of the ground and of the top of the atmosphere [m].
     ground_albedo : float
@@ -113,8 +147,19 @@ class Planet:
 class Constituent:
     """One constituent: optics model name and parameters, density profile, amount.
 
-    ``amount`` scales β_sca and β_abs (1 = as the model gives them); 0 switches the
-    constituent off without removing it from the preset.
+    Attributes
+    ----------
+    name : str
+        The constituent's name in its preset.
+    model : str
+        The optics model's name (a key of ``MODELS``).
+    params : dict
+        The model's parameters.
+    density : DensityProfile
+        The density profile ρ(h).
+    amount : float
+        Scales β_sca and β_abs (1 = as the model gives them); 0 switches the constituent
+        off without removing it from the preset.
     """
 
     name: str
@@ -126,7 +171,23 @@ class Constituent:
 
 @dataclass(frozen=True)
 class AtmosphereSpec:
-    """A whole atmosphere as loaded from a preset."""
+    """A whole atmosphere as loaded from a preset.
+
+    Attributes
+    ----------
+    name : str
+        The preset's name.
+    body : str
+        The body (``"earth"``, ``"mars"``).
+    planet : Planet
+        The planet and its sun.
+    constituents : tuple of Constituent
+        The constituents.
+    description : str
+        A description.
+    source : str
+        The file it was loaded from (not compared).
+    """
 
     name: str
     body: str
@@ -154,8 +215,13 @@ _USER_NAME = "lower-case letters, digits, '-' and '_', starting with a letter (a
 
 
 def set_user_presets_dir(path: str | Path | None) -> None:
-    """Where :func:`save_user_preset` writes and :func:`load_preset` also looks (None: only
-    ``$MIE_SKY_USER_PRESETS``, if set)."""
+    """Set where :func:`save_user_preset` writes and :func:`load_preset` also looks.
+
+    Parameters
+    ----------
+    path : str, Path or None
+        The folder (None: only ``$MIE_SKY_USER_PRESETS``, if set).
+    """
     global _USER_PRESETS_DIR
     _USER_PRESETS_DIR = Path(path) if path is not None else None
 
@@ -182,7 +248,21 @@ def list_presets() -> list[str]:
 def preset_path(name: str) -> Path:
     """The file of preset ``name``: shipped first, then the user's folder.
 
-    Raises :class:`PresetError` for an unknown name, listing the available ones."""
+    Parameters
+    ----------
+    name : str
+        The preset's name.
+
+    Returns
+    -------
+    Path
+        The preset file.
+
+    Raises
+    ------
+    PresetError
+        An unknown name (the message lists the available ones).
+    """
     path = PRESETS_DIR / f"{name}.toml"
     if path.is_file():
         return path
@@ -204,10 +284,31 @@ def save_user_preset(name: str, base: str, overrides: dict | None = None,
         [overrides]
         particle_amount = 2.5
 
-    Written atomically (temporary file, then renamed). Returns the path.
+    Written atomically (temporary file, then renamed).
 
-    Raises :class:`PresetError` for a bad name (or one of a shipped preset), no user preset
-    folder, an existing file without ``overwrite``, or knobs the base does not accept.
+    Parameters
+    ----------
+    name : str
+        The user preset's name (not one of a shipped preset).
+    base : str
+        The preset it is based on.
+    overrides : dict, optional
+        The artist's knobs (see :func:`apply_overrides`).
+    description : str
+        A description.
+    overwrite : bool
+        Replace an existing file.
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    PresetError
+        A bad name (or one of a shipped preset), no user preset folder, an existing file
+        without ``overwrite``, or knobs the base does not accept.
     """
     import os
     import re
@@ -244,8 +345,22 @@ def save_user_preset(name: str, base: str, overrides: dict | None = None,
 def load_preset(name_or_path: str | Path = DEFAULT_PRESET, _suffix_ok: bool = False,
                 _depth: int = 0) -> AtmosphereSpec:
     """Load and validate a preset by name (``presets/NAME.toml``, then the user's presets)
-    or by file path. A user preset (``base`` plus ``[overrides]``, see
-    :func:`save_user_preset`) loads as its base with the knobs applied, under its own name.
+    or by file path.
+
+    A user preset (``base`` plus ``[overrides]``, see :func:`save_user_preset`) loads as
+    its base with the knobs applied, under its own name.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A preset name or a ``.toml`` path.
+    _suffix_ok, _depth
+        Internal (the nesting of base presets).
+
+    Returns
+    -------
+    AtmosphereSpec
+        The validated atmosphere.
 
     Raises
     ------
@@ -308,7 +423,24 @@ def _derived_spec(data: dict, where: str, depth: int) -> AtmosphereSpec:
 
 
 def parse_spec(data: dict, where: str = "<preset>") -> AtmosphereSpec:
-    """Validate a preset's parsed TOML (a dict) into an :class:`AtmosphereSpec`."""
+    """Validate a preset's parsed TOML (a dict) into an :class:`AtmosphereSpec`.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed TOML.
+    where : str
+        Where it comes from, named in errors.
+
+    Returns
+    -------
+    AtmosphereSpec
+
+    Raises
+    ------
+    PresetError
+        An unknown or missing key, or a value out of range.
+    """
     _check_keys(data, _TOP_KEYS, _TOP_REQUIRED, where, "top level")
     for key, typ in _TOP_KEYS.items():
         if key in data and not isinstance(data[key], typ):
@@ -462,8 +594,17 @@ OVERRIDES = ("ground_albedo", "particle_amount", "inclusion_fraction", "layer_to
 
 
 def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereSpec:
-    """A copy of ``spec`` with the artist's knobs applied (each optional):
+    """A copy of ``spec`` with the artist's knobs applied.
 
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    overrides : dict or None
+        The knobs (each optional, see below); None or empty: ``spec`` itself.
+
+    Other Parameters
+    ----------------
     ground_albedo : float in [0, 1]
         Replaces the planet's ground albedo.
     particle_amount : float ≥ 0
@@ -480,7 +621,15 @@ def apply_overrides(spec: AtmosphereSpec, overrides: dict | None) -> AtmosphereS
         550 nm on Earth (AOD); applied after the other knobs and instead of
         ``particle_amount`` (:mod:`mie_core.atmosphere.optical_depth`).
 
-    Raises :class:`PresetError` for an unknown knob or a value out of range.
+    Returns
+    -------
+    AtmosphereSpec
+        The copy.
+
+    Raises
+    ------
+    PresetError
+        An unknown knob or a value out of range.
     """
     import dataclasses
 
