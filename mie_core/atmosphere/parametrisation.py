@@ -36,6 +36,8 @@ from mie_core.optics.base import rayleigh_phase as _rayleigh_phase
 class TableShape:
     """Sizes of the tables (texels) and the atmosphere bounds they are laid over.
 
+    Attributes
+    ----------
     bottom_radius, top_radius : float
         Radii of the ground and the top of the atmosphere [m].
     mu_s_min : float
@@ -80,8 +82,22 @@ class TableShape:
 
 
 def tex_coord(x, size):
-    """Map x in [0, 1] to the texture coordinate between the centres of the first and last
-    texels of a table of ``size`` texels (Bruneton's GetTextureCoordFromUnitRange).
+    """Map x in [0, 1] to a texel-centred texture coordinate.
+
+    The coordinate lies between the centres of the first and last texels of a table of
+    ``size`` texels (Bruneton's GetTextureCoordFromUnitRange).
+
+    Parameters
+    ----------
+    x : float or array_like
+        Position on the unit range [0, 1].
+    size : int
+        Number of texels of the table's axis.
+
+    Returns
+    -------
+    float or ndarray
+        The texture coordinate, from 0.5/size to 1 − 0.5/size.
 
     >>> tex_coord(0.0, 4), tex_coord(1.0, 4), unit_range(tex_coord(0.3, 4), 4)
     (0.125, 0.875, 0.3)
@@ -90,30 +106,111 @@ def tex_coord(x, size):
 
 
 def unit_range(u, size):
-    """Inverse of :func:`tex_coord`."""
+    """Inverse of :func:`tex_coord`.
+
+    Parameters
+    ----------
+    u : float or array_like
+        Texture coordinate.
+    size : int
+        Number of texels of the table's axis.
+
+    Returns
+    -------
+    float or ndarray
+        The position x on the unit range [0, 1].
+    """
     return (u - 0.5 / size) / (1.0 - 1.0 / size)
 
 
 def distance_to_top(shape: TableShape, r, mu, ops=NUMPY):
-    """Distance [m] from radius r along a ray of cosine μ to the top of the atmosphere."""
+    """Distance from radius r along a ray of cosine μ to the top of the atmosphere.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape (the radius of the top of the atmosphere).
+    r : ops value
+        Radius [m].
+    mu : ops value
+        Cosine of the ray's zenith angle [unitless].
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    ops value
+        Distance [m].
+    """
     disc = r * r * (mu * mu - 1.0) + shape.top_radius ** 2
     return ops.maximum(-r * mu + ops.sqrt(disc), 0.0)
 
 
 def distance_to_bottom(shape: TableShape, r, mu, ops=NUMPY):
-    """Distance [m] from radius r along a ray of cosine μ to the ground sphere."""
+    """Distance from radius r along a ray of cosine μ to the ground sphere.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape (the ground radius).
+    r : ops value
+        Radius [m].
+    mu : ops value
+        Cosine of the ray's zenith angle [unitless].
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    ops value
+        Distance [m].
+    """
     disc = r * r * (mu * mu - 1.0) + shape.bottom_radius ** 2
     return ops.maximum(-r * mu - ops.sqrt(disc), 0.0)
 
 
 def ray_hits_ground(shape: TableShape, r, mu, ops=NUMPY):
-    """1.0 where the ray (r, μ) hits the ground, else 0.0."""
+    """Whether the ray (r, μ) hits the ground.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape (the ground radius).
+    r : ops value
+        Radius [m].
+    mu : ops value
+        Cosine of the ray's zenith angle [unitless].
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    ops value
+        1.0 where the ray (r, μ) hits the ground, else 0.0.
+    """
     disc = r * r * (mu * mu - 1.0) + shape.bottom_radius ** 2
     return ops.less(mu, 0.0) * (1.0 - ops.less(disc, 0.0))
 
 
 def transmittance_uv(shape: TableShape, r, mu, ops=NUMPY):
-    """Texture coordinates (u over μ, v over r) of the transmittance table."""
+    """Texture coordinates of the transmittance table.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    r : ops value
+        Radius [m].
+    mu : ops value
+        Cosine of the view zenith angle [unitless].
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    (ops value, ops value)
+        (u over μ, v over r).
+    """
     width, height = shape.transmittance
     H = shape.horizon_length
     rho = ops.sqrt(r * r - shape.bottom_radius ** 2)
@@ -131,6 +228,24 @@ def scattering_uvwz(shape: TableShape, r, mu, mu_s, nu, hits_ground, ops=NUMPY):
     ``hits_ground`` is a 0/1 value from :func:`ray_hits_ground`; rays that hit the ground
     use the lower half of the μ axis, rays that do not the upper half, so the table is
     sharp at the horizon (Bruneton 2017, "Precomputation", scattering texture mapping).
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    r : ops value
+        Radius [m].
+    mu, mu_s, nu : ops value
+        Cosines of the view zenith, sun zenith and view–sun angles [unitless].
+    hits_ground : ops value
+        1 where the ray hits the ground, else 0 (from :func:`ray_hits_ground`).
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    tuple of ops value
+        (u_ν, u_μs, u_μ, u_r).
     """
     n_r, n_mu, n_mu_s, _ = shape.scattering
     R0 = shape.bottom_radius
@@ -143,28 +258,73 @@ def scattering_uvwz(shape: TableShape, r, mu, mu_s, nu, hits_ground, ops=NUMPY):
 
 
 def nu_unit(nu, ops=NUMPY):
-    """The scattering-angle cosine ν mapped to the table's [0, 1] axis: u = 1 − √(θ/π),
-    θ = arccos ν, so that the texels crowd towards the sun (θ = 0), where orders ≥ 2 of
-    forward-peaked particles (Martian dust, haze) keep a sharp aureole; linear in ν
-    (Bruneton's mapping) put the first texel 29° (16 texels) to 44° (8) from the sun and
+    """The scattering-angle cosine ν mapped to the table's [0, 1] axis.
+
+    u = 1 − √(θ/π), θ = arccos ν, so that the texels crowd towards the sun (θ = 0), where
+    orders ≥ 2 of forward-peaked particles (Martian dust, haze) keep a sharp aureole; linear
+    in ν (Bruneton's mapping) put the first texel 29° (16 texels) to 44° (8) from the sun and
     smeared that aureole over the sky. With 16 texels they lie 0.8°, 3.2°, 7.2°, 12.8° …
-    from the sun. (Its inverse is :func:`nu_from_unit`.)"""
+    from the sun. (Its inverse is :func:`nu_from_unit`.)
+
+    Parameters
+    ----------
+    nu : ops value
+        Cosine of the view–sun angle [unitless].
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    ops value
+        The axis coordinate u in [0, 1].
+    """
     return 1.0 - ops.sqrt(ops.arccos(nu) * (1.0 / np.pi))
 
 
 def nu_from_unit(u):
-    """Inverse of :func:`nu_unit` (numpy): ν at axis coordinate u in [0, 1]."""
+    """Inverse of :func:`nu_unit` (numpy): ν at axis coordinate u in [0, 1].
+
+    Parameters
+    ----------
+    u : float or array_like
+        Axis coordinate in [0, 1].
+
+    Returns
+    -------
+    ndarray
+        Cosine ν of the view–sun angle [unitless].
+    """
     return np.cos(np.pi * (1.0 - np.asarray(u, float)) ** 2)
 
 
 def view_mu_coord(shape: TableShape, r, mu, hits_ground, n_mu: int, ops=NUMPY):
-    """Texture coordinate over μ of a table with ``n_mu`` texels (half of them for rays that
-    hit the ground, the lower half), for rays (r, μ) inside the atmosphere.
+    """Texture coordinate over μ of a table with ``n_mu`` texels.
 
-    The coordinate is the distance to the ray's end rescaled between its extremes (Bruneton
-    2017, GetScatteringTextureUvwzFromRMuMuSNu): dense near the horizon, where the sky
-    changes fastest, and each half maps onto its own texel centres, so the filter never
-    blends a ground ray with a sky ray.
+    Half of the texels are for rays that hit the ground (the lower half); the map is for
+    rays (r, μ) inside the atmosphere. The coordinate is the distance to the ray's end
+    rescaled between its extremes (Bruneton 2017, GetScatteringTextureUvwzFromRMuMuSNu):
+    dense near the horizon, where the sky changes fastest, and each half maps onto its own
+    texel centres, so the filter never blends a ground ray with a sky ray.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    r : ops value
+        Radius [m].
+    mu : ops value
+        Cosine of the view zenith angle [unitless].
+    hits_ground : ops value
+        1 where the ray hits the ground, else 0.
+    n_mu : int
+        Number of texels over μ.
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    ops value
+        The texture coordinate over μ.
     """
     R0, R1 = shape.bottom_radius, shape.top_radius
     H = shape.horizon_length
@@ -185,8 +345,26 @@ def view_mu_coord(shape: TableShape, r, mu, hits_ground, n_mu: int, ops=NUMPY):
 
 
 def mu_from_view_coord(shape: TableShape, r, u_mu, n_mu: int):
-    """Inverse of :func:`view_mu_coord` (numpy): (μ, hits_ground) at coordinates ``u_mu``
-    for observers at radius ``r`` [m] (broadcast together)."""
+    """Inverse of :func:`view_mu_coord` (numpy).
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    r : float or array_like
+        Observer radius [m] (broadcast together with ``u_mu``).
+    u_mu : float or array_like
+        Texture coordinates over μ.
+    n_mu : int
+        Number of texels over μ.
+
+    Returns
+    -------
+    mu : ndarray
+        Cosine of the view zenith angle [unitless].
+    hits_ground : ndarray of bool
+        Whether the ray hits the ground.
+    """
     R0, R1, H = shape.bottom_radius, shape.top_radius, shape.horizon_length
     r, u_mu = np.broadcast_arrays(np.asarray(r, float), np.asarray(u_mu, float))
     rho = np.sqrt(np.maximum(r * r - R0 * R0, 0.0))
@@ -220,9 +398,10 @@ def _mu_s_distance_unit(shape: TableShape, mu_s, ops=NUMPY):
 
 
 def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
-    """The sun-zenith cosine μ_s mapped to [0, 1] (μ_s,min → 0, the zenith → 1); on a
-    cropped axis (``shape.mu_s_start`` > 0) the part from there to 1, suns below it clamped
-    to 0.
+    """The sun-zenith cosine μ_s mapped to [0, 1] (μ_s,min → 0, the zenith → 1).
+
+    On a cropped axis (``shape.mu_s_start`` > 0) the part from there to 1, suns below it
+    clamped to 0.
 
     Bruneton's distance mapping, which gives most texels to twilight (where the sky
     changes fastest with the sun), plus a daytime term linear in the sun's zenith angle
@@ -233,6 +412,20 @@ def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
     interpolated over that interval, and the Martian zenith sky came out up to 2.5× too
     bright. Below the horizon the axis is Bruneton's, compressed by 1 + k (k =
     :data:`MU_S_DAY_WEIGHT`), so twilight keeps its shape on the texels.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape (μ_s,min and ``mu_s_start``).
+    mu_s : ops value
+        Cosine of the sun zenith angle [unitless].
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    ops value
+        The axis coordinate x in [0, 1].
     """
     k = MU_S_DAY_WEIGHT
     day = ops.maximum(1.0 - ops.arccos(mu_s) * (2.0 / np.pi), 0.0)
@@ -244,8 +437,23 @@ def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
 
 
 def mu_s_from_unit(shape: TableShape, x):
-    """Inverse of :func:`mu_s_unit` (numpy) for x in [0, 1], by interpolation on a dense
-    monotonic table of the forward map (the blend has no closed-form inverse)."""
+    """Inverse of :func:`mu_s_unit` (numpy) for x in [0, 1].
+
+    By interpolation on a dense monotonic table of the forward map (the blend has no
+    closed-form inverse).
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape (μ_s,min and ``mu_s_start``).
+    x : float or array_like
+        Axis coordinate in [0, 1].
+
+    Returns
+    -------
+    ndarray
+        Cosine μ_s of the sun zenith angle [unitless].
+    """
     x = shape.mu_s_start + np.asarray(x, float) * (1.0 - shape.mu_s_start)
     theta_max = float(np.arccos(shape.mu_s_min))
     grid = np.linspace(theta_max, 0.0, 4001)
@@ -263,9 +471,26 @@ def mu_s_from_unit(shape: TableShape, x):
 
 
 def crop_mu_s(shape: TableShape, mu_s_lo: float, n_mu_s: int) -> tuple[float, int]:
-    """(mu_s_start, texels) of a μ_s axis of ``n_mu_s`` texels over the whole range (that
-    of ``shape`` with ``mu_s_start`` 0) cropped to cover suns of zenith cosine ≥ ``mu_s_lo``:
-    the full axis's texels from the last one at or below ``mu_s_lo`` up, at least 2."""
+    """A μ_s axis cropped to cover suns of zenith cosine ≥ ``mu_s_lo``.
+
+    The axis of ``n_mu_s`` texels over the whole range (that of ``shape`` with
+    ``mu_s_start`` 0) keeps the full axis's texels from the last one at or below
+    ``mu_s_lo`` up, at least 2.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    mu_s_lo : float
+        Lowest sun-zenith cosine to cover [unitless].
+    n_mu_s : int
+        Number of texels of the full axis.
+
+    Returns
+    -------
+    (float, int)
+        (mu_s_start, texels).
+    """
     full = replace(shape, mu_s_start=0.0)
     x = float(mu_s_unit(full, np.asarray(mu_s_lo, float)))
     k = min(int(np.floor(x * (n_mu_s - 1) + 1e-9)), n_mu_s - 2)
@@ -273,9 +498,23 @@ def crop_mu_s(shape: TableShape, mu_s_lo: float, n_mu_s: int) -> tuple[float, in
 
 
 def rayleigh_phase(nu, ops=NUMPY):
-    """The molecular phase function 3/(16π)(1 + ν²) [1/sr] at the tables' ν, in the
-    signature of the functions here: :func:`mie_core.optics.base.rayleigh_phase` with no
-    depolarisation (it is folded into the tables where it matters)."""
+    """The molecular phase function 3/(16π)(1 + ν²) at the tables' ν.
+
+    In the signature of the functions here: :func:`mie_core.optics.base.rayleigh_phase`
+    with no depolarisation (it is folded into the tables where it matters).
+
+    Parameters
+    ----------
+    nu : ops value
+        Cosine of the view–sun angle [unitless].
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    ops value
+        The phase function [1/sr].
+    """
     return _rayleigh_phase(nu)
 
 
@@ -287,8 +526,20 @@ def packed_scattering_coords(shape: TableShape, uvwz, ops=NUMPY):
     keep bilinear filtering inside a tile, so the image filter interpolates μ_s and μ and
     the caller blends two ν tiles and two r tiles by hand (four lookups).
 
-    Returns ``(u0, u1, f_nu, v0, v1, f_r)``: image u for the lower/upper ν tile and the
-    blend weight towards the upper one, likewise v for r.
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    uvwz : tuple of ops value
+        (u_ν, u_μs, u_μ, u_r) from :func:`scattering_uvwz`.
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    tuple of ops value
+        ``(u0, u1, f_nu, v0, v1, f_r)``: image u for the lower/upper ν tile and the
+        blend weight towards the upper one, likewise v for r.
     """
     n_r, _, _, n_nu = shape.scattering
     u_nu, u_mu_s, u_mu, u_r = uvwz
@@ -306,15 +557,44 @@ def packed_scattering_coords(shape: TableShape, uvwz, ops=NUMPY):
 # --- ground irradiance table ----------------------------------------------------------
 
 def irradiance_uv(shape: TableShape, r, mu_s, ops=NUMPY):
-    """Texture coordinates (u over μ_s, v over r) of the irradiance table."""
+    """Texture coordinates of the irradiance table.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    r : ops value
+        Radius [m].
+    mu_s : ops value
+        Cosine of the sun zenith angle [unitless].
+    ops : Ops, optional
+        The arithmetic back end (:data:`~mie_core.ops.NUMPY` by default).
+
+    Returns
+    -------
+    (ops value, ops value)
+        (u over μ_s, v over r).
+    """
     width, height = shape.irradiance
     x_r = (r - shape.bottom_radius) / (shape.top_radius - shape.bottom_radius)
     return tex_coord(mu_s * 0.5 + 0.5, width), tex_coord(x_r, height)
 
 
 def irradiance_coordinates(shape: TableShape):
-    """(r, μ_s) at the irradiance table's texel centres, each (n_r, n_μs) (Bruneton's
-    GetRMuSFromIrradianceTextureUv: both axes linear)."""
+    """(r, μ_s) at the irradiance table's texel centres.
+
+    Bruneton's GetRMuSFromIrradianceTextureUv: both axes linear.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+
+    Returns
+    -------
+    r, mu_s : ndarray
+        Radius [m] and sun-zenith cosine [unitless], each (n_r, n_μs).
+    """
     width, height = shape.irradiance
     x_mu_s = unit_range((np.arange(width) + 0.5) / width, width)
     x_r = unit_range((np.arange(height) + 0.5) / height, height)
@@ -325,8 +605,24 @@ def irradiance_coordinates(shape: TableShape):
 # --- inverse maps (texel centre → physical coordinates) ---------------------------------
 
 def transmittance_r_mu(shape: TableShape, u, v):
-    """(r [m], μ) at transmittance-table coordinates (u, v) (Bruneton's
-    GetRMuFromTransmittanceTextureUv)."""
+    """(r, μ) at transmittance-table coordinates (u, v).
+
+    Bruneton's GetRMuFromTransmittanceTextureUv.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    u, v : float or array_like
+        Texture coordinates (u over μ, v over r).
+
+    Returns
+    -------
+    r : ndarray
+        Radius [m].
+    mu : ndarray
+        Cosine of the view zenith angle [unitless].
+    """
     width, height = shape.transmittance
     x_mu, x_r = unit_range(u, width), unit_range(v, height)
     H = shape.horizon_length
@@ -340,8 +636,22 @@ def transmittance_r_mu(shape: TableShape, u, v):
 
 
 def scattering_coordinates(shape: TableShape):
-    """(r, μ, μ_s, ν, hits_ground) at every texel centre of the 4D tables, each of shape
-    (n_r, n_μ, n_μs, n_ν) (Bruneton's GetRMuMuSNuFromScatteringTextureFragCoord)."""
+    """(r, μ, μ_s, ν, hits_ground) at every texel centre of the 4D tables.
+
+    Bruneton's GetRMuMuSNuFromScatteringTextureFragCoord.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+
+    Returns
+    -------
+    r, mu, mu_s, nu, hits_ground : ndarray
+        Radius [m], cosines of the view zenith, sun zenith and view–sun angles
+        [unitless] and whether the ray hits the ground, each of shape
+        (n_r, n_μ, n_μs, n_ν).
+    """
     n_r, n_mu, n_mu_s, n_nu = shape.scattering
     R0 = shape.bottom_radius
     u_r = (np.arange(n_r) + 0.5) / n_r
@@ -370,8 +680,26 @@ def scattering_coordinates(shape: TableShape):
 # --- the sun's disc at the horizon -------------------------------------------------------
 
 def sun_visibility(shape: TableShape, r, mu_s, sun_angular_radius: float):
-    """Fraction of the sun's disc above the horizon seen from radius r (Bruneton's
-    smoothstep approximation in GetTransmittanceToSun)."""
+    """Fraction of the sun's disc above the horizon seen from radius r.
+
+    Bruneton's smoothstep approximation in GetTransmittanceToSun.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape (the ground radius).
+    r : float or array_like
+        Radius [m].
+    mu_s : float or array_like
+        Cosine of the sun zenith angle [unitless].
+    sun_angular_radius : float
+        Apparent angular radius of the sun's disc [rad].
+
+    Returns
+    -------
+    ndarray
+        The visible fraction in [0, 1].
+    """
     sin_h = shape.bottom_radius / r
     cos_h = -np.sqrt(np.maximum(1.0 - sin_h * sin_h, 0.0))
     e = sin_h * sun_angular_radius
