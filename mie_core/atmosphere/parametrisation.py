@@ -99,6 +99,8 @@ def tex_coord(x, size):
     float or ndarray
         The texture coordinate, from 0.5/size to 1 − 0.5/size.
 
+    Examples
+    --------
     >>> tex_coord(0.0, 4), tex_coord(1.0, 4), unit_range(tex_coord(0.3, 4), 4)
     (0.125, 0.875, 0.3)
     """
