@@ -41,6 +41,19 @@ class AtmosphereOptics:
 
     ``optics[c].beta_*`` already include the constituent's ``amount``; ``densities[c]`` is
     its ρ(h) with h [m] above the ground.
+
+    Attributes
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    shape : TableShape
+        The tables' shape.
+    wavelengths_nm : ndarray
+        The bake's wavelengths [nm], (L,).
+    solar : ndarray
+        Solar spectral irradiance at the planet per wavelength [W·m⁻²·nm⁻¹], (L,).
+    optics : tuple of ConstituentOptics
+        Each constituent's optics, ``amount`` included.
     """
 
     spec: AtmosphereSpec
@@ -66,20 +79,48 @@ class AtmosphereOptics:
 
 
 def sun_elevation_margin(bottom_radius: float, top_radius: float) -> float:
-    """Sun elevations below the scene's lowest that a bake narrowed to it still covers
-    [rad]: along a ray through the atmosphere the local vertical turns by up to the angle
-    the ray subtends at the planet's centre, H / R0 for a ray from the ground (H the
-    distance to the top along the horizon); multiple scattering gathers light along rays
-    from every point, up to twice that (Earth 15.8°, Mars 28°)."""
+    """Sun elevations below the scene's lowest that a bake narrowed to it still covers.
+
+    Along a ray through the atmosphere the local vertical turns by up to the angle the ray
+    subtends at the planet's centre, H / R0 for a ray from the ground (H the distance to the
+    top along the horizon); multiple scattering gathers light along rays from every point,
+    up to twice that (Earth 15.8°, Mars 28°).
+
+    Parameters
+    ----------
+    bottom_radius : float
+        Ground radius R0 [m].
+    top_radius : float
+        Radius of the top of the atmosphere [m].
+
+    Returns
+    -------
+    float
+        The margin [rad].
+    """
     horizon = np.sqrt(top_radius ** 2 - bottom_radius ** 2)
     return float(2.0 * np.arctan(horizon / bottom_radius))
 
 
 def table_shape(spec: AtmosphereSpec, settings: BakeSettings) -> TableShape:
-    """The :class:`TableShape` of a bake of ``spec`` with ``settings`` (narrowed to the
-    scene's observer altitudes and sun elevations where the settings say so: the r axis
-    to a band of ρ, the μ_s axis cropped to the full axis's texels that the sun's lowest
-    elevation, less :func:`sun_elevation_margin`, needs)."""
+    """The :class:`TableShape` of a bake of ``spec`` with ``settings``.
+
+    Narrowed to the scene's observer altitudes and sun elevations where the settings say so:
+    the r axis to a band of ρ, the μ_s axis cropped to the full axis's texels that the sun's
+    lowest elevation, less :func:`sun_elevation_margin`, needs.
+
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    settings : BakeSettings
+        The bake's settings (table sizes, observer altitude range, lowest sun elevation).
+
+    Returns
+    -------
+    TableShape
+        Radii [m], μ_s range, table sizes.
+    """
     p = spec.planet
     mu_s_min = float(np.cos(p.max_sun_zenith))
     rho_range = None
@@ -104,8 +145,24 @@ def table_shape(spec: AtmosphereSpec, settings: BakeSettings) -> TableShape:
 
 
 def build_optics(spec: AtmosphereSpec, settings: BakeSettings, optics=None) -> AtmosphereOptics:
-    """Evaluate each constituent's optics model at the bake's wavelengths (or use the given
-    ``optics``, e.g. from the stage cache)."""
+    """Evaluate each constituent's optics model at the bake's wavelengths.
+
+    Or use the given ``optics``, e.g. from the stage cache.
+
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    settings : BakeSettings
+        The bake's settings (wavelengths, θ samples, table sizes).
+    optics : sequence of ConstituentOptics, optional
+        Precomputed optics to use instead of evaluating the models.
+
+    Returns
+    -------
+    AtmosphereOptics
+        Geometry, spectra and each constituent's optics (``amount`` included).
+    """
     lam_nm = np.asarray(settings.wavelengths_nm, float)
     solar = solar_irradiance(spec.planet.solar_irradiance, lam_nm, spec.planet.sun_distance_au)
     if optics is not None:
@@ -122,8 +179,29 @@ def build_optics(spec: AtmosphereSpec, settings: BakeSettings, optics=None) -> A
 # --- transmittance (optical length) --------------------------------------------------------
 
 def optical_length_to_top(shape: TableShape, densities, r, mu, steps: int) -> np.ndarray:
-    """∫ρ_c ds [m] from (r, μ) to the top of the atmosphere, trapezoid rule with ``steps``
-    intervals (Bruneton's ComputeOpticalLengthToTopAtmosphereBoundary). Shape r.shape + (C,)."""
+    """∫ρ_c ds from (r, μ) to the top of the atmosphere.
+
+    Trapezoid rule with ``steps`` intervals (Bruneton's
+    ComputeOpticalLengthToTopAtmosphereBoundary).
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    densities : sequence of callable
+        Each constituent's density profile ρ_c(h), h [m] above the ground.
+    r : array_like
+        Radius [m].
+    mu : array_like
+        Cosine of the view zenith angle [unitless].
+    steps : int
+        Number of trapezoid intervals.
+
+    Returns
+    -------
+    ndarray
+        Optical length of each constituent [m], shape r.shape + (C,).
+    """
     r = np.asarray(r, float)[..., None]
     mu = np.asarray(mu, float)[..., None]
     d = geo.distance_to_top(shape, r, mu)
@@ -137,7 +215,20 @@ def optical_length_to_top(shape: TableShape, densities, r, mu, steps: int) -> np
 
 
 def compute_optical_length_table(atm: AtmosphereOptics, steps: int) -> np.ndarray:
-    """Transmittance table as optical lengths, shape (height, width, C) [m]."""
+    """Transmittance table as optical lengths.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The atmosphere's geometry and densities.
+    steps : int
+        Number of trapezoid intervals per ray.
+
+    Returns
+    -------
+    ndarray
+        Optical lengths [m], shape (height, width, C).
+    """
     width, height = atm.shape.transmittance
     u = (np.arange(width) + 0.5) / width
     v = (np.arange(height) + 0.5) / height
@@ -151,8 +242,20 @@ def compute_optical_length_table(atm: AtmosphereOptics, steps: int) -> np.ndarra
 
 
 def transmittance_from_optical_length(optical_length: np.ndarray, beta_ext: np.ndarray):
-    """T(λ) = exp(−Σ_c β_ext,c(λ) ℓ_c): (..., C) optical lengths [m] and (C, L) β [1/m]
-    give (..., L)."""
+    """T(λ) = exp(−Σ_c β_ext,c(λ) ℓ_c).
+
+    Parameters
+    ----------
+    optical_length : ndarray
+        Optical lengths ℓ_c [m], (..., C).
+    beta_ext : ndarray
+        Extinction coefficients β_ext [1/m], (C, L).
+
+    Returns
+    -------
+    ndarray
+        Transmittance [unitless], (..., L).
+    """
     return np.exp(-(optical_length @ beta_ext))
 
 
@@ -163,6 +266,16 @@ def ray_fractions(steps: int) -> np.ndarray:
 
     Denser near both ends (where rays leave or reach the ground, and where thin dense layers
     such as fog lie) than in the middle: 30 % even spacing plus 70 % smoothstep.
+
+    Parameters
+    ----------
+    steps : int
+        Number of segments.
+
+    Returns
+    -------
+    ndarray
+        Fractions in [0, 1], (steps + 1,).
     """
     t = np.linspace(0.0, 1.0, steps + 1)
     return 0.3 * t + 0.7 * t * t * (3.0 - 2.0 * t)
@@ -172,9 +285,21 @@ def ray_fractions(steps: int) -> np.ndarray:
 class RayMarch:
     """Samples along view rays: positions and per-segment optical lengths.
 
-    d : (..., S+1) distances [m]; r, mu_s : (..., S+1) radius [m] and sun cosine at the
-    samples; length : (..., S) segment lengths [m]; ell : (..., S, C) optical length of each
-    constituent over each segment [m] (trapezoid rule).
+    Attributes
+    ----------
+    d : ndarray
+        (..., S+1) distances [m].
+    r : ndarray
+        (..., S+1) radius [m] at the samples.
+    mu : ndarray
+        (..., S+1) view-zenith cosine at the samples.
+    mu_s : ndarray
+        (..., S+1) sun cosine at the samples.
+    length : ndarray
+        (..., S) segment lengths [m].
+    ell : ndarray
+        (..., S, C) optical length of each constituent over each segment [m] (trapezoid
+        rule).
     """
 
     d: np.ndarray
@@ -186,8 +311,31 @@ class RayMarch:
 
 
 def march(shape: TableShape, densities, r, mu, mu_s, nu, ground, steps: int) -> RayMarch:
-    """Sample the rays (r, μ, μ_s, ν) — arrays with a trailing length-1 axis — from the
-    observer to the ground (``ground`` true) or to the top of the atmosphere."""
+    """Sample the rays (r, μ, μ_s, ν) from the observer to the ground or the top of the atmosphere.
+
+    To the ground where ``ground`` is true, else to the top of the atmosphere.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+    densities : sequence of callable
+        Each constituent's density profile ρ_c(h), h [m] above the ground.
+    r : ndarray
+        Radius [m], with a trailing length-1 axis.
+    mu, mu_s, nu : ndarray or float
+        Cosines of the view zenith, sun zenith and view–sun angles [unitless], with a
+        trailing length-1 axis.
+    ground : ndarray of bool
+        Whether the ray hits the ground, with a trailing length-1 axis.
+    steps : int
+        Number of segments per ray.
+
+    Returns
+    -------
+    RayMarch
+        The samples and per-segment optical lengths.
+    """
     d_end = np.where(ground, geo.distance_to_bottom(shape, r, mu), geo.distance_to_top(shape, r, mu))
     di = d_end * ray_fractions(steps)
     ri = np.clip(np.sqrt(di * di + 2.0 * r * mu * di + r * r), shape.bottom_radius, shape.top_radius)
@@ -200,13 +348,25 @@ def march(shape: TableShape, densities, r, mu, mu_s, nu, ground, steps: int) -> 
 
 
 def log_mean(a, b):
-    """(a − b) / ln(a / b), the mean of a density that varies exponentially between the
-    values a and b at a segment's ends (0 where either is 0, a where they are equal).
+    """(a − b) / ln(a / b): the mean of a density varying exponentially between a and b.
+
+    The values a and b are at a segment's ends (0 where either is 0, a where they are equal).
 
     Densities fall exponentially with altitude; the trapezoid's arithmetic mean
     overestimates such a segment's optical length by ~Δh²/(12 H²) — 1 % for haze of
     H = 1.2 km on the 400 m first segment of a production ray — the log mean is exact for
-    an exponential and within the trapezoid's error for other profiles."""
+    an exponential and within the trapezoid's error for other profiles.
+
+    Parameters
+    ----------
+    a, b : array_like
+        Densities at the segment's ends.
+
+    Returns
+    -------
+    ndarray
+        The segment's mean density.
+    """
     a = np.asarray(a, float)
     b = np.asarray(b, float)
     pos = (a > 0.0) & (b > 0.0)
@@ -221,7 +381,9 @@ def log_mean(a, b):
 
 
 def segment_transmittance(ell: np.ndarray, beta_ext: np.ndarray):
-    """For segments with optical lengths ``ell`` (..., S, C) and β_ext (C, L): the
+    """Transmittance to each segment's start and the factor f of each segment.
+
+    For segments with optical lengths ``ell`` (..., S, C) and β_ext (C, L): the
     transmittance from the observer to each segment's start T_a (..., S, L) and the factor
     f = (1 − e^{−Δτ})/Δτ of each segment.
 
@@ -229,6 +391,20 @@ def segment_transmittance(ell: np.ndarray, beta_ext: np.ndarray):
     instead of the trapezoid rule keeps the integral bounded by the light actually removed
     from the beam, even for segments that are optically thick (fog, dust storms): energy-
     conserving integration (Hillaire 2015).
+
+    Parameters
+    ----------
+    ell : ndarray
+        Optical lengths [m], (..., S, C).
+    beta_ext : ndarray
+        Extinction coefficients [1/m], (C, L).
+
+    Returns
+    -------
+    T_a : ndarray
+        Transmittance from the observer to each segment's start, (..., S, L).
+    f : ndarray
+        (1 − e^{−Δτ})/Δτ of each segment, (..., S, L).
     """
     dtau = ell @ beta_ext
     tau_a = np.cumsum(dtau, axis=-2) - dtau
@@ -237,8 +413,26 @@ def segment_transmittance(ell: np.ndarray, beta_ext: np.ndarray):
 
 
 def texel_chunks(n_texels: int, steps: int, n_lambda: int, budget: int = 4_000_000):
-    """Slices over ``n_texels`` so that each chunk's (texels × steps × wavelengths) arrays
-    hold about ``budget`` values: memory stays bounded at any table size."""
+    """Slices over ``n_texels`` so that each chunk's arrays hold about ``budget`` values.
+
+    The arrays are (texels × steps × wavelengths): memory stays bounded at any table size.
+
+    Parameters
+    ----------
+    n_texels : int
+        Number of texels.
+    steps : int
+        Number of ray-march segments.
+    n_lambda : int
+        Number of wavelengths.
+    budget : int, optional
+        Values per chunk.
+
+    Returns
+    -------
+    list of slice
+        The chunks.
+    """
     size = max(1, budget // max(1, (steps + 1) * n_lambda))
     return [slice(i, min(i + size, n_texels)) for i in range(0, n_texels, size)]
 
@@ -249,11 +443,28 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
                               progress=None):
     """Single scattering at every texel of the 4D tables.
 
-    Returns ``(molecular, particles)``: ``molecular`` has shape (n_r, n_μ, n_μs, n_ν, L), the
-    single scattering of all molecular constituents together; ``particles`` has one such
-    array per constituent of ``atm.particles``. Both are radiance per unit phase function
-    [W·m⁻²·sr⁻¹·nm⁻¹ · sr], i.e. E_sun β_sca ∫ ρ T ds (Bruneton's ComputeSingleScattering),
-    integrated segment by segment with :func:`segment_transmittance`.
+    Both results are radiance per unit phase function [W·m⁻²·sr⁻¹·nm⁻¹ · sr], i.e.
+    E_sun β_sca ∫ ρ T ds (Bruneton's ComputeSingleScattering), integrated segment by segment
+    with :func:`segment_transmittance`.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The atmosphere's geometry, spectra and optics.
+    optical_length : ndarray
+        The transmittance table as optical lengths [m] (:func:`compute_optical_length_table`).
+    steps : int
+        Number of ray-march segments per view ray.
+    progress : callable, optional
+        Called with the fraction done.
+
+    Returns
+    -------
+    molecular : ndarray
+        Shape (n_r, n_μ, n_μs, n_ν, L): the single scattering of all molecular
+        constituents together [W·m⁻²·sr⁻¹·nm⁻¹ · sr].
+    particles : list of ndarray
+        One such array per constituent of ``atm.particles``.
     """
     shape = atm.shape
     r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
