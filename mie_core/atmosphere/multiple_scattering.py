@@ -45,14 +45,52 @@ from mie_core.ops import NUMPY
 # --- helpers over the optical-length table ---------------------------------------------
 
 def transmittance_to_top(atm: AtmosphereOptics, optical_length, r, mu):
-    """T(λ) from (r, μ) to the top of the atmosphere, shape (..., L)."""
+    """T(λ) from (r, μ) to the top of the atmosphere.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The atmosphere's geometry, spectra and optics.
+    optical_length : ndarray
+        The transmittance table as optical lengths [m].
+    r : array_like
+        Radius [m].
+    mu : array_like
+        Cosine of the view zenith angle [unitless].
+
+    Returns
+    -------
+    ndarray
+        Transmittance [unitless], shape (..., L).
+    """
     u, v = geo.transmittance_uv(atm.shape, r, mu)
     return np.exp(-(sample_bilinear(optical_length, u, v) @ atm.beta_ext))
 
 
 def transmittance_to_ground(atm: AtmosphereOptics, optical_length, r, mu, d):
-    """T(λ) from (r, μ) over the distance d [m] to the ground (Bruneton's GetTransmittance
-    for rays that hit the ground: the reversed ray's optical length difference)."""
+    """T(λ) from (r, μ) over the distance d to the ground.
+
+    Bruneton's GetTransmittance for rays that hit the ground: the reversed ray's optical
+    length difference.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The atmosphere's geometry, spectra and optics.
+    optical_length : ndarray
+        The transmittance table as optical lengths [m].
+    r : array_like
+        Radius [m].
+    mu : array_like
+        Cosine of the view zenith angle [unitless].
+    d : array_like
+        Distance to the ground [m].
+
+    Returns
+    -------
+    ndarray
+        Transmittance [unitless], shape (..., L).
+    """
     shape = atm.shape
     r_d = np.clip(np.sqrt(d * d + 2.0 * r * mu * d + r * r), shape.bottom_radius, shape.top_radius)
     mu_d = np.clip(NUMPY.div(r * mu + d, r_d), -1.0, 1.0)
@@ -63,8 +101,27 @@ def transmittance_to_ground(atm: AtmosphereOptics, optical_length, r, mu, d):
 
 
 def direct_irradiance(atm: AtmosphereOptics, optical_length, r, mu_s):
-    """Direct solar irradiance [W·m⁻²·nm⁻¹] on a horizontal surface at radius r, with the
-    fraction of the sun's disc above the horizon (Bruneton's ComputeDirectIrradiance)."""
+    """Direct solar irradiance on a horizontal surface at radius r.
+
+    With the fraction of the sun's disc above the horizon (Bruneton's
+    ComputeDirectIrradiance).
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The atmosphere's geometry, spectra and optics.
+    optical_length : ndarray
+        The transmittance table as optical lengths [m].
+    r : array_like
+        Radius [m].
+    mu_s : array_like
+        Cosine of the sun zenith angle [unitless].
+
+    Returns
+    -------
+    ndarray
+        Irradiance [W·m⁻²·nm⁻¹], shape (..., L).
+    """
     alpha = atm.spec.planet.sun_angular_radius
     mu_s = np.asarray(mu_s, float)
     avg_cos = np.where(mu_s < -alpha, 0.0, np.where(mu_s > alpha, mu_s,
@@ -76,7 +133,17 @@ def direct_irradiance(atm: AtmosphereOptics, optical_length, r, mu_s):
 
 @dataclass(frozen=True)
 class SphereQuadrature:
-    """Directions ω_q = (sinθ cos φ, sinθ sin φ, μ) with weights w_q [sr] summing to 4π."""
+    """Directions ω_q = (sinθ cos φ, sinθ sin φ, μ) with weights w_q [sr] summing to 4π.
+
+    Attributes
+    ----------
+    mu : ndarray
+        Cosine μ of each direction's polar angle θ, (Q,).
+    phi : ndarray
+        Azimuth φ of each direction [rad], (Q,).
+    weight : ndarray
+        Weight w_q of each direction [sr], (Q,).
+    """
 
     mu: np.ndarray
     phi: np.ndarray
@@ -89,8 +156,24 @@ class SphereQuadrature:
 
 
 def sphere_quadrature(n_mu: int, n_phi: int, hemisphere: bool = False) -> SphereQuadrature:
-    """Gauss-Legendre in μ over [−1, 1] (or [0, 1] for the upper hemisphere) times
-    ``n_phi`` even azimuths (midpoints), flattened."""
+    """Gauss-Legendre in μ times ``n_phi`` even azimuths (midpoints), flattened.
+
+    μ over [−1, 1], or [0, 1] for the upper hemisphere.
+
+    Parameters
+    ----------
+    n_mu : int
+        Number of Gauss-Legendre nodes in μ.
+    n_phi : int
+        Number of azimuths.
+    hemisphere : bool, optional
+        The upper hemisphere only (μ in [0, 1]).
+
+    Returns
+    -------
+    SphereQuadrature
+        The n_mu · n_phi directions and weights [sr].
+    """
     x, w = np.polynomial.legendre.leggauss(n_mu)
     if hemisphere:
         x, w = 0.5 * (x + 1.0), 0.5 * w
@@ -118,15 +201,29 @@ def _cell_subsamples(quad: SphereQuadrature, n_mu: int, n_phi: int, sub: int = 3
 
 
 def sun_quadrature(n_theta: int, n_psi: int) -> SphereQuadrature:
-    """Directions around the sun: θ' (angle from the sun) = π t² with Gauss-Legendre nodes in
-    t over [0, 1], times ``n_psi`` even azimuths ψ about the sun (midpoints), flattened. In
-    this frame ``mu`` holds cos θ' and ``phi`` holds ψ; the weights [sr] sum to 4π.
+    """Directions around the sun: θ' = π t² with Gauss-Legendre nodes in t, times azimuths ψ.
+
+    θ' (angle from the sun) = π t² with Gauss-Legendre nodes in t over [0, 1], times
+    ``n_psi`` even azimuths ψ about the sun (midpoints), flattened. In this frame ``mu``
+    holds cos θ' and ``phi`` holds ψ; the weights [sr] sum to 4π.
 
     Why around the sun: the light of order n − 1 (the single scattering above all) of
     forward-peaked particles has a sharp aureole centred on the sun, a few degrees wide for
     Martian dust; a quadrature in the local vertical frame samples it with nodes ~5° apart
     and misses it by tens of per cent. Crowding the nodes towards the sun (dΩ = sin θ' ·
     2πt dt dψ) resolves it, and J interpolated in (θ', ψ) keeps its sharp shape too.
+
+    Parameters
+    ----------
+    n_theta : int
+        Number of Gauss-Legendre nodes in t.
+    n_psi : int
+        Number of azimuths ψ about the sun.
+
+    Returns
+    -------
+    SphereQuadrature
+        The n_theta · n_psi directions (cos θ', ψ) and weights [sr].
     """
     x, w = np.polynomial.legendre.leggauss(n_theta)
     t, w = 0.5 * (x + 1.0), 0.5 * w
@@ -161,10 +258,24 @@ def _sun_cell_subsamples(n_theta: int, n_psi: int, sub: int = 3):
 
 
 def sun_frame_directions(quad: SphereQuadrature, mu_s):
-    """(μ, ν) in the local vertical frame of the directions of :func:`sun_quadrature` for
-    suns of zenith cosine ``mu_s`` (S,): each (S, Q). The sun-frame axes are the sun s, e1 =
-    the horizontal-ward unit vector in the sun's vertical plane (away from the zenith) and
-    e2 = s × e1; μ = cos θ' μ_s − sin θ' cos ψ sin θ_s."""
+    """(μ, ν) in the local vertical frame of the directions of :func:`sun_quadrature`.
+
+    The sun-frame axes are the sun s, e1 = the horizontal-ward unit vector in the sun's
+    vertical plane (away from the zenith) and e2 = s × e1; μ = cos θ' μ_s − sin θ' cos ψ
+    sin θ_s.
+
+    Parameters
+    ----------
+    quad : SphereQuadrature
+        Directions of :func:`sun_quadrature`.
+    mu_s : array_like
+        Zenith cosines of the suns, (S,).
+
+    Returns
+    -------
+    mu, nu : ndarray
+        View-zenith and view–sun cosines [unitless], each (S, Q).
+    """
     mu_s = np.asarray(mu_s, float)[:, None]
     sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
     sin_t = np.sqrt(np.maximum(1.0 - quad.mu * quad.mu, 0.0))[None, :]
@@ -174,11 +285,30 @@ def sun_frame_directions(quad: SphereQuadrature, mu_s):
 
 def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions,
                   cells=None) -> np.ndarray:
-    """K[c, λ, p, q]: the share of light scattered at direction ω_p that comes from the
-    quadrature cell of ω_q — the phase function *averaged over the cell* (3 × 3 sub-samples)
+    """K[c, λ, p, q]: the share of light scattered at direction ω_p that comes from the cell of ω_q.
+
+    The phase function *averaged over the quadrature cell* of ω_q (3 × 3 sub-samples)
     times its solid angle, each row normalised to sum to 1 (see module doc). Averaging over
     the cell, instead of sampling at its centre, gives a forward peak narrower than a cell its
-    true weight whatever the quadrature's resolution."""
+    true weight whatever the quadrature's resolution.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The atmosphere's optics (phase functions on the bake's θ grid).
+    quad : SphereQuadrature
+        The quadrature directions.
+    directions : (int, int)
+        The quadrature's sizes (n_mu, n_phi), for the cells' sub-samples.
+    cells : (ndarray, ndarray), optional
+        Sub-sample vectors (Q, sub², 3) and weights (Q, sub²) of each cell; by default
+        equal-area sub-directions of a :func:`sphere_quadrature` cell.
+
+    Returns
+    -------
+    ndarray
+        K, shape (C, L, Q, Q); rows of constituents that do not scatter are 0.
+    """
     vec = quad.vectors
     if cells is None:
         sub = _cell_subsamples(quad, *directions)                                   # (Q, S, 3)
@@ -215,7 +345,23 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions,
 
 @dataclass
 class OrderTables:
-    """What the radiance of one order is looked up from (on the coarse grid)."""
+    """What the radiance of one order is looked up from (on the coarse grid).
+
+    Attributes
+    ----------
+    shape : TableShape
+        The coarse grid's shape.
+    order : int
+        The scattering order.
+    single_molecular : ndarray or None
+        Order 1: molecular single scattering per unit phase function.
+    single_particles : tuple of ndarray
+        Order 1: each particle constituent's single scattering per unit phase function.
+    particle_optics : tuple of ConstituentOptics
+        Order 1: the particles' optics (their phase functions).
+    delta_scattering : ndarray or None
+        Order ≥ 2: radiance.
+    """
 
     shape: TableShape
     order: int
@@ -226,7 +372,22 @@ class OrderTables:
 
 
 def order_radiance(t: OrderTables, r, mu, mu_s, nu):
-    """Radiance of order ``t.order`` arriving along rays (r, μ, μ_s, ν), shape (..., L)."""
+    """Radiance of order ``t.order`` arriving along rays (r, μ, μ_s, ν).
+
+    Parameters
+    ----------
+    t : OrderTables
+        The order's tables.
+    r : array_like
+        Radius [m].
+    mu, mu_s, nu : array_like
+        Cosines of the view zenith, sun zenith and view–sun angles [unitless].
+
+    Returns
+    -------
+    ndarray
+        Radiance [W·m⁻²·sr⁻¹·nm⁻¹], shape (..., L).
+    """
     ground = geo.ray_hits_ground(t.shape, r, mu)
     uvwz = geo.scattering_uvwz(t.shape, r, mu, mu_s, nu, ground)
     if t.order >= 2:
@@ -243,9 +404,18 @@ def order_radiance(t: OrderTables, r, mu, mu_s, nu):
 class MultipleScatteringResult:
     """Sum of the orders ≥ 2 (coarse 4D grid), indirect ground irradiance and diagnostics.
 
-    scattering : (n_r, n_μ, n_μs, n_ν, L) radiance of orders 2..N, coarse grid
-    irradiance : (n_r, n_μs, L) indirect irradiance of orders 1..N−1 on the irradiance grid
-    order_energy : list of the mean radiance added by each order n ≥ 2 (all wavelengths)
+    Attributes
+    ----------
+    shape : TableShape
+        The coarse grid's shape.
+    scattering : ndarray
+        (n_r, n_μ, n_μs, n_ν, L) radiance of orders 2..N, coarse grid.
+    irradiance : ndarray
+        (n_r, n_μs, L) indirect irradiance of orders 1..N−1 on the irradiance grid.
+    order_energy : list
+        The mean radiance added by each order n ≥ 2 (all wavelengths).
+    orders : int
+        The last order computed.
     """
 
     shape: TableShape
@@ -355,16 +525,35 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
 
 def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, settings,
                      progress=None):
-    """All orders ≥ 2 at once after Hillaire (2020, "A Scalable and Production Ready Sky and
-    Atmosphere Rendering Technique", Sec. 5.5).
+    """All orders ≥ 2 at once after Hillaire (2020), Sec. 5.5.
 
-    At each (r, μ_s) of a 2D grid, with isotropic scattering assumed for every order ≥ 2:
-    L₂(x) = (1/4π) ∮ [∫ T σ_s (E_sun T_sun /4π) dt + ground light] dω is the mean radiance of
-    order 2, f_ms(x) = (1/4π) ∮ ∫ T σ_s dt dω the fraction of it scattered back to x, and
-    Ψ_ms = L₂ / (1 − f_ms) sums the geometric series of the higher orders. The radiance of
-    orders ≥ 2 along a view ray is then ∫ T σ_s(x) Ψ_ms(x) ds, integrated like the
-    Bruneton orders (same coarse grid) with J = σ_s Ψ_ms. The ground irradiance is the
-    hemispherical integral of single plus multiple scattering.
+    Hillaire (2020, "A Scalable and Production Ready Sky and Atmosphere Rendering
+    Technique", Sec. 5.5). At each (r, μ_s) of a 2D grid, with isotropic scattering assumed
+    for every order ≥ 2: L₂(x) = (1/4π) ∮ [∫ T σ_s (E_sun T_sun /4π) dt + ground light] dω is
+    the mean radiance of order 2, f_ms(x) = (1/4π) ∮ ∫ T σ_s dt dω the fraction of it
+    scattered back to x, and Ψ_ms = L₂ / (1 − f_ms) sums the geometric series of the higher
+    orders. The radiance of orders ≥ 2 along a view ray is then ∫ T σ_s(x) Ψ_ms(x) ds,
+    integrated like the Bruneton orders (same coarse grid) with J = σ_s Ψ_ms. The ground
+    irradiance is the hemispherical integral of single plus multiple scattering.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        Whose ``shape`` is the coarse grid (``settings.multiple_scattering_size``).
+    optical_length : ndarray
+        The transmittance table as optical lengths [m].
+    single_coarse : (ndarray, list)
+        :func:`mie_core.atmosphere.precompute.compute_single_scattering` on the coarse grid.
+    settings : BakeSettings
+        The bake's settings (``directions``, ``multiple_scattering_steps``).
+    progress : callable(fraction), optional
+        Progress callback.
+
+    Returns
+    -------
+    MultipleScatteringResult
+        Radiance of orders ≥ 2 on the coarse grid and the ground irradiance (no per-order
+        energies, ``orders`` 0).
     """
     from mie_core.atmosphere.precompute import march, segment_transmittance
 
@@ -535,7 +724,21 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
 
 
 def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
-    """The same atmosphere on the coarse multiple-scattering grid."""
+    """The same atmosphere on the coarse multiple-scattering grid.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The atmosphere on the full grid.
+    settings : BakeSettings
+        The bake's settings (``multiple_scattering_size``).
+
+    Returns
+    -------
+    AtmosphereOptics
+        ``atm`` with the coarse grid's :class:`TableShape` (every altitude, the μ_s axis
+        cropped like the full grid's).
+    """
     # Orders ≥ 2 need the light at every altitude, whatever band the observer stays in.
     size = tuple(settings.multiple_scattering_size)
     shape = dataclasses.replace(atm.shape, scattering=size, rho_range=None, mu_s_start=0.0)
