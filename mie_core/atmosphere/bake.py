@@ -76,8 +76,22 @@ def code_hash() -> str:
 
 
 def stage_hashes(spec: AtmosphereSpec, settings: BakeSettings) -> dict[str, str]:
-    """Content hash of the inputs of each stage (a stage's hash includes its upstream ones,
-    and all include :func:`code_hash`)."""
+    """Content hash of the inputs of each stage.
+
+    A stage's hash includes its upstream ones, and all include :func:`code_hash`.
+
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    settings : BakeSettings
+        The bake's settings.
+
+    Returns
+    -------
+    dict of str to str
+        Stage name (:data:`STAGES`) → hash.
+    """
     s = settings.to_dict()
     spec_d = spec.to_dict()
     planet = dict(spec_d["planet"])
@@ -108,6 +122,18 @@ class StageCache:
     stderr and recomputed. ``written`` lists the files this cache wrote (a failed bake
     removes them again, see :func:`bake`). Temporary files are named
     ``.STAGE-HASH.tmp-PID-HEX.npz``; :meth:`sweep` removes those a dead process left.
+
+    Parameters
+    ----------
+    folder : Path or None
+        The cache folder; ``None`` caches nothing.
+
+    Attributes
+    ----------
+    folder : Path or None
+        The cache folder.
+    written : list of Path
+        The files this cache wrote.
     """
 
     def __init__(self, folder: Path | None):
@@ -115,6 +141,25 @@ class StageCache:
         self.written: list[Path] = []
 
     def load(self, stage: str, key: str, check: Callable[[dict], None] | None = None) -> dict | None:
+        """The arrays of a cached stage result, or None.
+
+        A file that fails to load or to pass ``check`` is deleted with a one-line note on
+        stderr.
+
+        Parameters
+        ----------
+        stage : str
+            The stage's name.
+        key : str
+            The stage's content hash.
+        check : callable(dict), optional
+            Raises for arrays that are not what the stage gives (wrong keys, shapes or types).
+
+        Returns
+        -------
+        dict or None
+            Name → array, or None if there is no folder, no file, or the file was discarded.
+        """
         if self.folder is None:
             return None
         path = self.folder / f"{stage}-{key}.npz"
@@ -138,6 +183,22 @@ class StageCache:
             return None
 
     def save(self, stage: str, key: str, arrays: dict) -> None:
+        """Write a stage result atomically as ``STAGE-HASH.npz`` (nothing without a folder).
+
+        Parameters
+        ----------
+        stage : str
+            The stage's name.
+        key : str
+            The stage's content hash.
+        arrays : dict
+            Name → array.
+
+        Raises
+        ------
+        MieSkyError
+            The folder cannot be created or the file cannot be written.
+        """
         if self.folder is None:
             return
         try:
@@ -216,10 +277,26 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
                    progress: ProgressFn | None = None, _cache: StageCache | None = None) -> dict:
     """Run (or load from the cache) every stage; returns the arrays and per-stage facts.
 
-    Keys: ``atm`` (AtmosphereOptics), ``optical_length``, ``single_molecular``,
-    ``single_particles`` (list), ``multiple`` (coarse 4D or None), ``irradiance`` (indirect,
-    irradiance grid), ``timings_s``, ``cached`` (stage → bool), ``hashes``,
-    ``order_energy``, ``orders_run``.
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    settings : BakeSettings
+        The bake's settings.
+    cache_dir : Path, optional
+        The stage cache folder; None caches nothing.
+    progress : callable(stage, fraction), optional
+        Progress callback (may raise :class:`BakeCancelled`).
+    _cache : StageCache, optional
+        Internal: a cache to use instead of one on ``cache_dir``.
+
+    Returns
+    -------
+    dict
+        Keys: ``atm`` (AtmosphereOptics), ``optical_length``, ``single_molecular``,
+        ``single_particles`` (list), ``multiple`` (coarse 4D or None), ``irradiance``
+        (indirect, irradiance grid), ``timings_s``, ``cached`` (stage → bool), ``hashes``,
+        ``order_energy``, ``orders_run``, ``xyz_weights``.
     """
     report = progress or (lambda stage, fraction: None)
     cache = _cache if _cache is not None else StageCache(cache_dir)
@@ -298,7 +375,21 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
 
 
 def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray | None:
-    """Orders ≥ 2 interpolated from the coarse grid to every texel of the full 4D grid."""
+    """Orders ≥ 2 interpolated from the coarse grid to every texel of the full 4D grid.
+
+    Parameters
+    ----------
+    stages : dict
+        The result of :func:`compute_stages`.
+    settings : BakeSettings
+        The bake's settings (the coarse grid's size).
+
+    Returns
+    -------
+    ndarray or None
+        Radiance [W·m⁻²·sr⁻¹·nm⁻¹], (n_r, n_μ, n_μs, n_ν, L);
+        None without orders ≥ 2.
+    """
     if stages["multiple"] is None:
         return None
     atm = stages["atm"]
@@ -314,9 +405,25 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
 
 
 def phase_rgb(optics: ConstituentOptics, rgb_w: np.ndarray, solar: np.ndarray) -> np.ndarray:
-    """The phase function of a particle constituent as three RGB curves (T, 3) [1/sr]: each
-    channel averages P(θ, λ) over wavelength with the weight that channel gives to light
-    scattered by the constituent in sunlight (RGB weight × solar irradiance × β_sca)."""
+    """The phase function of a particle constituent as three RGB curves.
+
+    Each channel averages P(θ, λ) over wavelength with the weight that channel gives to
+    light scattered by the constituent in sunlight (RGB weight × solar irradiance × β_sca).
+
+    Parameters
+    ----------
+    optics : ConstituentOptics
+        The constituent's optics.
+    rgb_w : ndarray
+        RGB weights per wavelength, (3, L).
+    solar : ndarray
+        Solar spectral irradiance [W·m⁻²·nm⁻¹], (L,).
+
+    Returns
+    -------
+    ndarray
+        Phase functions [1/sr], (T, 3).
+    """
     w = rgb_w * (solar * optics.beta_sca)[None, :]                          # (3, L)
     norm = w.sum(axis=1, keepdims=True)
     w = np.where(norm > 0, w / np.where(norm > 0, norm, 1.0), 1.0 / w.shape[1])
@@ -331,11 +438,33 @@ def bake(spec: AtmosphereSpec, settings: BakeSettings, out_dir: Path,
     (:func:`mie_core.lut.bundle.check_bundle_target`): checked before any work. The bake
     holds the bundle's lock (:func:`mie_core.lut.bundle.bundle_lock`, the add-on's too;
     re-entrant, so a progress callback may ask for the same bundle), first recovers a
-    bundle a kill left aside and sweeps stale temporary files. ``cache_dir`` holds the
-    stage cache (default: ``.stages`` beside ``out_dir``). A bake that fails (not one that
-    is cancelled) removes the stage files it wrote. Returns the bundle path. Raises
-    :class:`mie_core.errors.MieSkyError` for bad input and :class:`BakeCancelled` if the
-    progress callback cancels.
+    bundle a kill left aside and sweeps stale temporary files. A bake that fails (not one
+    that is cancelled) removes the stage files it wrote.
+
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    settings : BakeSettings
+        The bake's settings.
+    out_dir : Path
+        The bundle folder.
+    progress : callable(stage, fraction), optional
+        Progress callback; it may raise :class:`BakeCancelled`.
+    cache_dir : Path, optional
+        Holds the stage cache (default: ``.stages`` beside ``out_dir``).
+
+    Returns
+    -------
+    Path
+        The bundle path.
+
+    Raises
+    ------
+    mie_core.errors.MieSkyError
+        Bad input.
+    BakeCancelled
+        The progress callback cancels.
     """
     out_dir = Path(out_dir)
     check_bundle_target(out_dir)
@@ -355,9 +484,29 @@ def bake(spec: AtmosphereSpec, settings: BakeSettings, out_dir: Path,
 
 def bake_locked(spec: AtmosphereSpec, settings: BakeSettings, path: Path,
                 progress: ProgressFn | None = None, cache_dir: Path | None = None) -> bool:
-    """Bake ``spec`` into ``path`` unless a valid bundle is there (also after waiting for
-    another process that bakes the same bundle, under the bundle's lock). Thread-safe.
-    Returns whether this call baked."""
+    """Bake ``spec`` into ``path`` unless a valid bundle is there.
+
+    Also after waiting for another process that bakes the same bundle, under the bundle's
+    lock. Thread-safe.
+
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    settings : BakeSettings
+        The bake's settings.
+    path : Path
+        The bundle folder.
+    progress : callable(stage, fraction), optional
+        Progress callback, passed to :func:`bake`.
+    cache_dir : Path, optional
+        The stage cache, passed to :func:`bake`.
+
+    Returns
+    -------
+    bool
+        Whether this call baked.
+    """
     path = Path(path)
     try:
         verify_bundle(path)
@@ -420,7 +569,23 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
 
 
 def assemble_images(stages: dict, settings: BakeSettings):
-    """RGB images of the bundle from the spectral stage arrays (see :mod:`mie_core.lut.bundle`)."""
+    """RGB images of the bundle from the spectral stage arrays (see :mod:`mie_core.lut.bundle`).
+
+    Parameters
+    ----------
+    stages : dict
+        The result of :func:`compute_stages`.
+    settings : BakeSettings
+        The bake's settings.
+
+    Returns
+    -------
+    images : dict
+        Image name → channel name → array.
+    extra : dict
+        ``rgb_weights``, ``sun_rgb`` and ``particles`` (name and image names of each
+        particle constituent) for the bundle's metadata.
+    """
     atm = stages["atm"]
     planet = atm.spec.planet
     lam = atm.wavelengths_nm

@@ -285,7 +285,7 @@ def sun_frame_directions(quad: SphereQuadrature, mu_s):
 
 def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions,
                   cells=None) -> np.ndarray:
-    """K[c, λ, p, q]: the share of light scattered at direction ω_p that comes from the cell of ω_q.
+    """K[c, λ, p, q]: the share of light scattered at ω_p that comes from the cell of ω_q.
 
     The phase function *averaged over the quadrature cell* of ω_q (3 × 3 sub-samples)
     times its solid angle, each row normalised to sum to 1 (see module doc). Averaging over
@@ -528,11 +528,11 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     """All orders ≥ 2 at once after Hillaire (2020), Sec. 5.5.
 
     Hillaire (2020, "A Scalable and Production Ready Sky and Atmosphere Rendering
-    Technique", Sec. 5.5). At each (r, μ_s) of a 2D grid, with isotropic scattering assumed
-    for every order ≥ 2: L₂(x) = (1/4π) ∮ [∫ T σ_s (E_sun T_sun /4π) dt + ground light] dω is
-    the mean radiance of order 2, f_ms(x) = (1/4π) ∮ ∫ T σ_s dt dω the fraction of it
-    scattered back to x, and Ψ_ms = L₂ / (1 − f_ms) sums the geometric series of the higher
-    orders. The radiance of orders ≥ 2 along a view ray is then ∫ T σ_s(x) Ψ_ms(x) ds,
+    Technique", Sec. 5.5). At each (r, μ_s) of a 2D grid, with isotropic scattering
+    assumed for every order ≥ 2: L₂(x) = (1/4π) ∮ [∫ T σ_s (E_sun T_sun /4π) dt + ground
+    light] dω is the mean radiance of order 2, f_ms(x) = (1/4π) ∮ ∫ T σ_s dt dω the
+    fraction of it scattered back to x, and Ψ_ms = L₂ / (1 − f_ms) sums the geometric
+    series of the higher orders. The radiance of orders ≥ 2 along a view ray is then ∫ T σ_s(x) Ψ_ms(x) ds,
     integrated like the Bruneton orders (same coarse grid) with J = σ_s Ψ_ms. The ground
     irradiance is the hemispherical integral of single plus multiple scattering.
 

@@ -311,7 +311,7 @@ class RayMarch:
 
 
 def march(shape: TableShape, densities, r, mu, mu_s, nu, ground, steps: int) -> RayMarch:
-    """Sample the rays (r, μ, μ_s, ν) from the observer to the ground or the top of the atmosphere.
+    """Sample the rays (r, μ, μ_s, ν) from the observer to their end.
 
     To the ground where ``ground`` is true, else to the top of the atmosphere.
 
