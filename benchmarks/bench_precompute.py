@@ -36,7 +36,8 @@ path = bake(load_preset({preset!r}), resolve_settings({tier!r}, **{overrides!r})
             cache_dir={out!r} + "-stages")  # a fresh, empty stage cache: everything is computed
 meta = json.load(open(str(path) + "/metadata.json"))
 print(json.dumps({{"timings": meta["timings_s"], "total": time.perf_counter() - t0,
-                  "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+                  "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "cpu_s": sum(resource.getrusage(resource.RUSAGE_SELF)[:2])}}))
 """
 
 

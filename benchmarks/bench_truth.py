@@ -106,8 +106,9 @@ def directions(quick: bool = False):
 
 # --- the project's values ----------------------------------------------------------------------
 
-def project_radiance(preset, tier, dirs, orders=None, wavelengths=WAVELENGTHS):
-    """{(h, sz, vz, az): radiance (L,)} from ``python -m mie_core sky`` (one call)."""
+def project_radiance(preset, tier, dirs, orders=None, wavelengths=WAVELENGTHS, cache=None):
+    """{(h, sz, vz, az): radiance (L,)} from ``python -m mie_core sky`` (one call; ``cache``:
+    its stage cache folder, default the command's own)."""
     def fmt(vals):
         return ",".join(f"{v:g}" for v in sorted(set(vals)))
 
@@ -117,6 +118,8 @@ def project_radiance(preset, tier, dirs, orders=None, wavelengths=WAVELENGTHS):
            "--wavelengths", ",".join(f"{w:g}" for w in wavelengths), "--json"]
     if orders is not None:
         cmd += ["--orders", str(orders)]
+    if cache is not None:
+        cmd += ["--cache", str(cache)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     if res.returncode not in (0, 1):
@@ -211,7 +214,9 @@ def truth_values(atm, dirs, orders, args, cache_dir):
 
 # --- main ------------------------------------------------------------------------------------------
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line; ``build_parser().parse_args([])`` gives the truth's default sampling
+    settings (shared with ``bench_accuracy_time.py``, so both hit the same cache)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--presets", default=",".join(PRESETS))
     ap.add_argument("--tiers", default="production", help="comma-separated quality tiers")
@@ -226,7 +231,11 @@ def main(argv=None) -> int:
     ap.add_argument("--cache-dir", default=str(ROOT / "out" / "truth-cache"))
     ap.add_argument("--json", default=None, help="write the rows and summaries to this file")
     ap.add_argument("--verbose", action="store_true")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
 
     presets = [p for p in args.presets.split(",") if p]
     tiers = [t for t in args.tiers.split(",") if t]
