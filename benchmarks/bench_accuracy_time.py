@@ -177,7 +177,7 @@ def plot(results, path, machine):
                 for t, m in TIER_MARKERS.items() if any(r["tier"] == t for r in results)]
     handles += [plt.Line2D([], [], color=colours[k % len(colours)], label=p)
                 for k, p in enumerate(presets)]
-    axes[1].legend(handles=handles, fontsize=7, loc="best")
+    axes[0].legend(handles=handles, fontsize=7, loc="upper right", ncol=2)
     fig.suptitle(f"Accuracy against the truth vs bake time ({machine})", fontsize=10)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -196,7 +196,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=str(ROOT / "out" / "accuracy_time.json"))
     ap.add_argument("--plot", default=str(ROOT / "docs" / "accuracy_time.png"))
     ap.add_argument("--plot-only", action="store_true", help="redraw table and plot from --json")
-    ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--append", action="store_true",
+                    help="keep the other presets' and tiers' results already in --json")
     args = ap.parse_args(argv)
 
     targs = build_parser().parse_args([])  # bench_truth's sampling settings: same cache keys
@@ -217,6 +218,8 @@ def main(argv=None) -> int:
           f"{machine}; load average {os.getloadavg()[0]:.1f}", flush=True)
     reference = [p for p in args.reference.split(",") if p]
     results = []
+    if args.append and Path(args.json).is_file():
+        results += json.loads(Path(args.json).read_text())["results"]
     tmp = Path(tempfile.mkdtemp(prefix="bench_accuracy_time_"))
     t_start = time.time()
     data = {"machine": {"short": f"{os.cpu_count()} cores, Python {platform.python_version()}",
@@ -248,6 +251,7 @@ def main(argv=None) -> int:
                        "stage_s": own["timings"], "cpu_s": own.get("cpu_s"),
                        "peak_mib": own["peak_mib"], "sky3_s": sky3,
                        "errors": errs, "rows": rows}
+                results[:] = [r for r in results if (r["preset"], r["tier"]) != (preset, tier)]
                 results.append(rec)
                 a = errs["all"]
                 print(f"  {tier}: bake {own['total']:.1f} s, {own['peak_mib']:.0f} MiB; 3-λ sky "
