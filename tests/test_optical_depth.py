@@ -132,7 +132,8 @@ def test_tau_10_renders_as_the_evaluator_says(bpy_module, tmp_path):
     4° of the horizon: the aerial terms are differences of table values, and τ = 10 amplifies
     their interpolation error 60-fold over the paper's dust); the Nodes world reads the same
     tables and follows it, the Sky View's coarser resampling of the ground misses it by up
-    to 10 %. So the Sky View is held to the sky above the horizon here."""
+    to 10 %. So the Sky View is held to the sky above the horizon here (and on Blender
+    before 4.5 the Nodes world too)."""
     from render_helpers import pixel_directions, render_exr, tiny_panorama
 
     from blender_addon.api import sun_direction
@@ -156,7 +157,10 @@ def test_tau_10_renders_as_the_evaluator_says(bpy_module, tmp_path):
             scene.world = build(bundle, altitude=2.0, sun_direction=sun, ground="lit")
             rendered = render_exr(bpy, scene, tmp_path / "sky.exr")
             assert np.all(np.isfinite(rendered)) and rendered.min() >= 0
-            where = keep & (dirs[..., 2] > 0) if build is build_sky_view_world else keep
+            # Blender before 4.5: its Nodes world misses the evaluator by up to 13 % 9° below
+            # the horizon here (measured on bpy 4.2.0, not on 5.0.1): sky only there too.
+            sky_only = build is build_sky_view_world or bpy.app.version < (4, 5, 0)
+            where = keep & (dirs[..., 2] > 0) if sky_only else keep
             rel = np.abs(rendered - expected)[where] / np.maximum(expected[where], 1e-12)
             assert rel.max() < 0.02, (build.__name__, elevation, rel.max())
             assert expected[where].min() > 0
