@@ -15,11 +15,13 @@ How the work is shared (what makes it fast in numpy):
 - Orders ≥ 2 are smooth, so they are computed on a coarser 4D grid of the same
   parametrisation (``settings.multiple_scattering_size``) and interpolated to the full grid
   at the end; the single scattering that renders the sharp detail keeps the full grid.
-- J is computed by a fixed quadrature (Gauss-Legendre in μ × even azimuths). The sphere of
-  quadrature directions is the same at every point, so the phase-function kernel
-  K_c[λ, p, q] = P_c,λ(ω_p·ω_q) w_q is built once per bake and J at all quadrature
-  directions is one matrix product per (r, μ_s); J at the table's directions is then
-  interpolated in (μ, azimuth). Each row of K is normalised to sum to 1, so the quadrature
+- J is computed by a fixed quadrature centred on the sun (:func:`sun_quadrature`:
+  θ' = πt², Gauss-Legendre in t, even azimuths ψ about the sun), where the light of the
+  previous order has its aureole. The directions are the same in the sun's frame at every
+  point, so the phase-function kernel K_c[λ, p, q] = P_c,λ(ω_p·ω_q) w_q is built once per
+  bake and J at all quadrature directions is one matrix product per (r, μ_s); J at the
+  table's directions is then interpolated in (t, ψ), and along the view rays J/σ_s is
+  interpolated (smooth in r where J falls like the density). Each row of K is normalised to sum to 1, so the quadrature
   conserves energy even for phase functions whose forward peak is narrower than the
   quadrature spacing: the unresolved part of the peak stays in its own direction, which is
   what the δ-M method of Wiscombe (1977) does on purpose.
@@ -183,21 +185,11 @@ def sphere_quadrature(n_mu: int, n_phi: int, hemisphere: bool = False) -> Sphere
     return SphereQuadrature(mu2.ravel(), phi2.ravel(), w2.ravel().copy())
 
 
-def _cell_subsamples(quad: SphereQuadrature, n_mu: int, n_phi: int, sub: int = 3) -> np.ndarray:
-    """``sub`` × ``sub`` equal-area sub-directions inside each quadrature cell (bounded by
-    the midpoints between Gauss nodes in μ and by ±Δφ/2), shape (Q, sub², 3)."""
-    mu_nodes = quad.mu.reshape(n_mu, n_phi)[:, 0]
-    edges = np.concatenate([[-1.0], 0.5 * (mu_nodes[1:] + mu_nodes[:-1]), [1.0]])
-    frac = (np.arange(sub) + 0.5) / sub
-    mu_sub = edges[:-1, None] + (edges[1:] - edges[:-1])[:, None] * frac          # (M, sub)
-    dphi = 2.0 * np.pi / n_phi
-    phi = quad.phi.reshape(n_mu, n_phi)
-    phi_sub = phi[:, :, None] + (frac - 0.5) * dphi                               # (M, F, sub)
-    m = np.broadcast_to(mu_sub[:, None, :, None], (n_mu, n_phi, sub, sub))
-    f = np.broadcast_to(phi_sub[:, :, None, :], (n_mu, n_phi, sub, sub))
-    s = np.sqrt(1.0 - m * m)
-    vec = np.stack([s * np.cos(f), s * np.sin(f), m], axis=-1)
-    return vec.reshape(n_mu * n_phi, sub * sub, 3)
+def _sun_t_nodes(n_theta: int):
+    """Gauss-Legendre nodes and weights over t in [0, 1] of :func:`sun_quadrature`
+    (θ' = π t²)."""
+    x, w = np.polynomial.legendre.leggauss(n_theta)
+    return 0.5 * (x + 1.0), 0.5 * w
 
 
 def sun_quadrature(n_theta: int, n_psi: int) -> SphereQuadrature:
@@ -225,8 +217,7 @@ def sun_quadrature(n_theta: int, n_psi: int) -> SphereQuadrature:
     SphereQuadrature
         The n_theta · n_psi directions (cos θ', ψ) and weights [sr].
     """
-    x, w = np.polynomial.legendre.leggauss(n_theta)
-    t, w = 0.5 * (x + 1.0), 0.5 * w
+    t, w = _sun_t_nodes(n_theta)
     theta = np.pi * t * t
     psi = (np.arange(n_psi) + 0.5) * (2.0 * np.pi / n_psi)
     th2, psi2 = np.meshgrid(theta, psi, indexing="ij")
@@ -239,8 +230,7 @@ def _sun_cell_subsamples(n_theta: int, n_psi: int, sub: int = 3):
     """``sub`` × ``sub`` sub-directions inside each cell of :func:`sun_quadrature` (bounded by
     the midpoints between the t nodes and by ±Δψ/2) and their solid-angle weights normalised
     per cell: (Q, sub², 3) vectors, (Q, sub²) weights."""
-    x, _ = np.polynomial.legendre.leggauss(n_theta)
-    t = 0.5 * (x + 1.0)
+    t, _ = _sun_t_nodes(n_theta)
     edges = np.concatenate([[0.0], 0.5 * (t[1:] + t[:-1]), [1.0]])
     frac = (np.arange(sub) + 0.5) / sub
     t_sub = edges[:-1, None] + (edges[1:] - edges[:-1])[:, None] * frac            # (M, sub)
@@ -283,8 +273,7 @@ def sun_frame_directions(quad: SphereQuadrature, mu_s):
     return np.clip(mu, -1.0, 1.0), np.broadcast_to(quad.mu[None, :], mu.shape)
 
 
-def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions,
-                  cells=None) -> np.ndarray:
+def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.ndarray:
     """K[c, λ, p, q]: the share of light scattered at ω_p that comes from the cell of ω_q.
 
     The phase function *averaged over the quadrature cell* of ω_q (3 × 3 sub-samples)
@@ -298,11 +287,9 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions,
         The atmosphere's optics (phase functions on the bake's θ grid).
     quad : SphereQuadrature
         The quadrature directions.
-    directions : (int, int)
-        The quadrature's sizes (n_mu, n_phi), for the cells' sub-samples.
-    cells : (ndarray, ndarray), optional
-        Sub-sample vectors (Q, sub², 3) and weights (Q, sub²) of each cell; by default
-        equal-area sub-directions of a :func:`sphere_quadrature` cell.
+    cells : (ndarray, ndarray)
+        Sub-sample vectors (Q, sub², 3) and weights (Q, sub²) of each cell
+        (:func:`_sun_cell_subsamples`).
 
     Returns
     -------
@@ -310,11 +297,7 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, directions,
         K, shape (C, L, Q, Q); rows of constituents that do not scatter are 0.
     """
     vec = quad.vectors
-    if cells is None:
-        sub = _cell_subsamples(quad, *directions)                                   # (Q, S, 3)
-        sub_w = np.full(sub.shape[:2], 1.0 / sub.shape[1])
-    else:
-        sub, sub_w = cells
+    sub, sub_w = cells
     sub_w = sub_w.astype(np.float32)
     n = vec.shape[0]
     n_theta = atm.optics[0].theta.size  # every constituent shares the bake's θ grid
@@ -455,8 +438,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     # J is gathered and interpolated on a quadrature centred on the sun (see
     # :func:`sun_quadrature`), and the irradiance integrated on the same directions.
     quad = sun_quadrature(*settings.directions)
-    kernels = phase_kernels(atm, quad, settings.directions,
-                            _sun_cell_subsamples(*settings.directions))  # (C, L, Q, Q)
+    kernels = phase_kernels(atm, quad, _sun_cell_subsamples(*settings.directions))  # (C, L, Q, Q)
     beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
     r_irr, mu_s_irr = irradiance_coordinates(shape)
 
@@ -628,28 +610,6 @@ def _ground_lookup(shape, r_irr, mu_s_irr, table):
     return lookup
 
 
-def _interpolate_directions(j_quad, quad, directions, mu, mu_s, nu):
-    """J known at quadrature directions (μ_q, φ_q) for each μ_s (axis 0 of ``j_quad``:
-    (S, Q, L)) → J at the table's (μ, μ_s, ν) texels (n_μ, S, n_ν, L), bilinear in μ
-    (between Gauss nodes) and in the azimuth φ from the sun's vertical plane (periodic)."""
-    n_mu_q, n_phi = directions
-    grid = j_quad.reshape(j_quad.shape[0], n_mu_q, n_phi, -1)          # (S, M, F, L)
-    mu_nodes = quad.mu.reshape(n_mu_q, n_phi)[:, 0]
-    s = np.sqrt(np.maximum((1.0 - mu ** 2) * (1.0 - mu_s ** 2), 1e-30))
-    phi = np.arccos(np.clip((nu - mu * mu_s) / s, -1.0, 1.0))          # (n_mu, S, n_nu)
-    x = np.interp(mu, mu_nodes, np.arange(n_mu_q))
-    i0 = np.clip(np.floor(x).astype(int), 0, n_mu_q - 2)
-    fx = (x - i0)[..., None]
-    y = phi / (2.0 * np.pi / n_phi) - 0.5
-    j0 = np.floor(y).astype(int)
-    fy = (y - j0)[..., None]
-    j0 %= n_phi
-    j1 = (j0 + 1) % n_phi
-    k = np.broadcast_to(np.arange(mu.shape[1])[None, :, None], mu.shape)
-    return ((grid[k, i0, j0] * (1 - fy) + grid[k, i0, j1] * fy) * (1 - fx)
-            + (grid[k, i0 + 1, j0] * (1 - fy) + grid[k, i0 + 1, j1] * fy) * fx)
-
-
 def _interpolate_sun_frame(j_quad, directions, mu, mu_s, nu):
     """J known at the directions of :func:`sun_quadrature` for each μ_s (axis 0 of
     ``j_quad``: (S, Q, L)) → J at the table's (μ, μ_s, ν) texels (n_μ, S, n_ν, L): linear in
@@ -657,8 +617,7 @@ def _interpolate_sun_frame(j_quad, directions, mu, mu_s, nu):
     the azimuth ψ about the sun (periodic)."""
     n_t, n_psi = directions
     grid = j_quad.reshape(j_quad.shape[0], n_t, n_psi, -1)             # (S, M, F, L)
-    x, _ = np.polynomial.legendre.leggauss(n_t)
-    t_nodes = 0.5 * (x + 1.0)
+    t_nodes, _ = _sun_t_nodes(n_t)
     theta = np.arccos(np.clip(nu, -1.0, 1.0))
     sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
     cos_psi = NUMPY.div(nu * mu_s - mu, np.sin(theta) * sin_s)
@@ -692,11 +651,13 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
     # — is smooth in r: interpolate that and multiply by σ_s at each sample point.
     beta_sca = np.array([o.beta_sca for o in atm.optics])             # (C, L)
 
-    def sigma(r):
-        rho = np.stack([dens(r - shape.bottom_radius) for dens in atm.densities], axis=-1)
+    def sigma(rho):
+        """σ_s (..., L) [1/m] from the constituents' densities (..., C)."""
         return np.maximum(rho @ beta_sca, 1e-30)
 
-    J32 = (J / sigma(r4[:, 0, 0, 0])[:, None, None, None, :]).astype(np.float32)
+    rho_texels = np.stack([dens(r4[:, 0, 0, 0] - shape.bottom_radius)
+                           for dens in atm.densities], axis=-1)
+    J32 = (J / sigma(rho_texels)[:, None, None, None, :]).astype(np.float32)
     out = np.zeros_like(J)
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
     per_mu = max(1, 4_000_000 // (n_mu_s * n_nu * (steps + 1) * n_lambda))
@@ -718,7 +679,7 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
             hits = np.broadcast_to(ground, shp).astype(float)
             uvwz = geo.scattering_uvwz(shape, np.broadcast_to(m.r, shp), np.broadcast_to(m.mu, shp),
                                        mu_s, np.broadcast_to(nu, shp), hits)
-            ends = ends * sigma(m.r).astype(np.float32)                 # (m, 1, 1, S+1, L)
+            ends = ends * sigma(m.rho).astype(np.float32)               # (m, 1, 1, S+1, L)
             out[k, js] = np.einsum("...il,...il->...l", sample_4d(J32, uvwz), ends)
     return out
 

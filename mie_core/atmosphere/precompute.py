@@ -298,8 +298,10 @@ class RayMarch:
     length : ndarray
         (..., S) segment lengths [m].
     ell : ndarray
-        (..., S, C) optical length of each constituent over each segment [m] (trapezoid
-        rule).
+        (..., S, C) optical length of each constituent over each segment [m] (the log
+        mean of its ends' densities, :func:`log_mean`, times its length).
+    rho : ndarray
+        (..., S+1, C) each constituent's relative density at the samples.
     """
 
     d: np.ndarray
@@ -308,6 +310,7 @@ class RayMarch:
     mu_s: np.ndarray
     length: np.ndarray
     ell: np.ndarray
+    rho: np.ndarray
 
 
 def march(shape: TableShape, densities, r, mu, mu_s, nu, ground, steps: int) -> RayMarch:
@@ -344,7 +347,7 @@ def march(shape: TableShape, densities, r, mu, mu_s, nu, ground, steps: int) -> 
     rho = np.stack([dens(ri - shape.bottom_radius) for dens in densities], axis=-1)
     length = np.diff(di, axis=-1)
     ell = log_mean(rho[..., :-1, :], rho[..., 1:, :]) * length[..., None]
-    return RayMarch(di, ri, mu_i, mu_s_i, length, ell)
+    return RayMarch(di, ri, mu_i, mu_s_i, length, ell, rho)
 
 
 def log_mean(a, b):
