@@ -292,21 +292,14 @@ import math, sys
 import numpy as np
 import bpy
 sys.path.insert(0, {root!r})
+sys.path.insert(0, {root!r} + "/benchmarks")
+from bench_scene import builtin_sky
 from blender_addon import api
 from mie_core.lut.bundle import read_exr
 bpy.ops.wm.read_homefile(use_empty=True)
 scene = bpy.context.scene
-world = bpy.data.worlds.new("builtin")
-world.use_nodes = True
-scene.world = world
-tree = world.node_tree
-sky = tree.nodes.new("ShaderNodeTexSky")
-types = [e.identifier for e in sky.bl_rna.properties["sky_type"].enum_items]
-sky.sky_type = "MULTIPLE_SCATTERING" if "MULTIPLE_SCATTERING" in types else "NISHITA"
-sky.sun_disc = False
-sky.sun_elevation = math.radians({elevation!r})
+scene.world, sky = builtin_sky(bpy, {elevation!r})
 sky.sun_rotation = math.radians({azimuth!r})  # measured: 90° puts the sun where our azimuth 90° (east) is
-tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
 api.add_fisheye_camera(scene)
 api.configure_cycles(scene, {size!r}, {size!r}, 8)
 exr = {out!r} + ".linear.exr"
