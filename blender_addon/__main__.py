@@ -84,9 +84,6 @@ def _check_args(args):
             raise MieSkyError(f"{name} {value:g}: allowed {lo:g} to {hi:g}")
     if not 1 <= args.samples <= 1_000_000:
         raise MieSkyError(f"--samples {args.samples}: allowed 1 to 1000000")
-    if args.optical_depth is not None and not (math.isfinite(args.optical_depth)
-                                               and 0.0 <= args.optical_depth <= 100.0):
-        raise MieSkyError(f"--optical-depth {args.optical_depth:g}: allowed 0 to 100")
     exposure = None
     if args.exposure != "auto":
         try:
