@@ -9,8 +9,9 @@ the spectral bake cheaper without changing the result:
   instead of the transmittance, because that does not depend on the wavelength: one
   geometric pass serves all N wavelengths, and T(λ) = exp(−Σ_c β_ext,c(λ) ∫ρ_c ds).
 - Along a single-scattering ray the optical length from the observer to each sample point is
-  accumulated along the ray itself (trapezoid rule) rather than taken as a ratio of two
-  table lookups; only the path to the sun uses the table.
+  accumulated along the ray itself (segment by segment, the log mean of each segment's
+  end densities: :func:`log_mean`) rather than taken as a ratio of two table lookups; only
+  the path to the sun uses the table.
 
 Units: lengths in metres, β in 1/m, solar irradiance in W·m⁻²·nm⁻¹, radiance in
 W·m⁻²·sr⁻¹·nm⁻¹ (before the phase function is applied: the tables hold radiance per unit
