@@ -29,14 +29,21 @@ from tests.truth.single_scattering import single_scattering
 WAVELENGTHS = (680.0, 550.0, 440.0)
 
 
-def _sky(preset, tmp_path_factory, orders):
+@pytest.fixture(scope="module")
+def stage_cache(tmp_path_factory):
+    """One stage cache for the module: the all-orders bake reuses the single-scattering
+    bake's optics, transmittance and single-scattering stages."""
+    return tmp_path_factory.mktemp("truth-stages")
+
+
+def _sky(preset, cache, orders):
     from mie_core.atmosphere.settings import resolve_settings
     from mie_core.atmosphere.spec import load_preset
     from mie_core.runtime.spectral_sky import SpectralSky
 
     spec = load_preset(preset)
     settings = resolve_settings("production", wavelengths_nm=WAVELENGTHS, orders=orders)
-    sky = SpectralSky(spec, settings, tmp_path_factory.mktemp(f"truth-{preset}-{orders}"))
+    sky = SpectralSky(spec, settings, cache)
     R0 = spec.planet.bottom_radius
 
     def radiance(altitude, sun_zenith, view_zenith, azimuth):
@@ -50,18 +57,18 @@ def _sky(preset, tmp_path_factory, orders):
 
 
 @pytest.fixture(scope="module")
-def single_mars(tmp_path_factory):
-    return _sky("mars-dust", tmp_path_factory, 1)
+def single_mars(stage_cache):
+    return _sky("mars-dust", stage_cache, 1)
 
 
 @pytest.fixture(scope="module")
-def single_earth(tmp_path_factory):
-    return _sky("earth-clear", tmp_path_factory, 1)
+def single_earth(stage_cache):
+    return _sky("earth-clear", stage_cache, 1)
 
 
 @pytest.fixture(scope="module")
-def all_orders_mars(tmp_path_factory):
-    return _sky("mars-dust", tmp_path_factory, None)
+def all_orders_mars(stage_cache):
+    return _sky("mars-dust", stage_cache, None)
 
 
 # Daytime directions seen from the ground (sun 30° and 60° high): the zenith, towards and
