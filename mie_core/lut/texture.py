@@ -85,6 +85,35 @@ def unpack_4d(image: np.ndarray, n_r: int, n_mu: int, n_mu_s: int, n_nu: int) ->
     return image.reshape(n_r, n_mu, n_nu, n_mu_s, c).transpose(0, 1, 3, 2, 4)
 
 
+def axis_index(u, n: int, centred: bool = True):
+    """Lower texel index and interpolation weight of texture coordinate u on one axis.
+
+    The axis filter of :func:`sample_4d`, for callers that interpolate some axes of a 4D
+    table once and share the result (the multiple-scattering ray march).
+
+    Parameters
+    ----------
+    u : array_like
+        Texture coordinate in [0, 1].
+    n : int
+        Texels on the axis (at least 2).
+    centred : bool, optional
+        Texel-centred coordinates (r, μ, μ_s: texel i at (i + 0.5)/n); otherwise the
+        samples lie at both ends (ν: sample i at i/(n − 1)).
+
+    Returns
+    -------
+    i0 : ndarray of intp
+        The lower texel, in [0, n − 2].
+    frac : ndarray
+        The weight of texel i0 + 1, in [0, 1].
+    """
+    u = np.asarray(u, float)
+    x = np.clip(u * n - 0.5 if centred else u * (n - 1), 0.0, n - 1.0)
+    i0 = np.minimum(np.floor(x).astype(np.intp), n - 2)
+    return i0, x - i0
+
+
 def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
     """Quadrilinear lookup in an unpacked 4D table ``[r, μ, μ_s, ν, C]`` at Bruneton texture
     coordinates.
@@ -108,15 +137,9 @@ def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
         The interpolated values.
     """
     n_r, n_mu, n_mu_s, n_nu, c = table.shape
-    u_nu, u_mu_s, u_mu, u_r = (np.asarray(a, float) for a in uvwz)
-    coords = (u_r * n_r - 0.5, u_mu * n_mu - 0.5, u_mu_s * n_mu_s - 0.5, u_nu * (n_nu - 1))
-    sizes = (n_r, n_mu, n_mu_s, n_nu)
-    idx, frac = [], []
-    for x, n in zip(coords, sizes):
-        x = np.clip(x, 0.0, n - 1.0)
-        i0 = np.minimum(np.floor(x).astype(np.int64), n - 2)
-        idx.append(i0)
-        frac.append(x - i0)
+    u_nu, u_mu_s, u_mu, u_r = uvwz
+    idx, frac = zip(axis_index(u_r, n_r), axis_index(u_mu, n_mu), axis_index(u_mu_s, n_mu_s),
+                    axis_index(u_nu, n_nu, centred=False))
     strides = (n_mu * n_mu_s * n_nu, n_mu_s * n_nu, n_nu, 1)
     flat = table.reshape(-1, c)
     base = sum(i * s for i, s in zip(idx, strides))
