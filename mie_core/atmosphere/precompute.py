@@ -443,6 +443,44 @@ def texel_chunks(n_texels: int, steps: int, n_lambda: int, budget: int = 4_000_0
 
 # --- single scattering -------------------------------------------------------------------
 
+def _sun_transmittance(shape, ol32, beta_ext32, r, mu_s, sun_radius):
+    """Transmittance to the sun times the visible fraction of its disc, at the samples of
+    view rays.
+
+    ``r`` (m, 1, 1, S+1) holds the samples' radii, ``mu_s`` (m, A, B, S+1) the sun's cosine
+    there for every (μ_s, ν) of the ray; returns (m, A, B, S+1, L) float32. The value is
+    exp(−β · :func:`~mie_core.lut.texture.sample_bilinear`(ℓ at
+    :func:`~mie_core.atmosphere.parametrisation.transmittance_uv`)), with the table's filter
+    over r (its v axis) done once per sample and shared by all (μ_s, ν): only the filter
+    over μ_s (u) is per sun direction.
+    """
+    height, width, n_c = ol32.shape
+    R0, H = shape.bottom_radius, shape.horizon_length
+    r_s = r[:, 0, 0, :]                                                     # (m, S+1)
+    rho = np.sqrt(r_s * r_s - R0 * R0)
+    y = geo.tex_coord(rho / H, height) * height - 0.5
+    y0 = np.floor(y)
+    fy = (y - y0).astype(np.float32)[..., None, None]
+    y0 = y0.astype(np.intp)
+    rows = (ol32[np.clip(y0, 0, height - 1)] * (1 - fy)
+            + ol32[np.clip(y0 + 1, 0, height - 1)] * fy)                   # (m, S+1, W, C)
+    d = geo.distance_to_top(shape, r, mu_s)
+    d_min = shape.top_radius - r
+    d_max = np.sqrt(r * r - R0 * R0) + H
+    x = geo.tex_coord(NUMPY.div(d - d_min, d_max - d_min), width) * width - 0.5
+    x0 = np.floor(x)
+    fx = (x - x0).astype(np.float32)[..., None]
+    x0 = x0.astype(np.intp)
+    n_s = r_s.shape[-1]
+    row = (np.arange(r_s.shape[0])[:, None, None, None] * n_s + np.arange(n_s)) * width
+    flat = rows.reshape(-1, n_c)
+    ell = (np.take(flat, row + np.clip(x0, 0, width - 1), axis=0) * (1 - fx)
+           + np.take(flat, row + np.clip(x0 + 1, 0, width - 1), axis=0) * fx)
+    t_sun = np.exp(-(ell @ beta_ext32))
+    t_sun *= sun_visibility(shape, r, mu_s, sun_radius)[..., None].astype(np.float32)
+    return t_sun
+
+
 def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray, steps: int,
                               progress=None):
     """Single scattering at every texel of the 4D tables.
@@ -512,10 +550,7 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
             # Sun cosine at every sample of every (μ_s, ν) ray.
             nu = nu_all[k, js]                                 # (m, n_μs, n_ν, 1)
             mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)   # (m, n_μs, n_ν, S+1)
-            rr = np.broadcast_to(m.r, mu_s.shape)
-            u, v = geo.transmittance_uv(shape, rr, mu_s)
-            t_sun = np.exp(-(sample_bilinear(ol32, u, v) @ beta_ext32))
-            t_sun *= sun_visibility(shape, rr, mu_s, sun_radius)[..., None].astype(np.float32)
+            t_sun = _sun_transmittance(shape, ol32, beta_ext32, m.r, mu_s, sun_radius)
             for out, e in zip(outputs, ends):
                 if e is not None:
                     out[k, js] = np.einsum("...il,...il->...l", t_sun, e) * atm.solar

@@ -110,6 +110,9 @@ def axis_index(u, n: int, centred: bool = True):
     """
     u = np.asarray(u, float)
     x = np.clip(u * n - 0.5 if centred else u * (n - 1), 0.0, n - 1.0)
+    # A coordinate within round-off of a texel is that texel (weight exactly 0), so a
+    # lookup at the grid's own texels filters nothing on that axis.
+    x = np.where(np.abs(x - np.round(x)) < 1e-9, np.round(x), x)
     i0 = np.minimum(np.floor(x).astype(np.intp), n - 2)
     return i0, x - i0
 
@@ -143,14 +146,21 @@ def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
     strides = (n_mu * n_mu_s * n_nu, n_mu_s * n_nu, n_nu, 1)
     flat = table.reshape(-1, c)
     base = sum(i * s for i, s in zip(idx, strides))
+    # An axis whose every coordinate sits on a texel (the multiple-scattering gather looks
+    # up at the grid's own r and μ_s) needs only its lower corner: 4 or 8 gathers, not 16.
+    on_texel = [bool(np.all(f == 0.0)) for f in frac]
     out = np.zeros(base.shape + (c,), dtype=table.dtype)
     frac = [f.astype(table.dtype) for f in frac]
     for corner in range(16):
+        if any((corner >> axis) & 1 and on_texel[axis] for axis in range(4)):
+            continue
         offset = 0
         weight = 1.0
         for axis in range(4):
+            if on_texel[axis]:
+                continue
             bit = (corner >> axis) & 1
             offset = offset + bit * strides[axis]
             weight = weight * (frac[axis] if bit else 1.0 - frac[axis])
-        out += np.take(flat, base + offset, axis=0) * weight[..., None]
+        out += np.take(flat, base + offset, axis=0) * np.asarray(weight, table.dtype)[..., None]
     return out
