@@ -40,7 +40,7 @@ from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere.parametrisation import (TableShape, irradiance_coordinates, irradiance_uv,
                                                  scattering_coordinates, sun_visibility)
 from mie_core.atmosphere.precompute import AtmosphereOptics
-from mie_core.lut.texture import axis_index, sample_4d, sample_bilinear
+from mie_core.lut.texture import axis_index, sample_4d, sample_4d_directions, sample_bilinear
 from mie_core.ops import NUMPY
 
 
@@ -381,6 +381,38 @@ def order_radiance(t: OrderTables, r, mu, mu_s, nu):
     return out
 
 
+def order_radiance_directions(t: OrderTables, r, mu_s, mu, nu):
+    """:func:`order_radiance` at Q directions (μ, ν) from each of P points (r, μ_s).
+
+    With :func:`~mie_core.lut.texture.sample_4d_directions`: the same values, a quarter of
+    the gathers (J's incident light and the irradiance integral look the order up this way).
+
+    Parameters
+    ----------
+    t : OrderTables
+        The order's tables.
+    r, mu_s : array_like
+        Radius [m] and sun zenith cosine [unitless] of each point, (P,).
+    mu, nu : array_like
+        View zenith and view–sun cosines [unitless] of each direction, (P, Q).
+
+    Returns
+    -------
+    ndarray
+        Radiance [W·m⁻²·sr⁻¹·nm⁻¹], shape (P, Q, L).
+    """
+    r = np.asarray(r, float)[:, None]
+    mu_s = np.asarray(mu_s, float)[:, None]
+    ground = geo.ray_hits_ground(t.shape, r, mu)
+    uvwz = geo.scattering_uvwz(t.shape, r, mu, mu_s, nu, ground)
+    if t.order >= 2:
+        return sample_4d_directions(t.delta_scattering, uvwz)
+    out = sample_4d_directions(t.single_molecular, uvwz) * geo.rayleigh_phase(nu)[..., None]
+    for table, optics in zip(t.single_particles, t.particle_optics):
+        out = out + sample_4d_directions(table, uvwz) * np.moveaxis(optics.phase_at(nu), 0, -1)
+    return out
+
+
 # --- the iteration -----------------------------------------------------------------------
 
 @dataclass
@@ -463,7 +495,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             mu_q, nu_q = sun_frame_directions(quad, mu_s_axis)             # (S, Q)
             r_q = np.full(nu_q.shape, r)
             mu_s_q = np.broadcast_to(mu_s_axis[:, None], nu_q.shape)
-            incident = order_radiance(prev, r_q, mu_q, mu_s_q, nu_q)
+            incident = order_radiance_directions(prev, r_q[:, 0], mu_s_axis, mu_q, nu_q)
             hits = geo.ray_hits_ground(shape, r_q, mu_q) > 0.5
             if albedo > 0 and hits.any():
                 d = geo.distance_to_bottom(shape, r_q[hits], mu_q[hits])
@@ -486,11 +518,10 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
         # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
         # horizon, so the quadrature needs no node on it, and the aureole is resolved.
-        mu_h, nu_h = sun_frame_directions(quad, mu_s_irr.ravel())
-        mu_h, nu_h = mu_h.reshape(mu_s_irr.shape + (-1,)), nu_h.reshape(mu_s_irr.shape + (-1,))
-        l_h = order_radiance(prev, np.broadcast_to(r_irr[..., None], nu_h.shape), mu_h,
-                             np.broadcast_to(mu_s_irr[..., None], nu_h.shape), nu_h)
-        delta_e = np.einsum("...q,...ql->...l", quad.weight * np.maximum(mu_h, 0.0), l_h)
+        mu_h, nu_h = sun_frame_directions(quad, mu_s_irr.ravel())          # (P, Q)
+        l_h = order_radiance_directions(prev, r_irr.ravel(), mu_s_irr.ravel(), mu_h, nu_h)
+        delta_e = np.einsum("pq,pql->pl", quad.weight * np.maximum(mu_h, 0.0), l_h)
+        delta_e = delta_e.reshape(mu_s_irr.shape + (n_lambda,))
         total_e += delta_e
         # 3. radiance of order n: integrate J along the view rays.
         delta_s = _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4,

@@ -46,6 +46,57 @@ def sample_bilinear(image: np.ndarray, u, v) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
+def sample_4d_directions(table: np.ndarray, uvwz, chunk: int = 64) -> np.ndarray:
+    """:func:`sample_4d` at many directions (μ, ν) from each of a set of points (r, μ_s).
+
+    The lookup of a scattering order's radiance over a sphere of directions, at the points
+    where the multiple-scattering iteration gathers it: each point's (r, μ_s) filter is done
+    once, on its whole (μ, ν) slice, and shared by all its directions, which leaves 4
+    gathered corners per direction instead of 16. Same values as :func:`sample_4d`.
+
+    Parameters
+    ----------
+    table : ndarray, shape (n_r, n_μ, n_μs, n_ν, C)
+        The unpacked 4D table.
+    uvwz : sequence of 4 array_like
+        ``(u_ν, u_μs, u_μ, u_r)`` in [0, 1]: u_ν and u_μ of shape (P, Q) (Q directions
+        from each of P points), u_μs and u_r of shape (P, 1) or (P,).
+    chunk : int, optional
+        Points filtered at a time (memory: chunk · n_μ · n_ν · C values).
+
+    Returns
+    -------
+    ndarray, shape (P, Q, C)
+        The interpolated values.
+    """
+    n_r, n_mu, n_mu_s, n_nu, c = table.shape
+    u_nu, u_mu_s, u_mu, u_r = (np.asarray(a, float) for a in uvwz)
+    n_p = u_mu.shape[0]
+    i_r, f_r = axis_index(u_r.reshape(n_p), n_r)
+    i_s, f_s = axis_index(u_mu_s.reshape(n_p), n_mu_s)
+    i_m, f_m = axis_index(u_mu, n_mu)
+    i_n, f_n = axis_index(u_nu, n_nu, centred=False)
+    f_m = f_m.astype(table.dtype)[..., None]
+    f_n = f_n.astype(table.dtype)[..., None]
+    by_r_mu_s = np.moveaxis(table, 2, 1)                     # (n_r, n_μs, n_μ, n_ν, C)
+    out = np.empty(u_mu.shape + (c,), table.dtype)
+    for p0 in range(0, n_p, chunk):
+        ps = slice(p0, min(p0 + chunk, n_p))
+        a, b = i_r[ps], i_s[ps]
+        wr = f_r[ps].astype(table.dtype)[:, None, None, None]
+        ws = f_s[ps].astype(table.dtype)[:, None, None, None]
+        slab = ((by_r_mu_s[a, b] * (1 - ws) + by_r_mu_s[a, b + 1] * ws) * (1 - wr)
+                + (by_r_mu_s[a + 1, b] * (1 - ws) + by_r_mu_s[a + 1, b + 1] * ws) * wr)
+        flat = slab.reshape(-1, c)
+        base = (np.arange(slab.shape[0])[:, None] * n_mu + i_m[ps]) * n_nu + i_n[ps]
+        fm, fn = f_m[ps], f_n[ps]
+        out[ps] = ((np.take(flat, base, axis=0) * (1 - fn) + np.take(flat, base + 1, axis=0) * fn)
+                   * (1 - fm)
+                   + (np.take(flat, base + n_nu, axis=0) * (1 - fn)
+                      + np.take(flat, base + n_nu + 1, axis=0) * fn) * fm)
+    return out
+
+
 def pack_4d(table: np.ndarray) -> np.ndarray:
     """Pack a 4D table ``[r, μ, μ_s, ν, C]`` into a 2D image ``[r·μ, ν·μ_s, C]``.
 
