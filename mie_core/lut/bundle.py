@@ -1,4 +1,5 @@
-"""LUT bundles: the tables as float32 OpenEXR files plus one metadata file.
+"""LUT bundles: the tables as float32 OpenEXR files (written and read by
+:mod:`mie_core.lut.exr`, not the OpenEXR wheel) plus one metadata file.
 
 A bundle is a folder::
 
@@ -40,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from mie_core.errors import BundleError, MieSkyError
+from mie_core.lut.exr import ExrError, read_exr_file, write_exr_file
 
 FORMAT_VERSION = 2  # 2: the 4D tables' ν axis crowded towards the sun (geometry.nu_unit)
 METADATA = "metadata.json"
@@ -66,7 +68,8 @@ def sha256_file(path: Path) -> str:
 
 
 def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
-    """Write float32 channels to an EXR, flipping rows so that row 0 is the bottom scanline.
+    """Write float32 channels to an EXR (:mod:`mie_core.lut.exr`), flipping rows so that
+    row 0 is the bottom scanline.
 
     Parameters
     ----------
@@ -74,18 +77,16 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
         The EXR file.
     channels : dict of str to ndarray
         Arrays [row, column] or an ``RGB`` [row, column, 3], by channel name.
-    """
-    import OpenEXR
 
-    data = {name: np.ascontiguousarray(np.asarray(a, np.float32)[::-1]) for name, a in channels.items()}
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    Raises
+    ------
+    MieSkyError
+        Channels an EXR cannot hold (OSError, e.g. a full disk, passes through).
+    """
     try:
-        OpenEXR.File(header, data).write(str(path))
-    except OSError:
-        raise
-    except Exception as exc:  # OpenEXR's own (disk full, no permission, ...)
-        raise MieSkyError(f"cannot write the table {str(path)!r}: "
-                          f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
+        write_exr_file(path, {name: np.asarray(a, np.float32)[::-1] for name, a in channels.items()})
+    except ExrError as exc:
+        raise MieSkyError(f"cannot write the table {str(path)!r}: {exc}") from None
 
 
 def read_exr(path: Path) -> dict[str, np.ndarray]:
@@ -100,15 +101,18 @@ def read_exr(path: Path) -> dict[str, np.ndarray]:
     -------
     dict of str to ndarray
         The channels, by name (``RGB`` as one [row, column, 3] array).
-    """
-    import OpenEXR
 
+    Raises
+    ------
+    BundleError
+        A missing, unreadable or damaged file, or an EXR of a kind :mod:`mie_core.lut.exr`
+        does not read.
+    """
     try:
-        with OpenEXR.File(str(path)) as f:
-            return {name: np.asarray(ch.pixels, np.float32)[::-1].copy()
-                    for name, ch in f.channels().items()}
-    except Exception as exc:  # OpenEXR raises several types for damaged files
-        raise BundleError(f"cannot read table {path}: {exc}") from None
+        return {name: a[::-1].copy() for name, a in read_exr_file(path).items()}
+    except (ExrError, OSError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise BundleError(f"cannot read table {path}: {why}") from None
 
 
 @dataclass
