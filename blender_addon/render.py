@@ -135,15 +135,16 @@ def render_paper_tonemapped(scene, path: str | Path, exposure_ev: float) -> Path
     if path.suffix.lower() != ".png":
         raise MieSkyError(f"output {str(path)!r}: --tonemap paper writes a .png")
     exr = path.with_name(f".{path.stem}.linear-{os.getpid()}.exr")
-    view = scene.view_settings
-    saved = view.view_transform, view.look, view.exposure
+    view, image_settings = scene.view_settings, scene.render.image_settings
+    saved = view.view_transform, view.look, view.exposure, image_settings.exr_codec
     try:
         view.view_transform, view.look, view.exposure = "Standard", "None", 0.0
+        image_settings.exr_codec = "ZIP"  # a codec mie_core.lut.exr reads (not PIZ, DWA, ...)
         render_still(scene, exr)
         channels = read_exr(exr)
         rgb = channels.get("RGBA", channels.get("RGB"))[..., :3]  # row 0 at the bottom
     finally:
-        view.view_transform, view.look, view.exposure = saved
+        view.view_transform, view.look, view.exposure, image_settings.exr_codec = saved
         exr.unlink(missing_ok=True)
     out = paper_tonemap(rgb, exposure_ev)
     h, w, _ = out.shape

@@ -4,7 +4,7 @@ whose vendored core bakes a sky.
 
 No network here: the tests bundle a tiny stand-in wheel (a pure-Python package) to check
 that the manifest lists the wheels and Blender installs them; the real wheels (scipy,
-colour-science, OpenEXR) are downloaded by the build command itself (see its --help).
+colour-science) are downloaded by the build command itself (see its --help).
 Each install runs in a fresh Python process with its own BLENDER_USER_RESOURCES.
 """
 from __future__ import annotations
@@ -108,7 +108,7 @@ def test_offline_build_takes_exactly_the_platforms_wheels(builder, tmp_path):
         for req in builder.REQUIREMENTS:
             name, ver = req.split("==")
             stem = name.replace("-", "_").lower()
-            binary = name.lower() in ("scipy", "openexr")
+            binary = name.lower() == "scipy"
             (cache / plat / f"{stem}-{ver}-{'cp311-cp311-' + tag if binary else 'py3-none-any'}"
              ".whl").write_bytes(b"PK\x05\x06" + b"\0" * 18)
     assert builder.main(["--platform", "windows-x64", "--offline", "--wheel-cache", str(cache),

@@ -9,7 +9,7 @@ files and its ``blender_manifest.toml``), the core packages and presets vendored
 ``mie_sky/vendor/`` (``mie_core``, ``shader_nodes``, ``presets``; the add-on puts that
 folder on ``sys.path``), and under ``mie_sky/wheels/`` the Python wheels the bake imports
 that Blender does not ship — colour-science (pure Python, which needs scipy at import),
-scipy, typing-extensions and OpenEXR — for that platform only, listed in the manifest's
+scipy and typing-extensions — for that platform only, listed in the manifest's
 ``wheels`` (Blender installs them). Installing from disk as an extension (Blender 4.2+)
 or as a legacy add-on works with the same zip (a legacy install unpacks the wheels into
 ``vendor/`` on first start).
@@ -36,8 +36,9 @@ VENDORED = ("mie_core", "shader_nodes", "presets")
 TOP = "mie_sky"
 
 #: What the bake imports that Blender lacks (pinned; numpy comes with Blender).
-REQUIREMENTS = ("colour-science==0.4.6", "scipy==1.15.3", "typing-extensions==4.12.2",
-                "OpenEXR==3.5.3")
+#: No OpenEXR wheel: mie_core.lut.exr writes and reads the tables, and the wheel's libOpenEXR
+#: crashes a Blender that links its own (Linux distributions' builds).
+REQUIREMENTS = ("colour-science==0.4.6", "scipy==1.15.3", "typing-extensions==4.12.2")
 #: Blender platform name → pip platform tags (the first is the newest accepted).
 PLATFORMS = {
     "linux-x64": ("manylinux_2_28_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"),
@@ -136,7 +137,7 @@ def main(argv=None) -> int:
                    help="Blender platform (repeatable; default: all)")
     p.add_argument("--no-wheels", action="store_true",
                    help="bundle no wheels: one platform-independent zip for a Blender whose "
-                        "Python already has colour-science, scipy and OpenEXR")
+                        "Python already has colour-science and scipy")
     p.add_argument("--wheel-cache", type=Path, default=ROOT / "build" / "wheels",
                    help="where downloaded wheels are kept (default build/wheels)")
     p.add_argument("--offline", action="store_true", help="use only the cached wheels")

@@ -202,7 +202,7 @@ def decode_exr(data: bytes) -> dict[str, np.ndarray]:
         return _decode(data)
     except ExrError:
         raise
-    except (struct.error, zlib.error, ValueError, IndexError, KeyError) as exc:
+    except (struct.error, zlib.error, ValueError, IndexError, KeyError, OverflowError) as exc:
         raise ExrError(f"damaged or truncated ({type(exc).__name__}: {exc})") from None
 
 
