@@ -48,18 +48,18 @@ class ExrError(ValueError):
 
 def _zip_pack(raw: bytes) -> bytes:
     b = np.frombuffer(raw, np.uint8)
-    t = np.concatenate([b[0::2], b[1::2]]).astype(np.int16)
-    t[1:] = (np.diff(t) + 128) & 0xFF
-    return zlib.compress(t.astype(np.uint8).tobytes(), ZIP_LEVEL)
+    t = np.concatenate([b[0::2], b[1::2]])
+    t[1:] = np.diff(t) + np.uint8(128)  # uint8 arithmetic wraps: the predictor's mod 256
+    return zlib.compress(t.tobytes(), ZIP_LEVEL)
 
 
 def _unshuffle(t: bytes, size: int, method: str) -> bytes:
     """Undo the predictor and the byte split of a decompressed ZIP or RLE block."""
     if len(t) != size:
         raise ExrError(f"a {method} block holds {len(t)} bytes, expected {size}")
-    d = np.frombuffer(t, np.uint8).astype(np.int64)
-    d[1:] -= 128
-    t = (np.cumsum(d) & 0xFF).astype(np.uint8)
+    d = np.frombuffer(t, np.uint8).copy()
+    d[1:] -= np.uint8(128)
+    t = np.cumsum(d, dtype=np.uint8)  # wraps mod 256, as the predictor did
     out = np.empty(size, np.uint8)
     half = (size + 1) // 2
     out[0::2], out[1::2] = t[:half], t[half:]
@@ -269,7 +269,7 @@ def _decode(data: bytes) -> dict[str, np.ndarray]:
         elif size != expected:
             raise ExrError(f"a block at byte {offset} holds {size} bytes, expected {expected}")
         raw[row * line_bytes:(row + n) * line_bytes] = packed
-    rows = np.frombuffer(bytes(raw), np.uint8).reshape(height, line_bytes)
+    rows = np.frombuffer(raw, np.uint8).reshape(height, line_bytes)
     out, start = {}, 0
     for name, dt in channels:
         stop = start + width * dt.itemsize
