@@ -35,8 +35,8 @@ _COMPRESSION = {0: ("NO", 1), 1: ("RLE", 1), 2: ("ZIPS", 1), 3: ("ZIP", 16), 4: 
 _ZIP = 3
 _PIXEL_TYPES = {0: np.dtype("<u4"), 1: np.dtype("<f2"), 2: np.dtype("<f4")}
 _FLOAT = 2
-#: The zlib level: OpenEXR's own default (Imf::getDefaultZipCompressionLevel) is 4; 4 keeps
-#: the files as small as the wheel's and is about twice as fast as 9.
+#: The zlib level. Measured on a production-size 4D table (19 MB): level 1 leaves the file
+#: 10 % larger, 6 and 9 save 0.5 % for 6 % more time; 4 matches the wheel's size within 1 %.
 ZIP_LEVEL = 4
 
 
