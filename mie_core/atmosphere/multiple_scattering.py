@@ -40,6 +40,7 @@ from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere.parametrisation import (TableShape, irradiance_coordinates, irradiance_uv,
                                                  scattering_coordinates, sun_visibility)
 from mie_core.atmosphere.precompute import AtmosphereOptics
+from mie_core.atmosphere.workers import run_chunks
 from mie_core.lut.texture import axis_index, sample_4d, sample_4d_directions, sample_bilinear
 from mie_core.ops import NUMPY
 
@@ -702,44 +703,47 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
     n_samples = steps + 1
     per_mu = max(1, 2_000_000 // (n_mu_s * n_nu * n_samples * n_lambda))
-    for k in range(n_r):
-        i_nu, f_nu = axis_index(geo.nu_unit(nu4[k]), n_nu, centred=False)   # (n_μ, n_μs, n_ν)
-        for j0 in range(0, n_mu, per_mu):
-            js = slice(j0, min(j0 + per_mu, n_mu))
-            r = r4[k, js, 0, 0][:, None, None, None]
-            mu = mu4[k, js, 0, 0][:, None, None, None]
-            ground = ground4[k, js, 0, 0][:, None, None, None]
-            m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
-            t_view, f = segment_transmittance(m.ell, atm.beta_ext)       # (m, 1, 1, S, L)
-            g = (m.length[..., None] * t_view * f)
-            ends = np.zeros(g.shape[:-2] + (n_samples, n_lambda), np.float32)
-            ends[..., 1:, :] += 0.5 * g
-            ends[..., :-1, :] += 0.5 * g
-            ends = ends * sigma(m.rho).astype(np.float32)               # (m, 1, 1, S+1, L)
-            # (r, μ) filter of each sample, shared by all (μ_s, ν): J on the sample's
-            # (μ_s, ν) slice, (m, S+1, n_μs, n_ν, L).
-            _, _, u_mu, u_r = geo.scattering_uvwz(shape, m.r[:, 0, 0], m.mu[:, 0, 0], 1.0, 1.0,
-                                                  np.broadcast_to(ground[:, 0, 0], m.r[:, 0, 0].shape))
-            i_r, f_r = axis_index(u_r, n_r)
-            i_m, f_m = axis_index(u_mu, n_mu)
-            f_r = f_r.astype(np.float32)[..., None, None, None]
-            f_m = f_m.astype(np.float32)[..., None, None, None]
-            slab = ((J32[i_r, i_m] * (1 - f_m) + J32[i_r, i_m + 1] * f_m) * (1 - f_r)
-                    + (J32[i_r + 1, i_m] * (1 - f_m) + J32[i_r + 1, i_m + 1] * f_m) * f_r)
-            flat = slab.reshape(-1, n_lambda)
-            # μ_s at every sample of every (μ_s, ν) ray: (m, n_μs, n_ν, S+1).
-            nu = nu4[k, js][..., None]
-            mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)
-            i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, mu_s), n_mu_s), n_mu_s)
-            ray = np.arange(mu_s.shape[0])[:, None, None, None] * n_samples
-            base = ((ray + np.arange(n_samples)) * n_mu_s + i_s) * n_nu + i_nu[js][..., None]
-            w_s = f_s.astype(np.float32)[..., None]
-            w_nu = f_nu[js][..., None, None].astype(np.float32)
-            value = ((np.take(flat, base, axis=0) * (1 - w_nu)
-                      + np.take(flat, base + 1, axis=0) * w_nu) * (1 - w_s)
-                     + (np.take(flat, base + n_nu, axis=0) * (1 - w_nu)
-                        + np.take(flat, base + n_nu + 1, axis=0) * w_nu) * w_s)
-            out[k, js] = np.einsum("...il,...il->...l", value, ends)
+
+    def chunk(kj):
+        k, js = kj
+        i_nu, f_nu = axis_index(geo.nu_unit(nu4[k, js]), n_nu, centred=False)   # (m, n_μs, n_ν)
+        r = r4[k, js, 0, 0][:, None, None, None]
+        mu = mu4[k, js, 0, 0][:, None, None, None]
+        ground = ground4[k, js, 0, 0][:, None, None, None]
+        m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
+        t_view, f = segment_transmittance(m.ell, atm.beta_ext)       # (m, 1, 1, S, L)
+        g = (m.length[..., None] * t_view * f)
+        ends = np.zeros(g.shape[:-2] + (n_samples, n_lambda), np.float32)
+        ends[..., 1:, :] += 0.5 * g
+        ends[..., :-1, :] += 0.5 * g
+        ends = ends * sigma(m.rho).astype(np.float32)               # (m, 1, 1, S+1, L)
+        # (r, μ) filter of each sample, shared by all (μ_s, ν): J on the sample's
+        # (μ_s, ν) slice, (m, S+1, n_μs, n_ν, L).
+        _, _, u_mu, u_r = geo.scattering_uvwz(shape, m.r[:, 0, 0], m.mu[:, 0, 0], 1.0, 1.0,
+                                              np.broadcast_to(ground[:, 0, 0], m.r[:, 0, 0].shape))
+        i_r, f_r = axis_index(u_r, n_r)
+        i_m, f_m = axis_index(u_mu, n_mu)
+        f_r = f_r.astype(np.float32)[..., None, None, None]
+        f_m = f_m.astype(np.float32)[..., None, None, None]
+        slab = ((J32[i_r, i_m] * (1 - f_m) + J32[i_r, i_m + 1] * f_m) * (1 - f_r)
+                + (J32[i_r + 1, i_m] * (1 - f_m) + J32[i_r + 1, i_m + 1] * f_m) * f_r)
+        flat = slab.reshape(-1, n_lambda)
+        # μ_s at every sample of every (μ_s, ν) ray: (m, n_μs, n_ν, S+1).
+        nu = nu4[k, js][..., None]
+        mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)
+        i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, mu_s), n_mu_s), n_mu_s)
+        ray = np.arange(mu_s.shape[0])[:, None, None, None] * n_samples
+        base = ((ray + np.arange(n_samples)) * n_mu_s + i_s) * n_nu + i_nu[..., None]
+        w_s = f_s.astype(np.float32)[..., None]
+        w_nu = f_nu[..., None, None].astype(np.float32)
+        value = ((np.take(flat, base, axis=0) * (1 - w_nu)
+                  + np.take(flat, base + 1, axis=0) * w_nu) * (1 - w_s)
+                 + (np.take(flat, base + n_nu, axis=0) * (1 - w_nu)
+                    + np.take(flat, base + n_nu + 1, axis=0) * w_nu) * w_s)
+        out[k, js] = np.einsum("...il,...il->...l", value, ends)
+
+    run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
+                       for k in range(n_r) for j0 in range(0, n_mu, per_mu)])
     return out
 
 

@@ -29,6 +29,7 @@ from mie_core.atmosphere.parametrisation import (TableShape, scattering_coordina
                                                  transmittance_r_mu)
 from mie_core.atmosphere.settings import BakeSettings
 from mie_core.atmosphere.spec import AtmosphereSpec
+from mie_core.atmosphere.workers import run_chunks
 from mie_core.color.spectrum import solar_irradiance
 from mie_core.lut.texture import sample_bilinear
 from mie_core.ops import NUMPY
@@ -527,35 +528,35 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
     nu_all = nu4[:, :, :, :, None]                          # ν is clamped per (μ, μ_s)
     # The view path depends on (r, μ) only: march it once and share it over (μ_s, ν).
     per_mu = max(1, 4_000_000 // (n_mu_s * n_nu * (steps + 1) * n_lambda))
-    for k in range(n_r):
-        for j0 in range(0, n_mu, per_mu):
-            js = slice(j0, min(j0 + per_mu, n_mu))
-            r = r4[k, js, 0, 0][:, None, None, None]        # (m, 1, 1, 1)
-            mu = mu4[k, js, 0, 0][:, None, None, None]
-            ground = ground4[k, js, 0, 0][:, None, None, None]
-            m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
-            t_view, f = segment_transmittance(m.ell, beta_ext)   # (m, 1, 1, S, L)
-            # Each group's per-segment weight Σ_c β_sca,c ℓ_c,seg T_a f depends on (r, μ)
-            # only; spread it onto the segment ends (the sun term is averaged over them).
-            ends = []
-            for idx in groups:
-                if idx:
-                    g = (m.ell[..., idx] @ beta_sca[idx]) * t_view * f
-                    e = np.zeros(g.shape[:-2] + (steps + 1, n_lambda))
-                    e[..., 1:, :] += 0.5 * g
-                    e[..., :-1, :] += 0.5 * g
-                    ends.append(e.astype(np.float32))
-                else:
-                    ends.append(None)
-            # Sun cosine at every sample of every (μ_s, ν) ray.
-            nu = nu_all[k, js]                                 # (m, n_μs, n_ν, 1)
-            mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)   # (m, n_μs, n_ν, S+1)
-            t_sun = _sun_transmittance(shape, ol32, beta_ext32, m.r, mu_s, sun_radius)
-            for out, e in zip(outputs, ends):
-                if e is not None:
-                    out[k, js] = np.einsum("...il,...il->...l", t_sun, e) * atm.solar
-        if progress is not None:
-            progress((k + 1) / n_r)
+    def chunk(kj):
+        k, js = kj
+        r = r4[k, js, 0, 0][:, None, None, None]        # (m, 1, 1, 1)
+        mu = mu4[k, js, 0, 0][:, None, None, None]
+        ground = ground4[k, js, 0, 0][:, None, None, None]
+        m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
+        t_view, f = segment_transmittance(m.ell, beta_ext)   # (m, 1, 1, S, L)
+        # Each group's per-segment weight Σ_c β_sca,c ℓ_c,seg T_a f depends on (r, μ)
+        # only; spread it onto the segment ends (the sun term is averaged over them).
+        ends = []
+        for idx in groups:
+            if idx:
+                g = (m.ell[..., idx] @ beta_sca[idx]) * t_view * f
+                e = np.zeros(g.shape[:-2] + (steps + 1, n_lambda))
+                e[..., 1:, :] += 0.5 * g
+                e[..., :-1, :] += 0.5 * g
+                ends.append(e.astype(np.float32))
+            else:
+                ends.append(None)
+        # Sun cosine at every sample of every (μ_s, ν) ray.
+        nu = nu_all[k, js]                                 # (m, n_μs, n_ν, 1)
+        mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)   # (m, n_μs, n_ν, S+1)
+        t_sun = _sun_transmittance(shape, ol32, beta_ext32, m.r, mu_s, sun_radius)
+        for out, e in zip(outputs, ends):
+            if e is not None:
+                out[k, js] = np.einsum("...il,...il->...l", t_sun, e) * atm.solar
+
+    run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
+                       for k in range(n_r) for j0 in range(0, n_mu, per_mu)], progress)
     # The run time (every back end) applies the molecules' phase as Rayleigh's
     # 3/(16π)(1 + ν²) to the molecular table; real gases depolarise (δ = 0.0279 for air,
     # 0.09 for CO₂), which flattens the phase function by up to 3 % (Chandrasekhar 1950).
