@@ -396,10 +396,11 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
     coarse_shape = ms.coarse_optics(atm, settings).shape
     coords = [a.reshape(-1) for a in geo.scattering_coordinates(atm.shape)]
     n_lambda = stages["multiple"].shape[-1]
-    out = np.empty((coords[0].size, n_lambda))
+    out = np.empty((coords[0].size, n_lambda), np.float32)   # as the images: float32
+    coarse = stages["multiple"].astype(np.float32)
     for sl in precompute.texel_chunks(coords[0].size, 16, n_lambda):
         r, mu, mu_s, nu, ground = (a[sl] for a in coords)
-        out[sl] = sample_4d(stages["multiple"],
+        out[sl] = sample_4d(coarse,
                             geo.scattering_uvwz(coarse_shape, r, mu, mu_s, nu, ground.astype(float)))
     return out.reshape(atm.shape.scattering + (n_lambda,))
 
@@ -603,7 +604,9 @@ def assemble_images(stages: dict, settings: BakeSettings):
         # Bruneton's combined texture: orders ≥ 2 divided by the Rayleigh phase function,
         # which the renderer multiplies back (so one table carries both).
         _, _, _, nu, _ = geo.scattering_coordinates(atm.shape)
-        combined = combined + multiple / geo.rayleigh_phase(nu)[..., None]
+        multiple /= geo.rayleigh_phase(nu)[..., None].astype(np.float32)   # in place: the
+        multiple += combined                                                # largest array
+        combined = multiple
     # Very red (sunset) or very blue spectra can fall outside the Rec.709 gamut, which
     # shows as a negative channel; a renderer must never see negative light, so clip them.
     images = {

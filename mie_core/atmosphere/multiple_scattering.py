@@ -308,7 +308,7 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.nd
     tables = [None if not np.any(o.beta_sca > 0) else
               (o.phase[:1] if np.allclose(o.phase, o.phase[:1]) else o.phase).astype(np.float32)
               for o in atm.optics]
-    kernels = np.zeros((len(tables), n_lambda, n, n))
+    kernels = np.zeros((len(tables), n_lambda, n, n), np.float32)   # 4 bytes: Q² is large
     rows = max(1, 2_000_000 // (n * sub.shape[1]))
     for i in range(0, n, rows):
         # Where each (p, sub-sample of q) angle falls on the θ grid: shared by all constituents.
@@ -322,7 +322,9 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.nd
             p = np.take(table, i0, axis=1) * (1 - w) + np.take(table, i0 + 1, axis=1) * w
             kernels[c, :, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
     norm = kernels.sum(axis=-1, keepdims=True)
-    return np.divide(kernels, norm, out=np.zeros_like(kernels), where=norm > 0)
+    # In place (rows that sum to 0 are 0 already): no second copy of the largest array.
+    np.divide(kernels, norm, out=kernels, where=norm > 0)
+    return kernels
 
 
 # --- radiance of an order at arbitrary rays ----------------------------------------------
@@ -508,12 +510,13 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
             # J at the quadrature directions: Σ_c coef_c(λ) Σ_q K_c[λ,p,q] L_q(λ).
             # One combined kernel per wavelength, then a batched matrix product (BLAS).
+            coef = coef.astype(np.float32)
             k = kernels[0] * coef[0][:, None, None]
             for c in range(1, coef.shape[0]):
                 k += kernels[c] * coef[c][:, None, None]
             # Both operands contiguous: numpy hands a contiguous stack to BLAS, a strided
             # one to its own loop (30× slower here).
-            j_quad = np.matmul(k, np.ascontiguousarray(incident.transpose(2, 1, 0)))
+            j_quad = np.matmul(k, np.ascontiguousarray(incident.transpose(2, 1, 0), np.float32))
             j_quad = j_quad.transpose(2, 1, 0)                                     # (S, Q, L)
             J[i] = _interpolate_sun_frame(j_quad, settings.directions, mu4[i], mu_s4[i], nu4[i])
         # 2. indirect irradiance of order n − 1 on the irradiance grid.

@@ -517,7 +517,9 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
     particle_idx = [i for i, o in enumerate(atm.optics) if any(o is p for p in atm.particles)]
     groups = [molecular_idx] + [[i] for i in particle_idx]
     n_lambda = atm.wavelengths_nm.size
-    outputs = [np.zeros(shape.scattering + (n_lambda,)) for _ in groups]
+    # float32: the sums are float32 already (the sun's transmittance is), and the tables
+    # end as float32 images; float64 would double the bake's largest arrays.
+    outputs = [np.zeros(shape.scattering + (n_lambda,), np.float32) for _ in groups]
     beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
     sun_radius = atm.spec.planet.sun_angular_radius
     # The sun path: optical lengths (one channel per constituent) are filtered, then turned
