@@ -61,7 +61,8 @@ def groups(dirs):
 
 
 def colour_setup(preset):
-    import colour
+    from mie_core.color.colour_science import import_colour
+    colour = import_colour()
 
     from mie_core.atmosphere.spec import load_preset
     from mie_core.color.spectrum import spectral_to_rgb_weights, xyz_to_rgb_matrix
@@ -75,7 +76,8 @@ def colour_setup(preset):
 
 def metrics(preset, dirs, truth, ours):
     """Per direction: relative errors (3,), ΔE2000; then per group summaries."""
-    import colour
+    from mie_core.color.colour_science import import_colour
+    colour = import_colour()
 
     to_xyz, white = colour_setup(preset)
     per = {}

@@ -58,7 +58,8 @@ def directions():
 
 def errors(bundle, reference):
     """(mean, max) relative luminance error and (mean, max) ΔE2000 against ``reference``."""
-    import colour
+    from mie_core.color.colour_science import import_colour
+    colour = import_colour()
 
     from mie_core.frames import direction_from_angles
     from mie_core.runtime.evaluate import sky_rgb

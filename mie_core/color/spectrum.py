@@ -20,6 +20,7 @@ import functools
 import numpy as np
 
 from mie_core import PRESETS_DIR
+from mie_core.color.colour_science import import_colour
 from mie_core.errors import MieSkyError
 
 #: Maximum luminous efficacy [lm/W].
@@ -84,7 +85,7 @@ def solar_irradiance(source, wavelengths_nm: np.ndarray, distance_au: float = 1.
 
 @functools.lru_cache(maxsize=1)
 def _cmfs():
-    import colour
+    colour = import_colour()
 
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
     return np.asarray(cmfs.wavelengths, float), np.asarray(cmfs.values, float)
@@ -92,7 +93,7 @@ def _cmfs():
 
 def xyz_to_rgb_matrix() -> np.ndarray:
     """CIE XYZ → linear Rec.709/sRGB (Blender's scene-linear default), from colour-science."""
-    import colour
+    colour = import_colour()
 
     return np.asarray(colour.RGB_COLOURSPACES["sRGB"].matrix_XYZ_to_RGB, float)
 
