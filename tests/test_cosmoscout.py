@@ -146,3 +146,73 @@ def test_gamma_mode_is_the_modified_gamma(tmp_path):
     assert mode.shape == pytest.approx(8.0, rel=1e-12)
     assert mode.scale == pytest.approx(1e-5, rel=1e-12, abs=0)
     assert index([5e-7])[0] == 1.33 + 0j
+
+
+# Nearly one radius (σ of ln r 1e-3 around 0.5 µm): the table's P(0°) is then that sphere's
+# i(0)/(k² C_sca) to ~1e-5 (the spread's effect is second order in σ).
+NARROW = {"sizeModes": [{"type": "logNormal", "mean": float(np.log(0.5e-6)), "sigma": 1e-3,
+                         "relativeNumberDensity": 1}],
+          "ior": [[0, [1.4, 0.015]]]}
+
+
+def _phase_rows(path):
+    return np.array([[float(v) for v in line.split(",")[1:]]
+                     for line in path.read_text().splitlines()[1:]])
+
+
+def test_cli_forward_peak_default_is_energy(tmp_path):
+    from mie_core.optics.particles import mie_bulk_optics
+
+    mie = tmp_path / "haze.json"
+    mie.write_text(json.dumps(HAZE))
+    common = ("cosmoscout-tables", "--mie-settings", str(mie), "--theta-samples", "31",
+              "--radius-samples", "33", "--lambdas", "4.4e-7,6.8e-7")
+    assert run_cli(*common, "--output", str(tmp_path / "d")).returncode == 0
+    r = run_cli(*common, "--forward-peak", "energy", "--output", str(tmp_path / "e"))
+    assert r.returncode == 0, r.stderr
+    default = (tmp_path / "d_phase.csv").read_text()
+    assert default == (tmp_path / "e_phase.csv").read_text()
+    # ... and is what the library writes with forward_peak="energy" (today's tables)
+    dist, index = cs.read_mie_settings(mie)
+    theta = cs.cosmoscout_theta(31)
+    lam = np.array([4.4e-7, 6.8e-7])
+    out = mie_bulk_optics(dist, index, 1000.0, lam, theta, radius_samples=33,
+                          forward_peak="energy")
+    cs.write_phase_csv(tmp_path / "lib_phase.csv", lam, theta, out.phase)
+    assert default == (tmp_path / "lib_phase.csv").read_text()
+
+
+def test_cli_forward_peak_sample_is_the_point_value(tmp_path):
+    miepython = pytest.importorskip("miepython")
+    mie = tmp_path / "narrow.json"
+    mie.write_text(json.dumps(NARROW))
+    common = ("cosmoscout-tables", "--mie-settings", str(mie), "--theta-samples", "91",
+              "--radius-samples", "33", "--lambdas", "5.5e-7")
+    for peak in ("energy", "sample"):
+        r = run_cli(*common, "--forward-peak", peak, "--output", str(tmp_path / peak))
+        assert r.returncode == 0, r.stderr
+    energy = _phase_rows(tmp_path / "energy_phase.csv")[0]
+    sample = _phase_rows(tmp_path / "sample_phase.csv")[0]
+    # independent value: miepython (m = n - ik convention, Wiscombe's normalisation of
+    # S1, S2 = Bohren & Huffman's), P(0) = (|S1|² + |S2|²)/2 / (π x² Q_sca)
+    x = 2 * np.pi * 0.5e-6 / 5.5e-7
+    m = 1.4 - 0.015j
+    s1, s2 = miepython.S1_S2(m, x, np.array([1.0]), norm="wiscombe")
+    qsca = miepython.efficiencies_mx(m, x)[1]
+    p0 = 0.5 * (abs(s1[0]) ** 2 + abs(s2[0]) ** 2) / (np.pi * x * x * qsca)
+    assert sample[0] == pytest.approx(p0, rel=1e-4)
+    # the energy table differs only at 0° (there it holds the lobe's energy, not its height;
+    # elsewhere the extra lobe angles change only the round-off of the angular sums)
+    assert abs(energy[0] / p0 - 1) > 1e-3
+    np.testing.assert_allclose(energy[1:], sample[1:], rtol=1e-13, atol=0)
+
+
+def test_cli_forward_peak_rejects_other_values(tmp_path):
+    mie = tmp_path / "haze.json"
+    mie.write_text(json.dumps(HAZE))
+    r = run_cli("cosmoscout-tables", "--mie-settings", str(mie), "--forward-peak", "point",
+                "--output", str(tmp_path / "x"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "--forward-peak" in r.stderr and "'point'" in r.stderr
+    assert "energy" in r.stderr and "sample" in r.stderr
+    assert not (tmp_path / "x_phase.csv").exists()

@@ -32,6 +32,10 @@ def add_arguments(parser) -> None:
                         "(default 1e-2)")
     parser.add_argument("--lambdas", help="comma-separated wavelengths in m (default 15 "
                         "from 360 to 830 nm)")
+    parser.add_argument("--forward-peak", choices=("energy", "sample"), default="energy",
+                        help="the 0° phase value: 'energy' (default) holds the forward lobe's "
+                        "energy, so the linearly interpolated table integrates to 1; "
+                        "'sample' is the point value P(0°), as the original generator writes")
     parser.add_argument("--phase-flattening", type=float, default=0.0,
                         help="mix the phase with the isotropic one: (1-F) P + F/(4π), F in [0, 1]")
     parser.add_argument("--altitude-samples", type=int, default=1024,
@@ -104,7 +108,8 @@ def run(args) -> int:
         theta = cs.cosmoscout_theta(args.theta_samples)
         out = mie_bulk_optics(dist, index, args.number_density, lam, theta,
                               radius_samples=rs, tolerance=args.tolerance,
-                              phase_tolerance=args.phase_tolerance)
+                              phase_tolerance=args.phase_tolerance,
+                              forward_peak=args.forward_peak)
         phase = (1 - args.phase_flattening) * out.phase + args.phase_flattening / (4 * np.pi)
         cs.write_phase_csv(args.output + "_phase.csv", lam, theta, phase)
         cs.write_coefficient_csv(args.output + "_scattering.csv", lam, out.beta_sca, "beta_sca")
