@@ -43,8 +43,11 @@ Numerics (what keeps it exact and stable from x = 1e-6 to 2e4 and m up to 10+10i
   relative precision in Q_ext (≈ x⁴ for real m, where Re a_1 ≈ |a_1|² ≈ x⁶) and Q_abs is
   summed directly instead of as a difference Q_ext − Q_sca.
 - Amplitudes S1, S2 by matrix products of the coefficient table with the angular
-  functions π_n(cos θ), τ_n(cos θ) (BH eqs. 4.46–4.47), in blocks of terms so that memory
-  stays bounded; sums/differences S1 ± S2 = Σ c_n (a_n ± b_n)(π_n ± τ_n) halve the work.
+  functions π_n(cos θ), τ_n(cos θ) (BH eqs. 4.46–4.47); sums/differences
+  S1 ± S2 = Σ c_n (a_n ± b_n)(π_n ± τ_n) halve the work. The angular functions are made
+  once per call and shared by all spheres (:class:`_AngularTable`); the spheres go through
+  in groups of similar term count, each reduced to its results before the next is made,
+  so memory stays bounded (rain's 30 000 drops at 1500 angles: ~260 MB) whatever the count.
 """
 from __future__ import annotations
 
@@ -76,10 +79,13 @@ MX_MAX = 1.0e6
 #: Below this size parameter ψ_n(x) comes from its power series (upward recurrence loses
 #: about ε/x² there).
 _X_SERIES = 1.0
-#: Terms per block in the angular sums (bounds memory to about 4·block·T doubles).
+#: Terms per block of the angular functions π_n, τ_n.
 _BLOCK = 1024
-#: Upper bound on (elements × terms) in one coefficient group (memory per group array).
-_GROUP_CELLS = 3_000_000
+#: Bytes of angular functions kept for reuse by every group of one call (see _AngularTable).
+_TABLE_BYTES = 128_000_000
+#: Upper bound on (elements × terms) in one coefficient group: a group's working arrays are
+#: about 100 bytes per cell, so this bounds them to ~80 MB, small enough to stay cached.
+_GROUP_CELLS = 800_000
 
 
 @dataclass(frozen=True)
@@ -218,20 +224,26 @@ def _e_downward(z: np.ndarray, nstart: int, nmax: int) -> np.ndarray:
     """
     K = z.size
     out = np.empty((nmax + 1, K), dtype=complex)
+    mz = -z
+    t = np.empty(K, dtype=complex)
     e = np.zeros(K, dtype=complex)
+    # in place, three array operations a step: the loop runs ~1.4 N times per group, on
+    # rows of a few hundred spheres, so it costs its per-call overhead more than arithmetic
     for n in range(max(nstart, nmax + 1), 0, -1):
-        e = -z / ((2 * n + 1) + z * e)
-        if n - 1 <= nmax:
-            out[n - 1] = e
+        np.multiply(z, e, out=t)
+        t += 2 * n + 1
+        e = out[n - 1] if n - 1 <= nmax else e
+        np.divide(mz, t, out=e)
     return out[1:]
 
 
 def _coefficient_group(m: np.ndarray, x: np.ndarray, nmax: int):
-    """Mie u_n, v_n (see module notes) for one group of spheres, n = 1..nmax.
+    """Mie coefficients and per-term sums for one group of spheres, n = 1..nmax.
 
-    Returns (a, b, ext, sca, absn): a, b complex (K, nmax); ext, sca, absn real (K, nmax)
+    Returns (a, b, ext, sca, absn), each (nmax, K): a, b complex; ext, sca, absn real
     per-term contributions Re(a)+Re(b), |a|²+|b|², (Re a − |a|²)+(Re b − |b|²). Terms
-    beyond each sphere's own term count are exactly zero.
+    beyond each sphere's own term count are exactly zero. Terms run along the first axis
+    (the recurrences' order), so every row is contiguous.
     """
     K = x.size
     mx = m * x
@@ -245,65 +257,85 @@ def _coefficient_group(m: np.ndarray, x: np.ndarray, nmax: int):
     # Same recurrence, but the singular part (n+1)/z is kept out, so that for small x
     # the differences D_n(mx)/m - D_n(x) and m D_n(mx) - D_n(x) below are formed
     # without the cancellation of two ~n/x terms (a relative loss of about 1/x²).
-    E = _e_downward(mx, nstart, nmax)                 # E_1 .. E_nmax (nmax, K)
+    D = _e_downward(mx, nstart, nmax)                 # E_1 .. E_nmax (nmax, K)
+    small = x < _X_SERIES
+    Em = D[:, small].copy() if np.any(small) else None
     n_col = np.arange(1, nmax + 1)[:, None].astype(float)
-    D = E + (n_col + 1) / mx[None, :]
+    D += (n_col + 1) * (1.0 / mx)[None, :]            # now D_n(mx)
 
     # ψ_n(x), χ_n(x), n = 0..nmax (BH 4.92 recurrences; χ_n = -x y_n).
-    small = x < _X_SERIES
-    psi = np.empty((nmax + 1, K))
-    chi = np.empty((nmax + 1, K))
+    # rows n = -1..nmax (row 0 holds n = -1), filled in place
+    psi_ = np.empty((nmax + 2, K))
+    chi_ = np.empty((nmax + 2, K))
     with np.errstate(over="ignore", invalid="ignore"):
-        p0, p1 = np.cos(x), np.sin(x)    # ψ_{-1}, ψ_0
-        c0, c1 = -np.sin(x), np.cos(x)   # χ_{-1}, χ_0
-        psi[0], chi[0] = p1, c1
+        psi_[0], psi_[1] = np.cos(x), np.sin(x)    # ψ_{-1}, ψ_0
+        chi_[0], chi_[1] = -np.sin(x), np.cos(x)   # χ_{-1}, χ_0
         xinv = 1.0 / x
+        f = np.empty(K)
         for n in range(1, nmax + 1):
-            f = (2 * n - 1) * xinv
-            p0, p1 = p1, f * p1 - p0
-            c0, c1 = c1, f * c1 - c0
-            psi[n] = p1
-            chi[n] = c1
-        if np.any(small):
-            psi[:, small] = _psi_series(x[small], nmax)
+            np.multiply(xinv, 2 * n - 1, out=f)
+            np.multiply(f, psi_[n], out=psi_[n + 1])
+            psi_[n + 1] -= psi_[n - 1]
+            np.multiply(f, chi_[n], out=chi_[n + 1])
+            chi_[n + 1] -= chi_[n - 1]
+    psi, chi = psi_[1:], chi_[1:]
+    if Em is not None:
+        psi[:, small] = _psi_series(x[small], nmax)
 
-    n = n_col
-    nx = n / x[None, :]
-    A = D / m[None, :] + nx                     # for a_n (BH 4.88)
-    B = D * m[None, :] + nx                     # for b_n
+    nx = n_col * xinv[None, :]
+    keep = n_col <= nst[None, :]
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        # numerators (BH 4.88): A ψ_n - ψ_{n-1} = ψ_n (D_n(mx)/m - D_n(x)), and likewise
-        # for b_n, because ψ_{n-1} = ψ_n (D_n(x) + n/x).
-        num_a = A * psi[1:] - psi[:-1]
-        num_b = B * psi[1:] - psi[:-1]
-        if np.any(small):
+        if Em is not None:
             xs, ms = x[small], m[small]
             Ex = _e_downward(xs.astype(complex), int(np.max(term_count(xs))) + 40, nmax)
-            Em = E[:, small]
             ps = psi[1:, small]
-            ns = n
-            num_a[:, small] = ps * ((ns + 1) * (1 - ms * ms) / (ms * ms * xs) + Em / ms - Ex)
-            num_b[:, small] = ps * (ms * Em - Ex)
-        u = (A * chi[1:] - chi[:-1]) / num_a
-        v = (B * chi[1:] - chi[:-1]) / num_b
-        # a = 1/(1 - iu) = (1 + Im u + i Re u) |a|²,  |a|² = 1/((1 + Im u)² + (Re u)²)
-        ur1 = 1.0 + u.imag
-        a2 = 1.0 / (ur1 * ur1 + u.real * u.real)
-        a = (ur1 + 1j * u.real) * a2
-        vr1 = 1.0 + v.imag
-        b2 = 1.0 / (vr1 * vr1 + v.real * v.real)
-        b = (vr1 + 1j * v.real) * b2
-        abs_a = u.imag * a2
-        abs_b = v.imag * b2
-    keep = n <= nst[None, :]
-    for arr in (a, b, a2, b2, abs_a, abs_b):
-        arr[~keep | ~np.isfinite(arr)] = 0.0
-    ext = a2 + b2 + abs_a + abs_b
-    return a.T, b.T, ext.T, (a2 + b2).T, (abs_a + abs_b).T
+        out = []
+        for factor in (1.0 / m, m):       # a_n, then b_n (BH 4.88)
+            A = D * factor[None, :]
+            A += nx
+            # numerator (BH 4.88): A ψ_n - ψ_{n-1} = ψ_n (D_n(mx)/m - D_n(x)) for a_n
+            # (m D_n(mx) - D_n(x) for b_n), because ψ_{n-1} = ψ_n (D_n(x) + n/x).
+            num = A * psi[1:]
+            num -= psi[:-1]
+            if Em is not None:
+                if factor is m:
+                    num[:, small] = ps * (ms * Em - Ex)
+                else:
+                    num[:, small] = ps * ((n_col + 1) * (1 - ms * ms) / (ms * ms * xs)
+                                          + Em / ms - Ex)
+            u = A
+            u *= chi[1:]
+            u -= chi[:-1]
+            u /= num
+            del num
+            # a = 1/(1 - iu) = (1 + Im u + i Re u) |a|²,  |a|² = 1/((1 + Im u)² + (Re u)²)
+            # terms beyond the sphere's count, and non-finite u (overflowed ψ, χ far
+            # beyond x; their a, b are 0 to round-off), give exact zeros
+            drop = ~(keep & np.isfinite(u))
+            u[drop] = -1j                      # a = 1/(1 - iu) = 1/2, zeroed below
+            ur1 = 1.0 + u.imag
+            a2 = ur1 * ur1
+            a2 += u.real * u.real
+            np.divide(1.0, a2, out=a2)
+            a2[drop] = 0.0
+            absn = u.imag * a2
+            a = np.empty_like(u)
+            np.multiply(ur1, a2, out=a.real)
+            np.multiply(u.real, a2, out=a.imag)
+            del u
+            out.append((a, a2, absn))
+    (a, a2, abs_a), (b, b2, abs_b) = out
+    sca = a2 + b2
+    absn = abs_a + abs_b
+    return a, b, sca + absn, sca, absn
 
 
-def _groups(nst: np.ndarray):
-    """Split element indices into groups of similar term count (sorted ascending)."""
+def _groups(nst: np.ndarray, max_k: int | None = None):
+    """Split element indices into groups of similar term count (sorted ascending).
+
+    Each group holds at most :data:`_GROUP_CELLS` (elements × terms) and, if given,
+    ``max_k`` elements.
+    """
     order = np.argsort(nst, kind="stable")
     groups = []
     start = 0
@@ -317,6 +349,8 @@ def _groups(nst: np.ndarray):
         # bound the memory of one group
         gmax = int(nst[order[stop - 1]])
         cap = max(1, _GROUP_CELLS // max(gmax, 1))
+        if max_k is not None:
+            cap = max(1, min(cap, max_k))
         for s in range(start, stop, cap):
             idx = order[s:min(stop, s + cap)]
             groups.append((idx, int(nst[idx].max())))
@@ -351,8 +385,8 @@ def mie_coefficients(m, x, n_terms: int | None = None):
     for idx, nmax in _groups(term_count(xf)):
         ga, gb, *_ = _coefficient_group(mf[idx], xf[idx], nmax)
         k = min(N, nmax)
-        a[idx, :k] = ga[:, :k]
-        b[idx, :k] = gb[:, :k]
+        a[idx, :k] = ga[:k].T
+        b[idx, :k] = gb[:k].T
     return a.reshape(shape + (N,)), b.reshape(shape + (N,))
 
 
@@ -361,82 +395,114 @@ def mie_coefficients(m, x, n_terms: int | None = None):
 # ------------------------------------------------------------------------------------------
 
 def _efficiencies_from(a, b, ext, sca, absn, x):
-    """Q's and g for one group from per-term arrays (K, N)."""
-    K, N = a.shape
+    """Q's and g for one group from per-term arrays (N, K).
+
+    The sums over n are row products of (K, N) copies, so that each sphere's result does
+    not depend on which other spheres share its group (a column product's round-off may).
+    """
+    N = a.shape[0]
     n = np.arange(1, N + 1, dtype=float)
     w = 2 * n + 1
     x2 = x * x
-    qext = 2.0 / x2 * (ext @ w)
-    qsca = 2.0 / x2 * (sca @ w)
-    qabs = 2.0 / x2 * (absn @ w)
+    qext = 2.0 / x2 * (np.ascontiguousarray(ext.T) @ w)
+    qsca = 2.0 / x2 * (np.ascontiguousarray(sca.T) @ w)
+    qabs = 2.0 / x2 * (np.ascontiguousarray(absn.T) @ w)
     sign = np.where(n % 2 == 0, 1.0, -1.0)  # (−1)^n
-    back = (a - b) @ (w * sign)
+    back = np.ascontiguousarray((a - b).T) @ (w * sign)
     qback = np.abs(back) ** 2 / x2
     # asymmetry (BH 4.80 / Wiscombe 1980 eq. 11)
     c1 = n[:-1] * (n[:-1] + 2) / (n[:-1] + 1)
-    cross = (a[:, :-1] * np.conj(a[:, 1:]) + b[:, :-1] * np.conj(b[:, 1:])).real @ c1
-    self_ = (a * np.conj(b)).real @ (w / (n * (n + 1)))
+    cross = np.ascontiguousarray((a[:-1] * np.conj(a[1:]) + b[:-1] * np.conj(b[1:])).real.T) @ c1
+    self_ = np.ascontiguousarray((a * np.conj(b)).real.T) @ (w / (n * (n + 1)))
     with np.errstate(invalid="ignore", divide="ignore"):
         g = 4.0 / (x2 * qsca) * (cross + self_)
     g = np.where(qsca > 0, g, 0.0)
     return qext, qsca, qabs, qback, g
 
 
-def _angular_block(mu, n0, n1, state):
-    """π_n, τ_n (BH 4.47) for n = n0..n1-1, continuing from state (π_{n0-1}, π_{n0-2})."""
-    pim1, pim2 = state
-    T = mu.size
-    pi = np.empty((n1 - n0, T))
-    tau = np.empty((n1 - n0, T))
-    for j, n in enumerate(range(n0, n1)):
-        if n == 1:
-            p = np.ones(T)
-        else:
-            p = ((2 * n - 1) * mu * pim1 - n * pim2) / (n - 1)
-        tau[j] = n * mu * p - (n + 1) * pim1
-        pi[j] = p
-        pim2, pim1 = pim1, p
-    return pi, tau, (pim1, pim2)
+class _AngularTable:
+    """p_n = π_n + τ_n and q_n = π_n − τ_n (BH 4.46–4.47) at fixed μ = cos θ, n = 1..nmax.
+
+    Computed once per :func:`mie_batch` call, in blocks of :data:`_BLOCK` terms, and kept
+    while they fit in :data:`_TABLE_BYTES` (every group of spheres reuses them: the upward
+    recurrence costs about as much per (n, θ) as 80 spheres' share of the angular sums);
+    blocks beyond that budget are recomputed per group from the recurrence state saved at
+    their start.
+    """
+
+    def __init__(self, mu: np.ndarray, nmax: int):
+        self.mu = mu
+        self.nmax = nmax
+        T = mu.size
+        self.keep_blocks = max(1, _TABLE_BYTES // (16 * _BLOCK * T))
+        self.blocks = []                      # (p, q) of the kept blocks
+        self.states = [(np.zeros(T), np.zeros(T))]   # (π_{n0-1}, π_{n0-2}) at block starts
+        self.ready = 0                        # blocks computed so far (in order)
+
+    def _compute(self, j, state):
+        n0 = 1 + j * _BLOCK
+        n1 = min(self.nmax + 1, n0 + _BLOCK)
+        mu = self.mu
+        pim1, pim2 = state
+        p = np.empty((n1 - n0, mu.size))
+        q = np.empty((n1 - n0, mu.size))
+        for i, n in enumerate(range(n0, n1)):
+            if n == 1:
+                pi = np.ones_like(mu)
+            else:
+                pi = ((2 * n - 1) / (n - 1)) * mu * pim1 - (n / (n - 1)) * pim2
+            tau = n * mu * pi - (n + 1) * pim1
+            np.add(pi, tau, out=p[i])
+            np.subtract(pi, tau, out=q[i])
+            pim2, pim1 = pim1, pi
+        return p, q, (pim1, pim2)
+
+    def block(self, j):
+        """(p, q) of block j, terms 1 + j·B .. (j + 1)·B, each (terms, T)."""
+        while self.ready <= j:                # blocks are first made in order
+            p, q, state = self._compute(self.ready, self.states[self.ready])
+            self.states.append(state)
+            if self.ready < self.keep_blocks:
+                self.blocks.append((p, q))
+            self.ready += 1
+            if self.ready > j:
+                return p, q
+        if j < len(self.blocks):
+            return self.blocks[j]
+        p, q, _ = self._compute(j, self.states[j])
+        return p, q
 
 
-def _real_matmul(c: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """complex (K, N) @ real (N, T) as one contiguous real BLAS product (no complex upcast)."""
-    K = c.shape[0]
-    stacked = np.empty((2 * K, c.shape[1]))
-    stacked[:K] = c.real
-    stacked[K:] = c.imag
-    out = stacked @ np.ascontiguousarray(m)
-    return out[:K] + 1j * out[K:]
-
-
-def _amplitude_sums(groups, mu, T):
-    """S1 + S2 and S1 − S2 for each group: list of (K_g, T) complex arrays."""
-    nmax = max(g[1].shape[1] for g in groups)
-    out_p = [np.zeros((g[1].shape[0], T), dtype=complex) for g in groups]
-    out_m = [np.zeros((g[1].shape[0], T), dtype=complex) for g in groups]
-    coeffs = []
-    for (idx, a, b) in groups:
-        n = np.arange(1, a.shape[1] + 1, dtype=float)
-        c = (2 * n + 1) / (n * (n + 1))
-        coeffs.append(((a + b) * c, (a - b) * c))
-    state = (np.zeros(T), np.zeros(T))
-    for n0 in range(1, nmax + 1, _BLOCK):
-        n1 = min(nmax + 1, n0 + _BLOCK)
-        pi, tau, state = _angular_block(mu, n0, n1, state)
-        p = pi + tau
-        q = pi - tau
-        for gi, (cp, cm) in enumerate(coeffs):
-            ng = cp.shape[1]
-            if ng < n0:
-                continue
-            k1 = min(n1, ng + 1) - n0
-            out_p[gi] += _real_matmul(cp[:, n0 - 1:n0 - 1 + k1], p[:k1])
-            out_m[gi] += _real_matmul(cm[:, n0 - 1:n0 - 1 + k1], q[:k1])
-    return out_p, out_m
+def _amplitude_sums(a, b, table: _AngularTable):
+    """S1 + S2 and S1 − S2 (K, T) complex for one group from its coefficients (N, K)."""
+    N, K = a.shape
+    n = np.arange(1, N + 1, dtype=float)[:, None]
+    c = (2 * n + 1) / (n * (n + 1))
+    # [Re | Im] side by side: one real BLAS product per sum, no complex upcast
+    cp = np.empty((N, 2 * K))
+    cm = np.empty((N, 2 * K))
+    np.multiply(a.real + b.real, c, out=cp[:, :K])
+    np.multiply(a.imag + b.imag, c, out=cp[:, K:])
+    np.multiply(a.real - b.real, c, out=cm[:, :K])
+    np.multiply(a.imag - b.imag, c, out=cm[:, K:])
+    T = table.mu.size
+    sp = np.zeros((2 * K, T))
+    sm = np.zeros((2 * K, T))
+    for j in range(0, (N + _BLOCK - 1) // _BLOCK):
+        p, q = table.block(j)
+        n0 = j * _BLOCK
+        k = min(N - n0, p.shape[0])
+        sp += cp[n0:n0 + k].T @ p[:k]
+        sm += cm[n0:n0 + k].T @ q[:k]
+    return sp, sm
 
 
 def mie_batch(m, x, theta=None, weights=None, amplitudes=False):
     """Mie optics of many spheres at once (the workhorse behind the other functions).
+
+    Spheres are taken in groups of similar term count; each group's coefficients are
+    computed, reduced to its results and dropped before the next, so memory stays bounded
+    (about :data:`_TABLE_BYTES` for the angular functions plus one group's arrays).
 
     Parameters
     ----------
@@ -463,48 +529,45 @@ def mie_batch(m, x, theta=None, weights=None, amplitudes=False):
     mf, xf = m.ravel(), x.ravel()
     K = xf.size
     res = {k: np.empty(K) for k in ("qext", "qsca", "qabs", "qback", "g")}
-    groups = []
-    for idx, nmax in _groups(term_count(xf)):
+    nst = term_count(xf)
+    table = W = None
+    max_k = None
+    if theta is not None:
+        theta = _check_theta(theta)
+        T = theta.size
+        table = _AngularTable(np.cos(theta), int(nst.max()))
+        # a group's angular sums (two (2K, T) real arrays) hold at most ~48 MB
+        max_k = max(1, 48_000_000 // (32 * T))
+        if weights is not None:
+            W = np.asarray(weights, dtype=float)
+            if W.ndim == 1:
+                W = W[None, :]
+            if W.shape[1] != K:
+                raise MieSkyError(f"weights must have shape (L, {K}), got {W.shape}")
+            res["intensity_sums"] = np.zeros((W.shape[0], T))
+        if amplitudes:
+            res["s1"] = np.empty((K, T), dtype=complex)
+            res["s2"] = np.empty((K, T), dtype=complex)
+    for idx, nmax in _groups(nst, max_k):
         a, b, ext, sca, absn = _coefficient_group(mf[idx], xf[idx], nmax)
         for key, val in zip(("qext", "qsca", "qabs", "qback", "g"),
                             _efficiencies_from(a, b, ext, sca, absn, xf[idx])):
             res[key][idx] = val
-        groups.append((idx, a, b))
-    if theta is None:
-        return res
-    theta = _check_theta(theta)
-    mu = np.cos(theta)
-    T = theta.size
-    if weights is not None:
-        W = np.asarray(weights, dtype=float)
-        if W.ndim == 1:
-            W = W[None, :]
-        if W.shape[1] != K:
-            raise MieSkyError(f"weights must have shape (L, {K}), got {W.shape}")
-        total = np.zeros((W.shape[0], T))
-        # angular sums for slices of groups holding at most ~48 MB of amplitudes
-        budget = max(1, 48_000_000 // (32 * T))
-        s = 0
-        while s < len(groups):
-            e, size = s, 0
-            while e < len(groups) and (e == s or size + groups[e][1].shape[0] <= budget):
-                size += groups[e][1].shape[0]
-                e += 1
-            sl = groups[s:e]
-            sp, sm = _amplitude_sums(sl, mu, T)
-            for (idx, _, _), p_, q_ in zip(sl, sp, sm):
-                inten = 0.25 * (p_.real ** 2 + p_.imag ** 2 + q_.real ** 2 + q_.imag ** 2)
-                total += W[:, idx] @ inten
-            s = e
-        res["intensity_sums"] = total
-    if amplitudes:
-        s1 = np.empty((K, T), dtype=complex)
-        s2 = np.empty((K, T), dtype=complex)
-        sp, sm = _amplitude_sums(groups, mu, T)
-        for (idx, _, _), p_, q_ in zip(groups, sp, sm):
-            s1[idx] = 0.5 * (p_ + q_)
-            s2[idx] = 0.5 * (p_ - q_)
-        res["s1"], res["s2"] = s1, s2
+        del ext, sca, absn
+        if table is None or (W is None and not amplitudes):
+            continue
+        sp, sm = _amplitude_sums(a, b, table)
+        del a, b
+        k = idx.size
+        if W is not None:
+            inten = sp * sp
+            inten += sm * sm
+            # |S+|² + |S-|² = Re² + Im² of both; i = (|S1|² + |S2|²)/2 = (|S+|² + |S-|²)/4
+            res["intensity_sums"] += W[:, idx] @ (0.25 * (inten[:k] + inten[k:]))
+            del inten
+        if amplitudes:
+            res["s1"][idx] = 0.5 * ((sp[:k] + sm[:k]) + 1j * (sp[k:] + sm[k:]))
+            res["s2"][idx] = 0.5 * ((sp[:k] - sm[:k]) + 1j * (sp[k:] - sm[k:]))
     return res
 
 
