@@ -2,6 +2,9 @@
 
     python benchmarks/bench_mie.py            # full run (~5 min on 2 cores)
     python benchmarks/bench_mie.py --quick    # fewer wavelengths and a smaller reference
+    python benchmarks/bench_mie.py --tables [--repeats 5] [--root OTHER_CHECKOUT]
+                                              # the presets' Mie tables: wall time and
+                                              # peak memory, each run in a fresh process
 
 Measures, on this machine and in this process:
 
@@ -30,7 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+# --root: measure another checkout's mie_core (e.g. the code before a change)
+_ROOT = sys.argv[sys.argv.index("--root") + 1] if "--root" in sys.argv[:-1] else str(ROOT)
+sys.path.insert(0, _ROOT)
 
 from mie_core.optics.mie import mie_batch, mie_sphere  # noqa: E402
 from mie_core.optics.particles import (default_wavelengths, linear_phase_weights,  # noqa: E402
@@ -165,12 +171,93 @@ def case(name, dist, index, N, lam, theta, fixed, ref_n, mp_limit):
         row(f"mie_core, same spheres", k, f"{t_ours:.2f}", "-", "-", "-", "-")
 
 
+#: --tables cases: the Mie tables a bake or ``cosmoscout-tables`` computes (15 wavelengths,
+#: automatic radius count, default tolerances).
+TABLE_CASES = {
+    "mars-dust": "mars-dust preset's dust, 91 angles",
+    "earth-rain": "earth-rain preset's drops (r_eff 0.1 mm), 1024 angles",
+    "cosmoscout-rain": "cosmoscout-tables on a rain settings file (modifiedGamma r_eff 0.1 mm, "
+                       "v_eff 0.1, n = 1.333), 181 angles",
+}
+
+
+def table_case(name):
+    """Run one --tables case in this (fresh) process; print one JSON line of figures."""
+    import json
+    import resource
+    import tempfile
+
+    if name == "cosmoscout-rain":
+        from mie_core.interop import cosmoscout as cs
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "rain.json"
+            path.write_text(json.dumps({"sizeModes": [
+                {"type": "modifiedGamma", "effectiveRadius": 1e-4, "effectiveVariance": 0.1,
+                 "relativeNumberDensity": 1}], "ior": [[0, [1.333, 0.0]]]}))
+            dist, index = cs.read_mie_settings(path)
+        args = (dist, index, 1000.0, default_wavelengths(), cs.cosmoscout_theta(91))
+    elif name == "mars-dust":
+        dist = Multimodal((modified_lognormal(0.04e-6, 0.1), modified_lognormal(1.4e-6, 0.35)),
+                          (1000, 1))
+        index = MaxwellGarnettIndex(ConstantIndex(1.5), read_index_table(
+            "hematite_refractive_index.csv"), 0.03, host_real_only=True)
+        args = (dist, index, 5e9, default_wavelengths(), np.linspace(0, np.pi, 91))
+    else:
+        args = (ModifiedGamma(1e-4, 0.1), read_index_table("water_refractive_index.csv"),
+                2000.0, default_wavelengths(), np.linspace(0, np.pi, 1024))
+    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss   # KiB on Linux
+    t = time.perf_counter()
+    out = mie_bulk_optics(*args)
+    wall = time.perf_counter() - t
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"wall_s": wall, "base_mb": base / 1024, "peak_mb": peak / 1024,
+                      "radii": out.radius_samples}))
+
+
+def tables(repeats, root):
+    """Each --tables case ``repeats`` times, each run in a fresh process (so ru_maxrss is
+    that table's own peak); prints the median wall time and the largest peak RSS."""
+    import json
+    import subprocess
+
+    print(f"\n### Mie tables (code in {root}), {repeats} fresh processes per case; "
+          f"load average before: {os.getloadavg()[0]:.1f}")
+    row("case", "radii/mode", "median wall [s]", "min–max wall [s]", "peak RSS above start [MB]")
+    row("---", "---", "---", "---", "---")
+    env = dict(os.environ, PYTHONPATH=str(root))
+    for name, what in TABLE_CASES.items():
+        runs = []
+        for _ in range(repeats):
+            out = subprocess.run([sys.executable, __file__, "--table-case", name, "--root",
+                                  str(root)], env=env, capture_output=True, text=True,
+                                 check=True)
+            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        walls = sorted(r["wall_s"] for r in runs)
+        above = max(r["peak_mb"] - r["base_mb"] for r in runs)
+        row(what, runs[0]["radii"], f"{float(np.median(walls)):.2f}",
+            f"{walls[0]:.2f}–{walls[-1]:.2f}", f"{above:.0f}")
+    print(f"load average after: {os.getloadavg()[0]:.1f} (2 cores: above 2 the machine was "
+          "shared and wall times are inflated)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="3 wavelengths, 4000-radius reference")
+    ap.add_argument("--tables", action="store_true",
+                    help="only the presets' Mie tables: wall time and peak RSS")
+    ap.add_argument("--repeats", type=int, default=5, help="--tables: runs per case")
+    ap.add_argument("--root", default=str(ROOT),
+                    help="--tables: the checkout whose mie_core is measured (default this one)")
+    ap.add_argument("--table-case", choices=sorted(TABLE_CASES), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.table_case:
+        table_case(args.table_case)
+        return
     print(f"# Mie core benchmark — {platform.node()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}")
+    if args.tables:
+        tables(args.repeats, Path(args.root).resolve())
+        return
     lam = np.array([440e-9, 550e-9, 680e-9]) if args.quick else default_wavelengths()
     ref_n = 4000 if args.quick else 10000
 
