@@ -123,3 +123,20 @@ def test_bad_input_raises(m, x):
 def test_bad_angles_raise():
     with pytest.raises(MieSkyError):
         mie_sphere(1.5, 1.0, [0.0, 4.0])
+
+
+def test_recomputed_angular_blocks_match_kept_ones(monkeypatch):
+    # the angular functions beyond the kept budget are recomputed per group from the state
+    # saved at their block's start: with a budget of one block, every sphere's amplitudes
+    # (x up to 3000: three blocks of 1024 terms) must equal those of the all-kept table
+    import mie_core.optics.mie as mie
+
+    x = np.array([30.0, 900.0, 1500.0, 3000.0])
+    m = np.full(x.shape, 1.33 + 1e-3j)
+    th = np.radians(np.linspace(0, 180, 37))
+    kept = mie.mie_batch(m, x, th, amplitudes=True)
+    monkeypatch.setattr(mie, "_TABLE_BYTES", 1)
+    monkeypatch.setattr(mie, "_GROUP_CELLS", 3000)   # one sphere per group
+    again = mie.mie_batch(m, x, th, amplitudes=True)
+    for key in ("s1", "s2"):
+        np.testing.assert_allclose(again[key], kept[key], rtol=1e-12, atol=0)
