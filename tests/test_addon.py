@@ -382,9 +382,11 @@ def test_artist_knobs_rebake_only_what_they_change(bpy_module, addon, cache_dir)
     dust = lambda b: next(c for c in b.metadata["constituents"] if c["name"] == "dust")
     assert np.allclose(np.array(dust(dusty)["beta_sca"]), 3.0 * np.array(dust(plain)["beta_sca"]))
     assert dusty.metadata["ground_albedo"] == pytest.approx(0.4)
-    # Optical lengths do not depend on amounts: only optics and scattering re-ran.
-    assert dusty.metadata["stages_cached"] == {"optics": False, "transmittance": True,
+    # Optical lengths do not depend on amounts, the optics are cached per unit amount: only
+    # the scattering re-ran.
+    assert dusty.metadata["stages_cached"] == {"optics": True, "transmittance": True,
                                                "single_scattering": False,
+                                               "coarse_single_scattering": False,
                                                "multiple_scattering": False}
     with pytest.raises(Exception, match="ground_albedo = 1.5 is out of range"):
         api.setup_sky(scene, "mars-dust", "preview", overrides={"ground_albedo": 1.5})

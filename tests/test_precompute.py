@@ -120,13 +120,13 @@ def test_stage_cache_reruns_only_what_changed(tmp_path):
     brighter = dataclasses.replace(spec, planet=dataclasses.replace(spec.planet, ground_albedo=0.3))
     third = compute_stages(brighter, settings, tmp_path)
     assert third["cached"] == {"optics": True, "transmittance": True, "single_scattering": True,
-                               "multiple_scattering": False}
+                               "coarse_single_scattering": True, "multiple_scattering": False}
     # A truncated cache file is recomputed, not trusted.
     f = tmp_path / f"multiple_scattering-{first['hashes']['multiple_scattering']}.npz"
     f.write_bytes(f.read_bytes()[:100])
     fourth = compute_stages(spec, settings, tmp_path)
     assert fourth["cached"] == {"optics": True, "transmittance": True, "single_scattering": True,
-                                "multiple_scattering": False}
+                                "coarse_single_scattering": True, "multiple_scattering": False}
     assert f.stat().st_size > 100  # rewritten whole
 
 

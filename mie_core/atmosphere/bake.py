@@ -4,17 +4,33 @@ Stages and what each depends on (its content hash covers exactly these, plus the
 of the stages it reads):
 
 =====================  ==========================================================
-optics                 constituents (models, parameters, amounts), wavelengths, θ grid
-transmittance          planet radii, density profiles, table size, steps
-single_scattering      optics, transmittance, sun (size, spectrum, distance), sizes
-multiple_scattering    single_scattering, ground albedo, orders, coarse sizes, quadrature
+optics                 per constituent: its model and parameters, wavelengths, θ grid
+                       (per unit amount: the amount scales β after loading)
+transmittance          planet radii, density profiles, table size, steps (optical
+                       lengths ∫ρ ds: no optics, no amounts)
+single_scattering      optics, amounts, transmittance, sun (size, spectrum, distance),
+                       sizes
+coarse_single_...      single_scattering's inputs, the coarse grid's size: order 1 on the
+                       grid of orders ≥ 2 (only with orders ≥ 2)
+multiple_scattering    coarse single scattering, ground albedo, orders, quadrature
 =====================  ==========================================================
 
-So a new ground albedo re-runs only multiple scattering, a new hematite fraction re-runs
-the dust's optics and everything after it, and a new date re-runs nothing (the tables do not
-depend on where the sun is). Stage results are cached as ``.npz`` files named by their hash
-in ``cache_dir`` (written atomically; a damaged file fails zip's CRC check on load and is
-recomputed). The bundle is then assembled from the stages.
+So, per knob of :func:`mie_core.atmosphere.spec.apply_overrides`:
+
+- ground albedo: only multiple scattering re-runs (order 1 on its grid is loaded: it does
+  not see the ground);
+- particle amount (and the optical depth, which sets the amounts): optics and
+  transmittance are loaded, the scattering stages re-run (the sun's and the view's
+  transmittance depend on the amounts, non-linearly);
+- hematite (inclusion) fraction: the optics of the constituents with an inclusion re-run
+  (the others', the gas's, are loaded), the transmittance is loaded, the scattering stages
+  re-run;
+- a new date or sun re-runs nothing (the tables do not depend on where the sun is).
+
+Stage results are cached as ``.npz`` files named by their hash in ``cache_dir``: one
+``optics-HASH.npz`` per constituent, one file per other stage (written atomically; a
+damaged file fails zip's CRC check on load and is recomputed). The bundle is then assembled
+from the stages. :mod:`mie_core.atmosphere.cost` predicts a bake's time from the same hashes.
 
 Progress is reported through ``progress(stage, fraction)``; a callback may raise
 :class:`BakeCancelled`, which leaves any existing bundle untouched (the bundle is only
@@ -47,11 +63,13 @@ from mie_core.errors import MieSkyError
 from mie_core.lut.bundle import (bundle_lock, check_bundle_target, is_stale_temp,
                                  recover_bundle, verify_bundle, write_bundle)
 from mie_core.lut.texture import pack_4d, sample_4d
-from mie_core.optics.base import ConstituentOptics
+from mie_core.optics.base import ConstituentOptics, theta_grid
+from mie_core.optics.registry import MODELS, compute_optics
 
 ProgressFn = Callable[[str, float], None]
 
-STAGES = ("optics", "transmittance", "single_scattering", "multiple_scattering")
+STAGES = ("optics", "transmittance", "single_scattering", "coarse_single_scattering",
+          "multiple_scattering")
 
 
 class BakeCancelled(Exception):
@@ -92,26 +110,57 @@ def stage_hashes(spec: AtmosphereSpec, settings: BakeSettings) -> dict[str, str]
     dict of str to str
         Stage name (:data:`STAGES`) → hash.
     """
+    return _stage_keys(spec, settings)["stages"]
+
+
+def optics_hashes(spec: AtmosphereSpec, settings: BakeSettings) -> list[str]:
+    """Content hash of each constituent's optics per unit amount (its ``optics-HASH.npz``).
+
+    The model and its parameters, the wavelengths and the θ grid: not the constituent's
+    name (it only labels the result) nor its amount (it scales β after loading), so a new
+    amount reuses the file.
+
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    settings : BakeSettings
+        The bake's settings.
+
+    Returns
+    -------
+    list of str
+        One hash per constituent of ``spec``.
+    """
+    return _stage_keys(spec, settings)["optics"]
+
+
+def _stage_keys(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
     s = settings.to_dict()
     spec_d = spec.to_dict()
     planet = dict(spec_d["planet"])
-    optics_in = [{k: c[k] for k in ("name", "model", "params", "amount")}
-                 for c in spec_d["constituents"]]
-    optics = _hash("optics", code_hash(), optics_in, s["wavelengths_nm"], s["theta_samples"])
+    per_constituent = [_hash("optics", code_hash(), {k: c[k] for k in ("model", "params")},
+                             s["wavelengths_nm"], s["theta_samples"])
+                       for c in spec_d["constituents"]]
+    optics = _hash("optics", per_constituent)
+    amounts = [c["amount"] for c in spec_d["constituents"]]
     geometry = {k: planet[k] for k in ("bottom_radius", "top_radius", "max_sun_zenith")}
     densities = [c["density"] for c in spec_d["constituents"]]
     transmittance = _hash("transmittance", code_hash(), geometry, densities,
                           s["transmittance_size"], s["transmittance_steps"])
     sun = {k: planet[k] for k in ("sun_angular_radius", "solar_irradiance", "sun_distance_au")}
-    single = _hash("single", optics, transmittance, sun, s["scattering_size"],
+    single = _hash("single", optics, amounts, transmittance, sun, s["scattering_size"],
                    s["single_scattering_steps"], s["observer_altitude_range"],
                    s["min_sun_elevation"])
-    multiple = _hash("multiple", single, planet["ground_albedo"], s["orders"],
-                     s["multiple_scattering_size"], s["multiple_scattering_steps"],
+    coarse = _hash("coarse_single", single, s["multiple_scattering_size"])
+    multiple = _hash("multiple", coarse, planet["ground_albedo"], s["orders"],
+                     s["multiple_scattering_steps"],
                      s["directions"], s["order_threshold"], s["irradiance_size"],
                      s["multiple_scattering"])
-    return {"optics": optics, "transmittance": transmittance, "single_scattering": single,
-            "multiple_scattering": multiple}
+    return {"optics": per_constituent,
+            "stages": {"optics": optics, "transmittance": transmittance,
+                       "single_scattering": single, "coarse_single_scattering": coarse,
+                       "multiple_scattering": multiple}}
 
 
 class StageCache:
@@ -252,25 +301,21 @@ def _expect(arrays: dict, shapes: dict) -> None:
             raise ValueError(f"{k} is not finite")
 
 
-def _optics_arrays(atm: precompute.AtmosphereOptics) -> dict:
-    out = {}
-    for i, o in enumerate(atm.optics):
-        out[f"beta_sca_{i}"], out[f"beta_abs_{i}"], out[f"phase_{i}"] = o.beta_sca, o.beta_abs, o.phase
-    return out
+def _unit_optics(c, settings: BakeSettings) -> dict:
+    """One constituent's optics per unit amount, as the stage's arrays."""
+    o = compute_optics(c.name, c.model, c.params, np.asarray(settings.wavelengths_nm, float) * 1e-9,
+                       theta_grid(settings.theta_samples))
+    return {"beta_sca": o.beta_sca, "beta_abs": o.beta_abs, "phase": o.phase}
 
 
-def _optics_from_arrays(spec, settings, arrays) -> precompute.AtmosphereOptics:
-    base = precompute.build_optics(spec, settings, optics=())
-    optics = []
-    for i, c in enumerate(spec.constituents):
-        from mie_core.optics.registry import MODELS
-
-        optics.append(ConstituentOptics(c.name, base.wavelengths_nm * 1e-9,
-                                        arrays[f"beta_sca_{i}"], arrays[f"beta_abs_{i}"],
-                                        np.linspace(0.0, np.pi, settings.theta_samples),
-                                        arrays[f"phase_{i}"], MODELS[c.model].molecular))
-    return precompute.AtmosphereOptics(spec, base.shape, base.wavelengths_nm, base.solar,
-                                       tuple(optics))
+def _scaled_optics(c, settings: BakeSettings, arrays: dict) -> ConstituentOptics:
+    """The constituent's optics with its amount: the same product as
+    :func:`mie_core.atmosphere.precompute.build_optics` makes, so a loaded stage gives the
+    very numbers a fresh one does."""
+    return ConstituentOptics(c.name, np.asarray(settings.wavelengths_nm, float) * 1e-9,
+                             arrays["beta_sca"] * c.amount, arrays["beta_abs"] * c.amount,
+                             theta_grid(settings.theta_samples), arrays["phase"],
+                             MODELS[c.model].molecular)
 
 
 def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path | None = None,
@@ -295,7 +340,8 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
     dict
         Keys: ``atm`` (AtmosphereOptics), ``optical_length``, ``single_molecular``,
         ``single_particles`` (list), ``multiple`` (coarse 4D or None), ``irradiance``
-        (indirect, irradiance grid), ``timings_s``, ``cached`` (stage → bool), ``hashes``,
+        (indirect, irradiance grid), ``timings_s``, ``cached`` (stage → bool; optics: all
+        constituents loaded), ``optics_cached`` (per constituent), ``hashes``,
         ``order_energy``, ``orders_run``, ``xyz_weights``.
     """
     report = progress or (lambda stage, fraction: None)
@@ -307,13 +353,14 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
     base = precompute.build_optics(spec, settings, optics=())
     shape, coarse_shape = base.shape, ms.coarse_optics(base, settings).shape
     expected = {
-        "optics": lambda: {f"{q}_{i}": (n_lam, settings.theta_samples) if q == "phase"
-                           else (n_lam,)
-                           for i in range(n_c) for q in ("beta_sca", "beta_abs", "phase")},
         "transmittance": lambda: {"optical_length": tuple(shape.transmittance[::-1]) + (n_c,)},
         "single_scattering": lambda: {
             "molecular": tuple(shape.scattering) + (n_lam,),
             **{f"particle_{i}": tuple(shape.scattering) + (n_lam,)
+               for i in range(len(atm.particles))}},
+        "coarse_single_scattering": lambda: {
+            "molecular": tuple(coarse_shape.scattering) + (n_lam,),
+            **{f"particle_{i}": tuple(coarse_shape.scattering) + (n_lam,)
                for i in range(len(atm.particles))}},
         "multiple_scattering": lambda: {
             "scattering": (tuple(coarse_shape.scattering) + (n_lam,)) if settings.orders >= 2
@@ -322,20 +369,39 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
             "order_energy": None, "orders_run": ()},
     }
 
+    def load_or_compute(name, key, check, compute):
+        arrays = cache.load(name, key, check)
+        if arrays is not None:
+            return arrays, True
+        arrays = compute()
+        cache.save(name, key, arrays)
+        return arrays, False
+
     def stage(name, compute):
         t0 = time.perf_counter()
         report(name, 0.0)
-        arrays = cache.load(name, hashes[name], lambda a: _expect(a, expected[name]()))
-        cached[name] = arrays is not None
-        if arrays is None:
-            arrays = compute()
-            cache.save(name, hashes[name], arrays)
+        arrays, cached[name] = load_or_compute(name, hashes[name],
+                                               lambda a: _expect(a, expected[name]()), compute)
         timings[name] = time.perf_counter() - t0
         report(name, 1.0)
         return arrays
 
-    atm = _optics_from_arrays(spec, settings, stage(
-        "optics", lambda: _optics_arrays(precompute.build_optics(spec, settings))))
+    # Optics: one file per constituent, per unit amount (see the module's docstring).
+    t0 = time.perf_counter()
+    report("optics", 0.0)
+    unit_shapes = {"beta_sca": (n_lam,), "beta_abs": (n_lam,),
+                   "phase": (n_lam, settings.theta_samples)}
+    optics, optics_cached = [], []
+    for i, (c, key) in enumerate(zip(spec.constituents, optics_hashes(spec, settings))):
+        arrays, hit = load_or_compute("optics", key, lambda a: _expect(a, unit_shapes),
+                                      functools.partial(_unit_optics, c, settings))
+        optics.append(_scaled_optics(c, settings, arrays))
+        optics_cached.append(hit)
+        report("optics", (i + 1) / n_c)
+    cached["optics"] = all(optics_cached)
+    timings["optics"] = time.perf_counter() - t0
+    atm = precompute.AtmosphereOptics(spec, base.shape, base.wavelengths_nm, base.solar,
+                                      tuple(optics))
     ol = stage("transmittance", lambda: {"optical_length": precompute.compute_optical_length_table(
         atm, settings.transmittance_steps)})["optical_length"]
 
@@ -351,13 +417,23 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
     xyz_w = spectral_to_xyz_weights(atm.wavelengths_nm, spec.planet.solar_irradiance,
                                     spec.planet.sun_distance_au)
 
-    def multiple():
+    if settings.orders >= 2:
         coarse = ms.coarse_optics(atm, settings)
+
+        def coarse_single():
+            mol, parts = precompute.compute_single_scattering(
+                coarse, ol, settings.single_scattering_steps,
+                progress=lambda f: report("coarse_single_scattering", f))
+            return {"molecular": mol, **{f"particle_{i}": p for i, p in enumerate(parts)}}
+
+        c = stage("coarse_single_scattering", coarse_single)
+        single_c = (c["molecular"], [c[f"particle_{i}"] for i in range(n_particles)])
+
+    def multiple():
         if settings.orders < 2:
             n_irr = tuple(settings.irradiance_size[::-1]) + (atm.wavelengths_nm.size,)
             return {"scattering": np.zeros((0,)), "irradiance": np.zeros(n_irr),
                     "order_energy": np.zeros(0), "orders_run": np.array(1)}
-        single_c = precompute.compute_single_scattering(coarse, ol, settings.single_scattering_steps)
         method = (ms.compute_hillaire if settings.multiple_scattering == "hillaire"
                   else lambda *a, progress: ms.compute_multiple_scattering(*a, xyz_w[1], progress))
         res = method(coarse, ol, single_c, settings,
@@ -371,7 +447,7 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
             "multiple": multi["scattering"] if multi["scattering"].size else None,
             "irradiance": multi["irradiance"], "order_energy": multi["order_energy"].tolist(),
             "orders_run": int(multi["orders_run"]), "timings_s": timings, "cached": cached,
-            "hashes": hashes, "xyz_weights": xyz_w}
+            "optics_cached": optics_cached, "hashes": hashes, "xyz_weights": xyz_w}
 
 
 def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray | None:
@@ -559,6 +635,7 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
         "ground_albedo": planet.ground_albedo,
         "stage_hashes": stages["hashes"],
         "stages_cached": stages["cached"],
+        "optics_cached": stages["optics_cached"],
         "orders_run": stages["orders_run"],
         "order_energy": stages["order_energy"],
         "timings_s": timings,
