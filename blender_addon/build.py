@@ -4,6 +4,7 @@ aerial perspective; also the place-and-time helpers of the scripting API and sav
 preset with its knobs."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from mie_core.atmosphere.spec import (DEFAULT_PRESET, apply_overrides, load_pres
 from mie_core.ephemeris.sites import get_site
 from mie_core.ephemeris.time_scales import local_clock_time
 from mie_core.errors import MieSkyError
+from mie_core.lut.bundle import verify_bundle
 from mie_core.runtime.evaluate import GROUND_MODES
 from mie_core.runtime.sky_view import AT_ANCHOR, plan_layout
 from shader_nodes import build_world, set_sun_direction
@@ -24,7 +26,8 @@ from shader_nodes.osl import build_osl_world
 from shader_nodes.sky_view import build_sky_view_world
 
 from . import place_time, sun
-from .cache import forget_preset_items, load_or_bake, user_presets_dir, world_bundle
+from .cache import (bundle_path, forget_preset_items, load_or_bake, predicted_seconds,
+                    user_presets_dir, world_bundle)
 from .portable import LUT_STORAGE, make_portable
 from .scene_needs import saved_seconds
 from .world_state import (SkyRequest, check_request, expect_id, overrides_of, panel_snapshot,
@@ -59,10 +62,14 @@ def check_scene_world(scene, world=None, what="setup_sky") -> None:
         expect_id(world, "World", what)
 
 
-def build_sky(scene, world, req: SkyRequest, progress=None):
+def build_sky(scene, world, req: SkyRequest, progress=None, bake_tier: str | None = None):
     """Bake (or reuse) the tables of ``req`` and build ``world`` from them; the scene's
     world then. Raises :class:`MieSkyError` before any change for a bad request; a failure
-    after the bake leaves the panel's settings as they were."""
+    after the bake leaves the panel's settings as they were.
+
+    ``bake_tier``: build from the tables of this tier instead (the panel's preview while
+    the asked-for tier bakes): the panel keeps ``req``'s tier and stays marked stale, since
+    its tables are still to come."""
     check_scene_world(scene, world, "build_sky")
     d, elev, az, info = req.sun()  # a bad place or time fails before anything changes
     if not (np.all(np.isfinite(d)) and math.isfinite(elev) and math.isfinite(az)):
@@ -76,8 +83,10 @@ def build_sky(scene, world, req: SkyRequest, progress=None):
     check_request(world, req)  # finite, in range, as the panel can hold it: before any work
     apply_overrides(load_preset(req.preset), req.overrides)  # bad knobs fail before any change
     req = req.with_camera(scene)
-    needs = req.needs(scene, world)
-    bundle, baked = load_or_bake(req.preset, req.tier, progress, req.overrides, needs.settings)
+    shown = req if bake_tier in (None, req.tier) else dataclasses.replace(req, tier=bake_tier)
+    needs = shown.needs(scene, world)
+    bundle, baked = load_or_bake(shown.preset, shown.tier, progress, shown.overrides,
+                                 needs.settings)
     if baked:  # images already loaded from a re-baked (e.g. once corrupt) bundle: re-read
         root = Path(bundle.path).resolve()
         for img in bpy.data.images:
@@ -102,7 +111,7 @@ def build_sky(scene, world, req: SkyRequest, progress=None):
         s.suppress_updates = True
         try:
             s.bundle = str(bundle.path)
-            s.stale = False
+            s.stale = shown is not req
             saved = saved_seconds(bundle, needs)
             s.needs_report = needs.describe() + (f" — saved at least {saved:.1f} s" if saved else "")
             s.sun_status, s.sun_error = sun.describe(elev, az, info), False
@@ -140,16 +149,70 @@ def reanchor_sky_view(world, direction) -> bool:
     return True
 
 
-def bake_world(scene, world=None, progress=None):
+#: The tier the panel's bake shows first while a finer one bakes (a few seconds).
+PREVIEW_TIER = "preview"
+
+
+def bake_plan(scene, world, preview_first: bool = True, verify: bool = False) -> list:
+    """What the panel's bake of ``world.mie_sky`` would bake, in order: (tier, settings,
+    bundle path, spec) for the preview tier first (with ``preview_first``, when the panel's
+    tier is another and the preview's bundle is not there yet), then the panel's tier;
+    empty when its bundle is there (``verify``: and passes verification, which reads every
+    file; else its metadata is there, cheap enough for the panel's draw). Raises
+    :class:`MieSkyError` for a bad request."""
+    from mie_core.atmosphere.settings import resolve_settings
+
+    s = world.mie_sky
+    req = request_from_world(world, scene)  # with the camera height, as the build
+    req.sun()  # a bad place or time: say so before baking
+    spec = apply_overrides(load_preset(s.preset), req.overrides)
+    plan = []
+    tiers = [PREVIEW_TIER, s.tier] if preview_first and s.tier != PREVIEW_TIER else [s.tier]
+    for tier in tiers:
+        treq = dataclasses.replace(req, tier=tier)
+        settings = resolve_settings(tier, **treq.needs(scene, world).settings)
+        path = bundle_path(s.preset, tier, settings, req.overrides)
+        if _bundle_there(path, verify):
+            if tier == s.tier:
+                return []  # the asked-for tables are there: nothing to bake
+            continue  # a preview already baked: nothing to show first
+        plan.append((tier, settings, path, spec))
+    return plan
+
+
+def _bundle_there(path: Path, verify: bool) -> bool:
+    if not verify:
+        return (path / "metadata.json").is_file()
+    try:
+        verify_bundle(path)
+        return True
+    except MieSkyError:
+        return False
+
+
+def bake_estimate(scene, world) -> tuple[float, float | None] | None:
+    """The panel's expected bake time: (total seconds, seconds until the preview shows, or
+    None without one), from the cost model (stages in the stage cache cost 0); None when
+    nothing is to bake."""
+    plan = bake_plan(scene, world)
+    if not plan:
+        return None
+    times = [predicted_seconds(spec, settings, path) for _, settings, path, spec in plan]
+    preview = times[0] if len(plan) > 1 else None
+    return sum(times), preview
+
+
+def bake_world(scene, world=None, progress=None, bake_tier: str | None = None):
     """Bake (or reuse) the sky that ``world.mie_sky`` (default: the scene's world)
-    describes and build it. Needs the add-on registered. Returns the world."""
+    describes and build it (from ``bake_tier``'s tables if given, see :func:`build_sky`).
+    Needs the add-on registered. Returns the world."""
     check_scene_world(scene, world, "bake_world")
     world = world or scene.world
     if world is None:
         world = bpy.data.worlds.new("Mie Sky")
     if getattr(world, "mie_sky", None) is None:
         raise MieSkyError("the Mie Sky add-on is not registered: use setup_sky()")
-    return build_sky(scene, world, request_from_world(world), progress)
+    return build_sky(scene, world, request_from_world(world), progress, bake_tier)
 
 
 def place_and_time(site=None, time=None, *, tz=None, latitude_deg=None, longitude_deg=None,

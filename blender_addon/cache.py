@@ -9,7 +9,8 @@ from pathlib import Path
 
 import bpy
 
-from mie_core.atmosphere.bake import bake, stage_hashes
+from mie_core.atmosphere import cost
+from mie_core.atmosphere.bake import bake, cached_stages, stage_hashes
 from mie_core.atmosphere.bake import bake_locked as _bake_locked
 from mie_core.atmosphere.settings import DEFAULT_TIER, resolve_settings
 from mie_core.atmosphere.spec import (DEFAULT_PRESET, apply_overrides, list_presets,
@@ -59,6 +60,47 @@ def bake_locked(spec, settings, path: Path, progress=None) -> bool:
     under the same lock as the command line's bake. Thread-safe, no bpy. Returns whether
     this call baked."""
     return _bake_locked(spec, settings, path, progress)
+
+
+def stage_cache_dir() -> Path:
+    """The stage cache the add-on's bakes use (:func:`mie_core.atmosphere.bake.bake`'s
+    default for a bundle in :func:`cache_dir`)."""
+    return cache_dir() / ".stages"
+
+
+_RATES: dict = {}
+_ESTIMATES: dict = {}
+
+
+def _mtime(path: Path) -> int:
+    try:
+        return os.stat(path).st_mtime_ns
+    except OSError:
+        return 0
+
+
+def predicted_seconds(spec, settings, path: Path) -> float:
+    """Predicted seconds to bake ``spec`` with ``settings`` into ``path``: 0 if a bundle is
+    there, else the cost model (:mod:`mie_core.atmosphere.cost`) with the stages in the
+    stage cache at 0 and the rates measured from this machine's earlier bakes (those of the
+    same preset first). Cached per input and per state of the two folders: cheap enough to
+    call from the panel's draw."""
+    root, stages = cache_dir(), stage_cache_dir()
+    if (Path(path) / "metadata.json").is_file():
+        return 0.0
+    key = (str(path), _mtime(root), _mtime(stages))
+    if key not in _ESTIMATES:
+        rkey = (str(root), _mtime(root), spec.name)
+        if rkey not in _RATES:
+            _RATES.clear()
+            bundles = [p for p in root.iterdir() if p.is_dir()] if root.is_dir() else []
+            _RATES[rkey] = cost.measured_rates(bundles, spec.name)
+        cached, optics_cached = cached_stages(spec, settings, stages)
+        if len(_ESTIMATES) > 64:
+            _ESTIMATES.clear()
+        _ESTIMATES[key] = cost.predict(spec, settings, cached, optics_cached,
+                                       _RATES[rkey])["total"]
+    return _ESTIMATES[key]
 
 
 def load_or_bake(preset, tier, progress=None, overrides=None, narrowing=None):

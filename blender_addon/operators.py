@@ -1,8 +1,9 @@
 """Operators of Mie Sky, with stable names for scripts:
 
 - ``bpy.ops.world.mie_sky_bake``: bake (cached) and build the world from ``world.mie_sky``;
-  a background thread with progress in the status bar in the UI (Esc cancels, the last good
-  sky stays), synchronous in background mode and from the bpy module;
+  in the UI a background thread with progress in the status bar that shows the preview
+  tier first and then the chosen tier (:class:`BakeJob`; Esc cancels, what the world shows
+  stays), synchronous in background mode and from the bpy module;
 - ``bpy.ops.world.mie_sky_bake_sun_animation``: write the sun's path over the frame range as
   plain keyframes (so a .blend animates without the add-on);
 - ``bpy.ops.world.mie_sky_clear_sun_animation``: remove those keyframes;
@@ -18,17 +19,14 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from mie_core.atmosphere.bake import BakeCancelled
-from mie_core.atmosphere.settings import resolve_settings
-from mie_core.atmosphere.spec import apply_overrides, load_preset
 from mie_core.errors import BundleError, MieSkyError
-from mie_core.lut.bundle import verify_bundle
 
 from . import sun
-from .build import bake_sun_animation, bake_world, save_preset
-from .cache import bake_locked, bundle_path
+from .build import PREVIEW_TIER, bake_plan, bake_sun_animation, bake_world, save_preset
+from .cache import bake_locked
 from .portable import make_portable
 from .render import auto_exposure, default_view_transform
-from .world_state import observer_altitude, request_from_world, sun_at
+from .world_state import observer_altitude, sun_at
 
 
 def _reports_errors(method):
@@ -60,6 +58,95 @@ def _world(context):
     return scene.world
 
 
+class BakeJob:
+    """The panel's bake: the tables of ``world.mie_sky`` baked in a background thread
+    (numpy only, no bpy there), the world built on the main thread by :meth:`step`.
+
+    With ``preview_first`` and a tier other than the preview's, the preview tier is baked
+    first and the world built from it as soon as it is ready (:meth:`step`), then rebuilt
+    from the asked-for tier when that is done (:meth:`finish`). A cancel or a failure of
+    the second bake keeps what the world shows (the preview, or the previous sky), marked
+    stale; the stage cache keeps every finished stage for the next try.
+
+    Attributes
+    ----------
+    built : list of str
+        The bundles the world was built from, in order (the preview's, then the tier's).
+    state : dict
+        ``phase`` ("preview" or the tier), ``stage``, ``fraction``, ``error``, ``done``.
+    """
+
+    def __init__(self, scene, world, preview_first: bool = True):
+        self.scene, self.world = scene, world
+        self.tier = world.mie_sky.tier
+        self.jobs = bake_plan(scene, world, preview_first, verify=True)
+        self.built: list[str] = []
+        self._cancel = threading.Event()
+        self._thread = None
+        self._preview_ready = False
+        self.state = {"phase": self.tier, "stage": "starting", "fraction": 0.0,
+                      "error": None, "done": False}
+
+    @property
+    def needs_baking(self) -> bool:
+        """Whether there is anything to bake (else build at once)."""
+        return bool(self.jobs)
+
+    def start(self) -> None:
+        """Bake in a background thread."""
+        def progress(stage, fraction):
+            if self._cancel.is_set():
+                raise BakeCancelled()
+            self.state.update(stage=stage, fraction=fraction)
+
+        def work():
+            try:
+                for tier, settings, path, spec in self.jobs:
+                    self.state["phase"] = tier
+                    bake_locked(spec, settings, path, progress)
+                    if tier != self.tier:
+                        self._preview_ready = True
+            except BakeCancelled:
+                self.state["error"] = "cancelled"
+            except Exception as exc:  # reported on the main thread
+                self.state["error"] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            finally:
+                self.state["done"] = True
+
+        self._thread = threading.Thread(target=work, daemon=True)
+        self._thread.start()
+
+    def cancel(self) -> None:
+        """Ask the bake to stop at its next progress report."""
+        self._cancel.set()
+
+    def step(self) -> bool:
+        """On the main thread: build the preview once it is baked; whether the bake is done."""
+        if self._preview_ready and not self.built:
+            self._preview_ready = False
+            try:
+                bake_world(self.scene, self.world, bake_tier=PREVIEW_TIER)
+                self.built.append(self.world.mie_sky.bundle)
+            except MieSkyError as exc:  # the finer tables may still come: say so, go on
+                print(f"Mie Sky: the preview could not be shown: {exc}")
+        return self.state["done"]
+
+    def finish(self) -> str:
+        """After :meth:`step` said done: build the world from the tier's tables.
+
+        Returns
+        -------
+        str
+            ``"finished"``, ``"cancelled"`` or the error's line.
+        """
+        self.step()  # a preview that finished with the last timer tick still shows first
+        if self.state["error"]:
+            return self.state["error"]
+        bake_world(self.scene, self.world)
+        self.built.append(self.world.mie_sky.bundle)
+        return "finished"
+
+
 class WORLD_OT_mie_sky_bake(bpy.types.Operator):
     """Bake the atmosphere's tables (cached) and build the Mie Sky world"""
 
@@ -67,8 +154,13 @@ class WORLD_OT_mie_sky_bake(bpy.types.Operator):
     bl_label = "Bake Mie Sky"
     bl_options = {"REGISTER", "UNDO"}
 
+    preview_first: BoolProperty(
+        name="Preview First", description="In the panel, bake and show the preview tier "
+        "first (a few seconds), then replace it with the chosen tier when that is done",
+        default=True)
+
     _timer = None
-    _thread = None
+    _job = None
 
     @_reports_errors
     def execute(self, context):
@@ -82,39 +174,10 @@ class WORLD_OT_mie_sky_bake(bpy.types.Operator):
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
-        world = _world(context)
-        s = world.mie_sky
-        req = request_from_world(world, context.scene)  # with the camera height, as the build
-        req.sun()  # a bad place or time: say so before baking
-        spec = apply_overrides(load_preset(s.preset), req.overrides)
-        settings = resolve_settings(s.tier, **req.needs(context.scene).settings)
-        path = bundle_path(s.preset, s.tier, settings, req.overrides)
-        try:
-            verify_bundle(path)
+        self._job = BakeJob(context.scene, _world(context), self.preview_first)
+        if not self._job.needs_baking:
             return self.execute(context)  # cached: nothing to bake
-        except BundleError:
-            pass
-
-        self._cancel = threading.Event()
-        self._state = {"stage": "starting", "fraction": 0.0, "error": None, "done": False}
-
-        def progress(stage, fraction):
-            if self._cancel.is_set():
-                raise BakeCancelled()
-            self._state.update(stage=stage, fraction=fraction)
-
-        def work():
-            try:
-                bake_locked(spec, settings, path, progress)  # numpy only: safe off the main thread
-            except BakeCancelled:
-                self._state["error"] = "cancelled"
-            except Exception as exc:  # reported on the main thread
-                self._state["error"] = str(exc)
-            finally:
-                self._state["done"] = True
-
-        self._thread = threading.Thread(target=work, daemon=True)
-        self._thread.start()
+        self._job.start()
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.2, window=context.window)
         wm.progress_begin(0, 100)
@@ -122,27 +185,40 @@ class WORLD_OT_mie_sky_bake(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
+        job = self._job
         if event.type == "ESC":
-            self._cancel.set()
+            job.cancel()
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        st = self._state
+        st = job.state
         wm = context.window_manager
         wm.progress_update(int(100 * st["fraction"]))
+        phase = "preview" if st["phase"] != job.tier else st["phase"]
+        shown = " (preview shown)" if job.built else ""
         context.workspace.status_text_set(
-            f"Mie Sky: baking {st['stage']} {100 * st['fraction']:.0f} % (Esc to cancel)")
-        if not st["done"]:
+            f"Mie Sky: baking {phase}: {st['stage']} {100 * st['fraction']:.0f} %{shown} "
+            "(Esc to cancel)")
+        if not job.step():
             return {"PASS_THROUGH"}
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         context.workspace.status_text_set(None)
-        if st["error"] == "cancelled":
-            self.report({"WARNING"}, "Mie Sky: bake cancelled; the previous sky is kept")
-            return {"CANCELLED"}
-        if st["error"]:
-            self.report({"ERROR"}, f"Mie Sky: bake failed: {st['error']}")
-            return {"CANCELLED"}
-        return self.execute(context)
+        try:
+            result = job.finish()
+        except MieSkyError as exc:
+            result = str(exc)
+        # The world changed if the preview was built: FINISHED makes that an undo step.
+        changed = {"FINISHED"} if job.built else {"CANCELLED"}
+        kept = "the preview is kept" if job.built else "the previous sky is kept"
+        if result == "cancelled":
+            self.report({"WARNING"}, f"Mie Sky: bake cancelled; {kept}")
+            return changed
+        if result != "finished":
+            self.report({"ERROR"}, f"Mie Sky: bake failed: {result}; {kept}")
+            return changed
+        s = job.world.mie_sky
+        self.report({"INFO"}, f"Mie Sky: baked {s.preset} ({s.tier})")
+        return {"FINISHED"}
 
 
 class WORLD_OT_mie_sky_bake_sun_animation(bpy.types.Operator):

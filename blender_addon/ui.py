@@ -4,6 +4,7 @@ import bpy
 from mie_core.atmosphere.spec import load_preset
 
 from . import sun
+from .build import bake_estimate
 from .world_state import eevee_warning, is_sun_animated
 
 
@@ -102,6 +103,10 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         row = layout.row()
         row.scale_y = 1.4
         row.operator("world.mie_sky_bake", icon="WORLD")
+        if s.stale or not s.bundle:
+            line = bake_time_line(context.scene, context.world)
+            if line:
+                layout.label(text=line, icon="TIME")
         if s.stale:
             layout.label(text="Settings changed: bake to update the sky", icon="ERROR")
         elif s.bundle:
@@ -128,6 +133,29 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
         row = col.row(align=True)
         op = row.operator("world.mie_sky_make_portable", icon="PACKAGE")
         op.mode = s.lut_storage if s.lut_storage != "CACHE" else "PACKED"
+
+
+def bake_time_line(scene, world) -> str:
+    """The panel's "Bake: about N s" before Bake is pressed (:func:`.build.bake_estimate`:
+    what would run, stages in the cache at 0); empty when there is nothing to bake or the
+    settings cannot be baked (the bake itself then says why)."""
+    try:
+        estimate = bake_estimate(scene, world)
+    except Exception:  # a bad setting must not break the panel; Bake reports it
+        return ""
+    if estimate is None:
+        return ""
+    total, preview = estimate
+    line = f"Bake: about {_seconds(total)}"
+    if preview is not None:
+        line += f", preview first (about {_seconds(preview)})"
+    return line
+
+
+def _seconds(t: float) -> str:
+    if t < 10:
+        return f"{t:.1f} s"
+    return f"{t:.0f} s" if t < 90 else f"{t / 60:.1f} min"
 
 
 def optical_depth_label(preset: str) -> str:

@@ -53,6 +53,7 @@ from typing import Callable
 import numpy as np
 
 from mie_core import __version__
+from mie_core.atmosphere import cost
 from mie_core.atmosphere import multiple_scattering as ms
 from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere import precompute
@@ -161,6 +162,38 @@ def _stage_keys(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
             "stages": {"optics": optics, "transmittance": transmittance,
                        "single_scattering": single, "coarse_single_scattering": coarse,
                        "multiple_scattering": multiple}}
+
+
+def cached_stages(spec: AtmosphereSpec, settings: BakeSettings,
+                  cache_dir: Path | None) -> tuple[dict[str, bool], list[bool]]:
+    """Which stages a bake would load from the stage cache in ``cache_dir`` (their files
+    are there; one that then fails to load is recomputed, so this is the likely case).
+
+    Parameters
+    ----------
+    spec : AtmosphereSpec
+        The atmosphere.
+    settings : BakeSettings
+        The bake's settings.
+    cache_dir : Path or None
+        The stage cache folder (None: nothing is cached).
+
+    Returns
+    -------
+    cached : dict of str to bool
+        Stage (:data:`STAGES`) → whether its file is there (optics: every constituent's).
+    optics_cached : list of bool
+        Per constituent, whether its optics file is there.
+    """
+    keys = _stage_keys(spec, settings)
+
+    def there(stage, key):
+        return cache_dir is not None and (Path(cache_dir) / f"{stage}-{key}.npz").is_file()
+
+    optics_cached = [there("optics", k) for k in keys["optics"]]
+    cached = {stage: there(stage, key) for stage, key in keys["stages"].items()}
+    cached["optics"] = all(optics_cached)
+    return cached, optics_cached
 
 
 class StageCache:
@@ -611,6 +644,14 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
     planet = spec.planet
     timings = dict(stages["timings_s"])
     timings["assemble"] = time.perf_counter() - t0
+    # The work each stage ran (0 where it was loaded): what the cost model's rates are
+    # measured from (mie_core.atmosphere.cost.measured_rates).
+    units = cost.work_units(spec, settings)
+    units["optics"] = [0.0 if hit else u for u, hit in zip(units["optics"],
+                                                           stages["optics_cached"])]
+    for name, hit in stages["cached"].items():
+        if hit and name != "optics":
+            units[name] = 0.0
     metadata = {
         "code_version": __version__,
         "preset": spec.name,
@@ -639,6 +680,7 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
         "orders_run": stages["orders_run"],
         "order_energy": stages["order_energy"],
         "timings_s": timings,
+        "work_units": units,
     }
     path = write_bundle(out_dir, metadata, images)
     report("done", 1.0)
