@@ -65,6 +65,10 @@ def test_a_knob_change_reuses_what_it_can_and_matches_a_fresh_bake(tmp_path, kno
     rebaked = load_bundle(bake(changed, settings, tmp_path / "rebaked", cache_dir=stages))
     assert rebaked.metadata["stages_cached"] == expected
     assert rebaked.metadata["optics_cached"] == optics_loaded
+    # The work the cost model learns from: none where a stage was loaded.
+    units = rebaked.metadata["work_units"]
+    assert units["transmittance"] == 0 and units["multiple_scattering"] > 0
+    assert [u == 0 for u in units["optics"]] == [True, optics_loaded[1]]
     fresh = load_bundle(bake(changed, settings, tmp_path / "fresh", cache_dir=tmp_path / "empty"))
     assert not any(fresh.metadata["stages_cached"].values())
     _assert_same_bundle(rebaked, fresh)
