@@ -330,8 +330,9 @@ def test_wrong_metadata_structure_is_a_bundle_error_and_rebaked(tmp_path):
     spec, settings = load_preset("earth-rayleigh"), resolve_settings("preview")
     out = tmp_path / "b"
     bake_mod.bake(spec, settings, out)
-    for bad in ("[1, 2]", '{"format_version": 2, "images": [1]}',
-                '{"format_version": 2, "images": {"x": {"file": "../../etc/passwd", '
+    v = bundle_mod.FORMAT_VERSION  # the current version: only the structure is wrong
+    for bad in ("[1, 2]", f'{{"format_version": {v}, "images": [1]}}',
+                f'{{"format_version": {v}, "images": {{"x": {{"file": "../../etc/passwd", '
                 '"sha256": "0", "channels": []}}}'):
         (out / "metadata.json").write_text(bad)
         with pytest.raises(MieSkyError):

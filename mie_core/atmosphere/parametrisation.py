@@ -259,14 +259,23 @@ def scattering_uvwz(shape: TableShape, r, mu, mu_s, nu, hits_ground, ops=NUMPY):
     return nu_unit(nu, ops), u_mu_s, u_mu, u_r
 
 
+#: Share of the ν axis crowded towards the sun (the rest towards the antisolar point): see
+#: :func:`nu_unit`.
+NU_SUN_WEIGHT = 0.7
+
+
 def nu_unit(nu, ops=NUMPY):
     """The scattering-angle cosine ν mapped to the table's [0, 1] axis.
 
-    u = 1 − √(θ/π), θ = arccos ν, so that the texels crowd towards the sun (θ = 0), where
-    orders ≥ 2 of forward-peaked particles (Martian dust, haze) keep a sharp aureole; linear
-    in ν (Bruneton's mapping) put the first texel 29° (16 texels) to 44° (8) from the sun and
-    smeared that aureole over the sky. With 16 texels they lie 0.8°, 3.2°, 7.2°, 12.8° …
-    from the sun. (Its inverse is :func:`nu_from_unit`.)
+    With s = θ/π (θ = arccos ν) and a = :data:`NU_SUN_WEIGHT`,
+    u = 1 − [a √s + (1 − a)(1 − √(1 − s))]: the texels crowd towards the sun (θ = 0),
+    where orders ≥ 2 of forward-peaked particles (Martian dust, haze) keep a sharp aureole,
+    and, less, towards the antisolar point, where the same particles' backscatter lobe
+    shapes orders ≥ 2 under a low sun (the horizon away from a Martian sun 4° high was
+    13 % too dark with √s alone, whose last texel spans 157–180°). Linear in ν
+    (Bruneton's mapping) put the first texel 29° (16 texels) to 44° (8) from the sun and
+    smeared the aureole over the sky. With 16 texels they lie 0°, 1.6°, 6.0°, 13.1°,
+    22.5° … 146°, 161.5°, 174°, 180° from the sun. (Its inverse is :func:`nu_from_unit`.)
 
     Parameters
     ----------
@@ -280,11 +289,17 @@ def nu_unit(nu, ops=NUMPY):
     ops value
         The axis coordinate u in [0, 1].
     """
-    return 1.0 - ops.sqrt(ops.arccos(nu) * (1.0 / np.pi))
+    a = NU_SUN_WEIGHT
+    s = ops.arccos(nu) * (1.0 / np.pi)
+    return (1.0 - a) * ops.sqrt(1.0 - s) - a * ops.sqrt(s) + a
 
 
 def nu_from_unit(u):
     """Inverse of :func:`nu_unit` (numpy): ν at axis coordinate u in [0, 1].
+
+    With w = 1 − u, p = √s and q = √(1 − s) (p² + q² = 1), w = a p + (1 − a)(1 − q) is a
+    quadratic in p: (a² + c²) p² + 2a(c − w) p + (c − w)² − c² = 0 with c = 1 − a; its
+    root in [0, 1] gives s = p².
 
     Parameters
     ----------
@@ -296,7 +311,17 @@ def nu_from_unit(u):
     ndarray
         Cosine ν of the view–sun angle [unitless].
     """
-    return np.cos(np.pi * (1.0 - np.asarray(u, float)) ** 2)
+    a = NU_SUN_WEIGHT
+    c = 1.0 - a
+    b = c - (1.0 - np.asarray(u, float))
+    disc = np.maximum(a * a * b * b - (a * a + c * c) * (b * b - c * c), 0.0)
+    p = np.clip((np.sqrt(disc) - a * b) / (a * a + c * c), 0.0, 1.0)
+    return np.cos(np.pi * p * p)
+
+
+#: Weight of the zenith angle against Bruneton's distance mapping in the sky half of the μ
+#: axis: see :func:`view_mu_coord`.
+MU_ANGLE_WEIGHT = 1.0
 
 
 def view_mu_coord(shape: TableShape, r, mu, hits_ground, n_mu: int, ops=NUMPY):
@@ -307,6 +332,13 @@ def view_mu_coord(shape: TableShape, r, mu, hits_ground, n_mu: int, ops=NUMPY):
     rescaled between its extremes (Bruneton 2017, GetScatteringTextureUvwzFromRMuMuSNu):
     dense near the horizon, where the sky changes fastest, and each half maps onto its own
     texel centres, so the filter never blends a ground ray with a sky ray.
+
+    In the sky half the distance alone puts the upper sky — zenith to 40° from it, seen
+    from the ground — into one texel of 64 (the distance to the top hardly changes there),
+    where orders ≥ 2 still vary (90° from a Martian sun 30° high they were 12 % too
+    bright); so the coordinate is (x_d + k θ/θ_h)/(1 + k), x_d Bruneton's, θ the view
+    zenith angle, θ_h the horizon's and k = :data:`MU_ANGLE_WEIGHT`: texels every ~6°
+    from the zenith, still dense at the horizon.
 
     Parameters
     ----------
@@ -338,10 +370,14 @@ def view_mu_coord(shape: TableShape, r, mu, hits_ground, n_mu: int, ops=NUMPY):
     d_min_g = r - R0
     x_g = ops.div(d_ground - d_min_g, rho - d_min_g)
     u_mu_ground = 0.5 - 0.5 * tex_coord(x_g, n_mu / 2)
-    # Ray to the top of the atmosphere: d in [R1 − r, ρ + H].
+    # Ray to the top of the atmosphere: d in [R1 − r, ρ + H], plus the zenith angle's
+    # share (see MU_ANGLE_WEIGHT).
     d_sky = -r_mu + ops.sqrt(disc + H * H)
     d_min_s = R1 - r
     x_s = ops.div(d_sky - d_min_s, rho + H - d_min_s)
+    theta_h = ops.arccos(ops.clamp(ops.div(-rho, r), -1.0, 1.0))
+    x_angle = ops.clamp(ops.div(ops.arccos(ops.clamp(mu, -1.0, 1.0)), theta_h), 0.0, 1.0)
+    x_s = (x_s + MU_ANGLE_WEIGHT * x_angle) * (1.0 / (1.0 + MU_ANGLE_WEIGHT))
     u_mu_sky = 0.5 + 0.5 * tex_coord(x_s, n_mu / 2)
     return ops.select(hits_ground, u_mu_ground, u_mu_sky)
 
@@ -375,10 +411,16 @@ def mu_from_view_coord(shape: TableShape, r, u_mu, n_mu: int):
     d_min, d_max = r - R0, rho
     d = d_min + (d_max - d_min) * unit_range(np.abs(1.0 - 2.0 * u_mu), n_mu / 2)
     mu_g = np.where(d == 0.0, -1.0, NUMPY.div(-(rho * rho + d * d), 2.0 * r * d))
-    # Sky half: d from R1 − r to ρ + H.
-    d_min, d_max = R1 - r, rho + H
-    d = d_min + (d_max - d_min) * unit_range(np.abs(2.0 * u_mu - 1.0), n_mu / 2)
-    mu_s = np.where(d == 0.0, 1.0, NUMPY.div(H * H - rho * rho - d * d, 2.0 * r * d))
+    # Sky half: the coordinate falls monotonically from the zenith (μ = 1) to the horizon
+    # (μ = −ρ/r); no closed form with the angle term, so bisect (60 halvings: round-off).
+    lo = np.clip(-NUMPY.div(rho, r), -1.0, 1.0)
+    hi = np.ones_like(lo)
+    target = np.where(ground, 0.75, u_mu)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        below = view_mu_coord(shape, r, mid, 0.0, n_mu) > target     # mid is too low
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    mu_s = 0.5 * (lo + hi)
     return np.clip(np.where(ground, mu_g, mu_s), -1.0, 1.0), ground
 
 

@@ -97,7 +97,7 @@ KEEP = 8
 #: The layout's fields that only the anchor images depend on.
 ANCHOR_FIELDS = ("anchor_sun", "anchor_size", "flip_y")
 #: Changing how the images are computed changes this, so old files are never reused.
-FORMAT = 4  # 4: ν on the tables' axis (crowded towards the sun)
+FORMAT = 5  # 5: the tables' ν axis crowded towards both ends (4: towards the sun)
 
 
 @dataclass(frozen=True)
@@ -139,7 +139,9 @@ class SkyViewLayout:
     particles: tuple
     ground: str
     anchor_sun: tuple = (0.0, 0.0, 1.0)
-    anchor_size: tuple = (256, 512)
+    # 384 columns (0.94° of azimuth): the tables' linear filter puts kinks in the sky at
+    # their ν texels; 256 columns left the anchor images 1.03 % off the tables next to one.
+    anchor_size: tuple = (384, 512)
     flip_y: float = 1.0
 
     @property
@@ -220,7 +222,7 @@ class SkyViewLayout:
 
 def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
                 sun_direction=(0.0, 0.0, 1.0), n_nu: int = 128, n_view: int | None = None,
-                anchor_size=(256, 512), tiles_per_texel: int = 3) -> SkyViewLayout:
+                anchor_size=(384, 512), tiles_per_texel: int = 3) -> SkyViewLayout:
     """The layout of a sky view of ``bundle`` for an observer at ``altitude`` [m], anchored
     at the sun ``sun_direction``.
 
