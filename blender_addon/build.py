@@ -19,6 +19,7 @@ from mie_core.errors import MieSkyError
 from mie_core.runtime.evaluate import GROUND_MODES
 from mie_core.runtime.sky_view import AT_ANCHOR, plan_layout
 from shader_nodes import build_world, set_sun_direction
+from shader_nodes.world import needs_atlas
 from shader_nodes.aerial import apply_to_materials, build_aerial_group, enable_aovs
 from shader_nodes.osl import build_osl_world
 from shader_nodes.sky_view import build_sky_view_world
@@ -35,16 +36,20 @@ VARIANTS = ("nodes", "osl", "sky_view")
 
 
 def call_build_world(scene, bundle, world, altitude, direction, req=None):
-    """Build the world (node tree or OSL), and the aerial perspective when asked for."""
+    """Build the world (node tree or OSL), and the aerial perspective when asked for. The
+    node worlds read one atlas image where the scene's engine needs it (EEVEE before
+    Blender 4.5: :func:`shader_nodes.world.needs_atlas`)."""
     req = req or SkyRequest()
     if req.variant == "osl":
         scene.render.engine = "CYCLES"  # OSL: Cycles on the CPU (or OptiX) only; the
         scene.cycles.shading_system = True  # Script node compiles only in such a scene
         world = build_osl_world(bundle, world, altitude, direction, req.ground)
     elif req.variant == "sky_view":
-        world = build_sky_view_world(bundle, world, altitude, direction, req.ground)
+        world = build_sky_view_world(bundle, world, altitude, direction, req.ground,
+                                     atlas=needs_atlas(scene.render.engine))
     else:
-        world = build_world(bundle, world, altitude, direction, req.ground)
+        world = build_world(bundle, world, altitude, direction, req.ground,
+                            atlas=needs_atlas(scene.render.engine))
     if req.aerial_perspective:
         apply_to_materials(scene, build_aerial_group(bundle, altitude, direction))
         for layer in scene.view_layers:
@@ -133,7 +138,8 @@ def reanchor_sky_view(world, direction) -> bool:
     if bundle is None:
         raise MieSkyError(f"the tables of world {world.name!r} are not on this machine")
     before = set(world_images(world))
-    build_sky_view_world(bundle, world, group["mie_sky_altitude"], d, group["mie_sky_ground"])
+    build_sky_view_world(bundle, world, group["mie_sky_altitude"], d, group["mie_sky_ground"],
+                         atlas=bool(group.get("mie_sky_atlas", False)))
     for img in before - set(world_images(world)):
         if img.users == 0:  # the last frame's anchor images: not kept in memory
             bpy.data.images.remove(img)

@@ -20,7 +20,7 @@ from . import sun
 from .build import bake_world, reanchor_sky_view
 from .properties import preference, upgrade_preset_index
 from .world_state import (eevee_warning, forget_verified, is_sun_animated, needs_bake,
-                          needs_reanchor, world_images)
+                          needs_engine_rebuild, needs_reanchor, world_images)
 
 def _mie_worlds():
     for scene in bpy.data.scenes:
@@ -67,17 +67,27 @@ def mie_sky_render_pre(scene, *args):
     world = scene.world
     if world is None or getattr(world, "mie_sky", None) is None:
         return
+    if preference("bake_before_render"):
+        _bake_before_render(scene, world)
     warning = eevee_warning(scene, world)
     if warning:
         print(f"Mie Sky: {warning}")
-    if not preference("bake_before_render"):
-        return
+
+
+def _bake_before_render(scene, world) -> None:
+    """Bake a stale sky, or rebuild one built for another sun or another kind of engine
+    (EEVEE before 4.5 reads one atlas image), before the render."""
     stale = needs_bake(world)
-    if not stale and not needs_reanchor(world):
+    if stale:
+        why = "stale or missing: baking before the render"
+    elif needs_engine_rebuild(scene, world):
+        why = (f"built for another render engine: rebuilding it for {scene.render.engine} "
+               "(no re-bake)")
+    elif needs_reanchor(world):
+        why = "built for another sun: rebuilding its sky view for this one (no re-bake)"
+    else:
         return
-    print(f"Mie Sky: the sky of world {world.name!r} is "
-          + ("stale or missing: baking before the render" if stale else
-             "built for another sun: rebuilding its sky view for this one (no re-bake)"))
+    print(f"Mie Sky: the sky of world {world.name!r} is {why}")
     try:
         bake_world(scene, world)
     except MieSkyError as exc:  # render the last good sky, and say why

@@ -30,7 +30,7 @@ from mie_core.atmosphere.spec import DEFAULT_PRESET
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.lut.bundle import verify_bundle
 from mie_core.runtime.sky_view import AT_ANCHOR, verify_sky_view_file
-from shader_nodes.world import SUN_NODE  # the world's node that holds the sun direction
+from shader_nodes.world import SUN_NODE, needs_atlas  # SUN_NODE: holds the sun direction
 
 from . import place_time
 from .scene_needs import SceneNeeds, covers_sun, scene_needs
@@ -598,7 +598,8 @@ def needs_reanchor(world) -> bool:
 
 #: Images a world shader can sample in EEVEE Next before Blender 4.5 (measured on 4.2.0:
 #: with a fifth, shader validation fails on overlapping samplers and the world renders
-#: black; 4.5.3 renders 8 and more).
+#: black; 4.5.3 renders 8 and more). Node worlds built for such a scene read one atlas
+#: image (:func:`shader_nodes.world.needs_atlas`).
 EEVEE_WORLD_IMAGES = 4
 
 
@@ -610,5 +611,15 @@ def eevee_warning(scene, world) -> str:
     if n <= EEVEE_WORLD_IMAGES:
         return ""
     return (f"EEVEE in Blender {bpy.app.version_string} samples at most {EEVEE_WORLD_IMAGES} "
-            f"images in a world and this sky uses {n}: it renders black. Render with Cycles, "
-            "or use Blender 4.5 LTS or later")
+            f"images in a world and this sky uses {n}: it renders black. Bake again (or "
+            "render: Bake Before Render rebuilds it) to read its tables from one image")
+
+
+def needs_engine_rebuild(scene, world) -> bool:
+    """Whether the world's node sky was built for another kind of render engine than the
+    scene's: an atlas (EEVEE before Blender 4.5) or not (:func:`shader_nodes.world.needs_atlas`).
+    False for a world without a node sky (OSL, or not Mie Sky's)."""
+    group = sky_group(world)
+    if group is None:
+        return False
+    return bool(group.get("mie_sky_atlas", False)) != needs_atlas(scene.render.engine)

@@ -11,6 +11,11 @@ for any other sun (an animation, where the add-on does not re-anchor each frame:
 chain of maths. Which of the two runs depends on the sun alone, as do the tile and its blend
 factor: constant per frame, so Cycles folds them before rendering and compiles one sky.
 
+With ``atlas`` (EEVEE before Blender 4.5, which samples at most 4 images in a world:
+:func:`shader_nodes.world.needs_atlas`) all these images are read from one atlas image
+(:mod:`mie_core.lut.atlas`), and the anchor images' Sphere projection is computed in Math
+nodes (:func:`anchor_coords`) so that the lookup can be moved into the atlas.
+
 At the anchor sun, the rays that only light the scene (all but camera rays and glossy or
 glossy bounces, mirrors and glass included, by the Light Path node) read the lighting image instead: one lookup for
 the whole sky, in a Mix Shader whose other branch Cycles then skips.
@@ -20,33 +25,65 @@ The group's body is :func:`mie_core.runtime.sky_view.sky_view_radiance` run with
 """
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import bpy
 
+from mie_core.lut.atlas import ATLAS, AtlasOps
 from mie_core.lut.bundle import Bundle
-from mie_core.runtime.sky_view import (ANCHOR, AT_ANCHOR, BASE, LIGHTING, SkyViewLayout, ensure_sky_view,
-                               phases, plan_layout, sky_view_hashes, sky_view_radiance)
+from mie_core.runtime.sky_view import (ANCHOR, AT_ANCHOR, BASE, LIGHTING, STRETCH, SkyViewLayout,
+                               ensure_sky_view, phases, plan_layout, sky_view_hashes,
+                               sky_view_radiance)
 from shader_nodes.node_math import Color, NodeOps, Value
-from shader_nodes.world import (SKY_GROUP_PREFIX, empty_sky_group, group_name, load_table_image,
-                                ray_cosines, wire_world)
+from shader_nodes.world import (SKY_GROUP_PREFIX, atlas_image, empty_sky_group, group_name,
+                                load_table_image, ray_cosines, wire_world)
 
 #: Custom property of the group naming the variant, so the add-on knows what it built.
 VARIANT = "sky_view"
 
 
-def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, name: str | None = None):
+def anchor_coords(ops: NodeOps, layout: SkyViewLayout, view):
+    """(u, v) of the unit view vector socket ``view`` in the anchor images, as Math nodes:
+    what the Image Texture node's Sphere projection of :meth:`SkyViewLayout.anchor_vector`
+    computes (:func:`mie_core.runtime.sky_view.anchor_uv`), for lookups that the atlas
+    moves (a projected lookup always spans the whole image)."""
+    q = ops.node("ShaderNodeVectorMath", operation="MULTIPLY_ADD")
+    ops.tree.links.new(view, q.inputs[0])
+    q.inputs[1].default_value = (1.0, layout.flip_y, STRETCH)
+    q.inputs[2].default_value = (0.0, 0.0, -STRETCH * layout.horizon_mu)
+    xyz = ops.node("ShaderNodeSeparateXYZ")
+    ops.tree.links.new(q.outputs["Vector"], xyz.inputs[0])
+    length = ops.node("ShaderNodeVectorMath", operation="LENGTH")
+    ops.tree.links.new(q.outputs["Vector"], length.inputs[0])
+    x, y, z = (Value(ops, xyz.outputs[c]) for c in "XYZ")
+    u = ops.math("ARCTAN2", x, y) * (-0.5 / math.pi) + 0.5
+    v = ops.arccos(ops.div(z, Value(ops, length.outputs["Value"]))) * (-1.0 / math.pi) + 1.0
+    return u, v
+
+
+def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, name: str | None = None,
+                         atlas: bool = False):
     """Build (or rebuild) the sky-view node group of ``layout`` whose images lie at
     ``paths`` (from :func:`mie_core.runtime.sky_view.ensure_sky_view`). Inputs *Direction* (a unit
     vector, as the world's Generated coordinates are: not normalised again, one node less
     per ray) and *Sun Direction* (world axes); outputs *Background* (the world's shader) and
-    *Color* (Blender RGB radiance as camera rays see it, no sun disc: the AOV)."""
+    *Color* (Blender RGB radiance as camera rays see it, no sun disc: the AOV). With
+    ``atlas``, every image is read from one atlas image (module docstring)."""
     group = empty_sky_group(name or f"{SKY_GROUP_PREFIX} View ({bundle.metadata['preset']})",
                             bundle, layout.altitude, layout.ground)
     group["mie_sky_variant"] = VARIANT
     group["mie_sky_anchor"] = list(layout.anchor_sun)
+    group["mie_sky_atlas"] = bool(atlas)
 
     sha = sky_view_hashes(paths)
-    images = {n: load_table_image(p, f"MieSky {p.stem}", sha[n]) for n, p in paths.items()}
-    ops = NodeOps(group, images)
+    if atlas:
+        image, atlas_layout = atlas_image(Path(bundle.path), paths, sha)
+        nodes = NodeOps(group, {ATLAS: image})
+        ops = AtlasOps(nodes, atlas_layout)
+    else:
+        images = {n: load_table_image(p, f"MieSky {p.stem}", sha[n]) for n, p in paths.items()}
+        ops = nodes = NodeOps(group, images)
     g_in = group.nodes.new("NodeGroupInput")
     g_in.location = (-600, 0)
     g_out = group.nodes.new("NodeGroupOutput")
@@ -57,17 +94,23 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     phase_colors = phases(layout, ops, nu)
     tiles = sky_view_radiance(layout, ops, mu, mu_s, nu, phase_colors)
 
-    # The anchor images: one Vector Math node, then the Image Texture's Sphere projection.
-    q = ops.node("ShaderNodeVectorMath", operation="MULTIPLY_ADD")
-    group.links.new(view, q.inputs[0])
-    scale, offset = layout.anchor_vector()
-    q.inputs[1].default_value, q.inputs[2].default_value = scale, offset
+    if atlas:
+        anchor_u, anchor_v = anchor_coords(nodes, layout, view)
 
-    def anchor_lookup(name):
-        tex = ops.node("ShaderNodeTexImage", image=images[ANCHOR + name], interpolation="Linear",
-                       extension="EXTEND", projection="SPHERE")
-        group.links.new(q.outputs["Vector"], tex.inputs["Vector"])
-        return Color(ops, tex.outputs["Color"])
+        def anchor_lookup(name):
+            return ops.texture(ANCHOR + name, anchor_u, anchor_v)
+    else:
+        # The anchor images: one Vector Math node, then the Image Texture's Sphere projection.
+        q = ops.node("ShaderNodeVectorMath", operation="MULTIPLY_ADD")
+        group.links.new(view, q.inputs[0])
+        scale, offset = layout.anchor_vector()
+        q.inputs[1].default_value, q.inputs[2].default_value = scale, offset
+
+        def anchor_lookup(name):
+            tex = ops.node("ShaderNodeTexImage", image=images[ANCHOR + name],
+                           interpolation="Linear", extension="EXTEND", projection="SPHERE")
+            group.links.new(q.outputs["Vector"], tex.inputs["Vector"])
+            return Color(ops, tex.outputs["Color"])
 
     anchor = anchor_lookup(BASE)
     for (image, _, _), p in zip(layout.particles, phase_colors):
@@ -77,7 +120,7 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     distance = ops.node("ShaderNodeVectorMath", operation="DISTANCE")
     group.links.new(sun, distance.inputs[0])
     distance.inputs[1].default_value = layout.anchor_sun
-    at_anchor = ops.less(Value(ops, distance.outputs["Value"]), AT_ANCHOR)
+    at_anchor = ops.less(Value(nodes, distance.outputs["Value"]), AT_ANCHOR)
     color = ops.cblend(tiles, anchor, at_anchor)
     group.links.new(color.socket, g_out.inputs["Color"])
 
@@ -97,10 +140,10 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     group.links.new(lighting.socket, soft.inputs["Color"])
     path = ops.node("ShaderNodeLightPath")
     # Is Glossy Ray is 1 after mirror and glass (singular) bounces too: measured on Cycles 5.0.
-    shows = ops.math("MAXIMUM", Value(ops, path.outputs["Is Camera Ray"]),
-                     Value(ops, path.outputs["Is Glossy Ray"]))
+    shows = ops.math("MAXIMUM", Value(nodes, path.outputs["Is Camera Ray"]),
+                     Value(nodes, path.outputs["Is Glossy Ray"]))
     mix = ops.node("ShaderNodeMixShader")
-    ops._link(shows, mix.inputs["Fac"])
+    nodes._link(shows, mix.inputs["Fac"])
     group.links.new(soft.outputs[0], mix.inputs[1])
     group.links.new(sharp.outputs[0], mix.inputs[2])
     group.links.new(mix.outputs[0], g_out.inputs["Background"])
@@ -108,10 +151,12 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
 
 
 def build_sky_view_world(bundle: Bundle, world=None, altitude: float = 0.0,
-                         sun_direction=(0.0, 0.0, 1.0), ground: str = "lit", **resolution):
+                         sun_direction=(0.0, 0.0, 1.0), ground: str = "lit", atlas: bool = False,
+                         **resolution):
     """Build the sky-view world for an observer at ``altitude`` [m], anchored at
     ``sun_direction`` (unit vector, x east, y north, z up; the sun may move afterwards, at
-    the cost of a second lookup per image). ``resolution``: ``n_nu``, ``n_view`` of
+    the cost of a second lookup per image). ``atlas``: read every image from one atlas
+    (:func:`shader_nodes.world.needs_atlas`). ``resolution``: ``n_nu``, ``n_view`` of
     :func:`mie_core.runtime.sky_view.plan_layout`. Returns the world.
 
     Raises :class:`mie_core.errors.MieSkyError` for an observer above the atmosphere.
@@ -124,5 +169,5 @@ def build_sky_view_world(bundle: Bundle, world=None, altitude: float = 0.0,
     world.node_tree.nodes.clear()
     group_node = world.node_tree.nodes.new("ShaderNodeGroup")
     group_node.node_tree = build_sky_view_group(bundle, layout, paths,
-                                                group_name(bundle, world, " View"))
+                                                group_name(bundle, world, " View"), atlas)
     return wire_world(world, group_node, "Direction", "Sun Direction", sun_direction)

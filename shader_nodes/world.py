@@ -18,6 +18,7 @@ from pathlib import Path
 
 import bpy
 
+from mie_core.lut.atlas import ATLAS, AtlasOps, ensure_atlas
 from mie_core.lut.bundle import Bundle
 from mie_core.runtime.evaluate import SkyModel, observer_radius, sky_radiance
 from shader_nodes.node_math import Branch, NodeOps, Value
@@ -31,6 +32,18 @@ SKY_AOV = "mie_sky"
 #: the built-in sun disc, which costs 4–13 s per frame here; the sky is smooth (the sun is a
 #: lamp), so a manual map this size samples it as well for well under a second.
 IMPORTANCE_MAP_RESOLUTION = 512
+#: Blender versions whose EEVEE samples at most 4 images in a world shader (measured on
+#: 4.2.0: a fifth fails shader validation on overlapping samplers and the world renders
+#: black; 4.5.3 renders 8 and more): there the worlds read one atlas image.
+EEVEE_FEW_IMAGES_BEFORE = (4, 5, 0)
+
+
+def needs_atlas(engine: str, version=None) -> bool:
+    """Whether a world for the render ``engine`` (``scene.render.engine``) in Blender
+    ``version`` (default: this one) must read its tables from one atlas image
+    (:mod:`mie_core.lut.atlas`): EEVEE before 4.5."""
+    version = tuple(bpy.app.version if version is None else version)
+    return engine.startswith("BLENDER_EEVEE") and version < EEVEE_FEW_IMAGES_BEFORE
 
 
 def _ensure_oslquery() -> None:
@@ -122,16 +135,33 @@ def empty_sky_group(name: str, bundle: Bundle, altitude: float, ground: str):
     return group
 
 
+def atlas_image(folder: Path, tables: dict, sha256: dict):
+    """The atlas of ``tables`` (:func:`mie_core.lut.atlas.ensure_atlas`: name → EXR path or
+    a function giving the array; ``sha256``: name → hash) in ``folder``, loaded as a table
+    image. Returns (image, layout)."""
+    path, layout, sha = ensure_atlas(folder, tables, sha256)
+    return load_table_image(path, f"MieSky {path.stem}", sha), layout
+
+
 def build_sky_group(bundle: Bundle, altitude: float = 0.0, ground: str = "lit",
-                    name: str | None = None):
+                    name: str | None = None, atlas: bool = False):
     """Build (or rebuild) the sky node group for ``bundle``, an observer ``altitude`` [m] and
-    a ground mode (:data:`mie_core.runtime.evaluate.GROUND_MODES`). Returns the node group."""
+    a ground mode (:data:`mie_core.runtime.evaluate.GROUND_MODES`). With ``atlas`` the
+    tables are read from one atlas image (EEVEE before Blender 4.5, :func:`needs_atlas`).
+    Returns the node group."""
     model = SkyModel.from_bundle(bundle)
     r = observer_radius(model.shape, altitude)
     group = empty_sky_group(name or f"{SKY_GROUP_PREFIX} ({bundle.metadata['preset']})",
                             bundle, altitude, ground)
-
-    ops = NodeOps(group, {n: _image(bundle, n) for n in model.table_names()})
+    group["mie_sky_atlas"] = bool(atlas)
+    if atlas:
+        names = model.table_names()
+        image, layout = atlas_image(
+            Path(bundle.path), {n: (lambda n=n: bundle.image(n)) for n in names},
+            {n: bundle.metadata["images"][n]["sha256"] for n in names})
+        ops = AtlasOps(NodeOps(group, {ATLAS: image}), layout)
+    else:
+        ops = NodeOps(group, {n: _image(bundle, n) for n in model.table_names()})
     g_in = group.nodes.new("NodeGroupInput")
     g_in.location = (-600, 0)
     g_out = group.nodes.new("NodeGroupOutput")
@@ -170,19 +200,20 @@ def group_name(bundle: Bundle, world, kind: str = "") -> str:
 
 
 def build_world(bundle: Bundle, world=None, altitude: float = 0.0, sun_direction=(0.0, 0.0, 1.0),
-                ground: str = "lit"):
+                ground: str = "lit", atlas: bool = False):
     """Build the world node tree: view direction → Mie Sky group → Background.
 
     The sun direction is a Combine XYZ node named ``"Mie Sky Sun"`` (see
     :func:`set_sun_direction`), so moving or keyframing the sun never rebuilds the tree.
-    Returns the world.
+    ``atlas``: read the tables from one atlas image (:func:`needs_atlas`). Returns the world.
     """
     world = world or bpy.data.worlds.new("Mie Sky")
     if bpy.app.version < (5, 0, 0):  # always on (and deprecated) from 5.0
         world.use_nodes = True
     world.node_tree.nodes.clear()
     group_node = world.node_tree.nodes.new("ShaderNodeGroup")
-    group_node.node_tree = build_sky_group(bundle, altitude, ground, group_name(bundle, world))
+    group_node.node_tree = build_sky_group(bundle, altitude, ground, group_name(bundle, world),
+                                           atlas)
     return wire_world(world, group_node, "Direction", "Sun Direction", sun_direction)
 
 

@@ -252,36 +252,68 @@ def test_a_mirror_shows_the_sharp_sky(bpy_module, bundles, tmp_path):
     assert (np.abs(soft - expected[ring]) / expected[ring]).max() > 0.02
 
 
+@pytest.mark.parametrize("variant", ["nodes", "sky_view", "sky_view_moved"])
+@pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
+@pytest.mark.parametrize("elevation", [30.0, 3.0])
+def test_atlas_world_renders_as_the_normal_world(bpy_module, panorama, bundles, tmp_path,
+                                                 preset, elevation, variant):
+    """The atlas worlds (EEVEE before 4.5: every table in one image) render in Cycles
+    within 2 % of the normal worlds away from the sun (10°) and the horizon (6°), with one
+    image instead of 5–6; "sky_view_moved": the sun moved 0.4° (the tiles)."""
+    from blender_addon.api import sun_direction
+    from blender_addon.world_state import world_images
+    from shader_nodes import build_world, set_sun_direction
+    from shader_nodes.sky_view import build_sky_view_world
+
+    scene, dirs = panorama
+    build = build_world if variant == "nodes" else build_sky_view_world
+    sun = sun_direction(elevation, 30.0)
+    scene.cycles.shading_system = False
+    renders = []
+    for atlas in (False, True):
+        scene.world = build(bundles[preset], altitude=ALTITUDE, sun_direction=sun, atlas=atlas)
+        if variant == "sky_view_moved":
+            set_sun_direction(scene.world, sun_direction(elevation - 0.4, 30.0))
+        assert (len(world_images(scene.world)) == 1) == atlas
+        renders.append(render_exr(bpy_module, scene, tmp_path / f"atlas-{atlas}.exr"))
+    normal, atlas = renders
+    keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
+    keep &= dirs @ sun < math.cos(math.radians(10))
+    assert np.all(np.isfinite(atlas)) and normal[keep].min() > 0
+    rel = np.abs(atlas - normal)[keep] / normal[keep]
+    assert rel.max() < 0.02, f"{variant} {preset} at {elevation}°: atlas off by {rel.max():.4f}"
+
+
 @pytest.mark.parametrize("variant", ["nodes", "sky_view"])
 def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
     """Smoke test: the node worlds compile and render in EEVEE in background mode (a
     shader that fails to compile renders magenta or black, a missing texture black).
 
-    Known before Blender 4.5 (measured on bpy 4.2.0; 4.5.3 renders 8 images and more):
-    EEVEE Next's world shader samples at most 4 images ("Overlapping Sampler
-    irradiance_atlas_tx … while merging eevee_surf_world") and our worlds use 6–13, so it
-    renders black; there the add-on says so (the panel and the render's log), and the
-    test is an expected failure."""
-    from blender_addon.world_state import eevee_warning
+    Before Blender 4.5 (measured on bpy 4.2.0; 4.5.3 renders 8 images and more) EEVEE
+    Next's world shader samples at most 4 images ("Overlapping Sampler
+    irradiance_atlas_tx … while merging eevee_surf_world") and our worlds use 5–13: there
+    the worlds are built on one atlas image (needs_atlas), which must render."""
+    from blender_addon.world_state import eevee_warning, world_images
     from shader_nodes import build_world
     from shader_nodes.sky_view import build_sky_view_world
+    from shader_nodes.world import needs_atlas
 
     bpy = bpy_module
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
+    engines = {e.identifier for e in scene.render.bl_rna.properties["engine"].enum_items}
+    scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in engines else "BLENDER_EEVEE"
+    atlas = needs_atlas(scene.render.engine)
+    assert atlas == (bpy.app.version < (4, 5, 0))
     build = build_sky_view_world if variant == "sky_view" else build_world
     scene.world = build(bundles["earth-clear"], altitude=10.0,
-                        sun_direction=(0.0, 0.5, math.sqrt(0.75)))
+                        sun_direction=(0.0, 0.5, math.sqrt(0.75)), atlas=atlas)
+    assert len(world_images(scene.world)) == 1 if atlas else len(world_images(scene.world)) > 4
     cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
     scene.collection.objects.link(cam)
     scene.camera = cam
     cam.rotation_euler = (math.radians(100), 0.0, 0.0)  # looking north, 10° up
-    engines = {e.identifier for e in scene.render.bl_rna.properties["engine"].enum_items}
-    scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in engines else "BLENDER_EEVEE"
     scene.render.resolution_x, scene.render.resolution_y = 32, 16
-    if bpy.app.version < (4, 5, 0):
-        assert "samples at most 4 images" in eevee_warning(scene, scene.world)
-        pytest.xfail(f"bpy {bpy.app.version_string}: EEVEE world shader out of texture samplers")
     assert eevee_warning(scene, scene.world) == ""
     rgb = render_exr(bpy, scene, tmp_path / "eevee.exr")
     top = rgb[0].mean(axis=0)

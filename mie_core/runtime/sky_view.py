@@ -66,6 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from mie_core.atmosphere import parametrisation as geo
+from mie_core.lut.atlas import AtlasLayout, AtlasOps
 from mie_core.lut.bundle import Bundle, read_exr, sha256_file, write_exr
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.runtime.evaluate import (GROUND_MODES, SkyModel, bundle_shape, ground_light, lookup_4d,
@@ -779,7 +780,7 @@ def load_sky_view(paths: dict[str, Path]) -> dict[str, np.ndarray]:
 
 
 def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs, sun_dir,
-                 lighting: bool = False):
+                 lighting: bool = False, atlas: AtlasLayout | None = None):
     """Numpy reference of the sky-view world: the anchor images for the anchor sun, the tiles
     for any other.
 
@@ -790,7 +791,8 @@ def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs,
     layout : SkyViewLayout
         The sky view.
     images : dict of str to ndarray
-        The sky-view images (as :func:`load_sky_view` returns them).
+        The sky-view images (as :func:`load_sky_view` returns them), or with ``atlas``
+        the atlas alone, as :data:`mie_core.lut.atlas.ATLAS`.
     view_dirs : array_like, shape (..., 3)
         Unit view vectors (x east, y north, z up).
     sun_dir : array_like, shape (3,)
@@ -798,24 +800,24 @@ def sky_view_rgb(bundle: Bundle, layout: SkyViewLayout, images: dict, view_dirs,
     lighting : bool
         What the rays that light the scene see (diffuse bounces, light sampling): at the
         anchor sun the :data:`LIGHTING` image, at any other the tiles, as for every ray.
+    atlas : AtlasLayout, optional
+        The atlas's layout, when the images are read from one atlas (the atlas world).
 
     Returns
     -------
     ndarray, shape (..., 3)
         Radiance (Blender RGB).
     """
-    from mie_core.lut.texture import sample_bilinear
-
     v = np.asarray(view_dirs, float)
     s = np.asarray(sun_dir, float)
-    ops = NumpyOps(images)
+    ops = NumpyOps(images) if atlas is None else AtlasOps(NumpyOps(images), atlas)
     nu = np.clip(v @ s, -1.0, 1.0)
     if np.linalg.norm(s - np.asarray(layout.anchor_sun)) >= AT_ANCHOR:
         return sky_view_radiance(layout, ops, v[..., 2], float(s[2]), nu)
     u, w = anchor_uv(layout, v)
     if lighting and layout.particles:
-        return sample_bilinear(images[ANCHOR + LIGHTING], u, w)
-    color = sample_bilinear(images[ANCHOR + BASE], u, w)
+        return ops.texture(ANCHOR + LIGHTING, u, w)
+    color = ops.texture(ANCHOR + BASE, u, w)
     for (image, _, _), p in zip(layout.particles, phases(layout, ops, nu)):
-        color = color + sample_bilinear(images[ANCHOR + image], u, w) * p
+        color = color + ops.texture(ANCHOR + image, u, w) * p
     return color
