@@ -411,3 +411,39 @@ def test_render_time_loader_recovers_a_bundle_left_aside(bpy_module, tmp_path):
     os.replace(out, aside)
     bundle = world_bundle({"mie_sky_bundle": str(out)})  # the world's custom property
     assert bundle is not None and (out / "metadata.json").is_file() and not aside.exists()
+
+
+@pytest.mark.parametrize("variant", ["sky_view", "nodes"])
+def test_eevee_before_4_5_gets_the_atlas_world(bpy_module, addon, own_cache, monkeypatch,
+                                                variant):
+    """A scene rendered in EEVEE before Blender 4.5 gets the atlas world (one image);
+    switching the engine rebuilds the world at render time, without a bake. On Blender 4.5
+    and later the version limit is moved past this Blender to test the same path."""
+    bpy = bpy_module
+    import shader_nodes.world
+    from blender_addon import api, handlers
+    from blender_addon.world_state import eevee_warning, needs_engine_rebuild, sky_group
+
+    if bpy.app.version >= shader_nodes.world.EEVEE_FEW_IMAGES_BEFORE:
+        monkeypatch.setattr(shader_nodes.world, "EEVEE_FEW_IMAGES_BEFORE",
+                            tuple(bpy.app.version[:2]) + (bpy.app.version[2] + 1,))
+    scene = bpy.context.scene
+    engines = {e.identifier for e in scene.render.bl_rna.properties["engine"].enum_items}
+    eevee = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in engines else "BLENDER_EEVEE"
+    scene.render.engine = eevee
+    world = api.setup_sky(scene, "earth-clear", "preview", 20.0, 0.0, variant=variant)
+    assert sky_group(world)["mie_sky_atlas"] and len(api.world_images(world)) == 1
+    assert not needs_engine_rebuild(scene, world) and eevee_warning(scene, world) == ""
+    bundle = Path(world.mie_sky.bundle)
+    baked = (bundle / "metadata.json").stat().st_mtime_ns
+
+    scene.render.engine = "CYCLES"
+    assert needs_engine_rebuild(scene, world)
+    handlers.mie_sky_render_pre(scene)
+    assert not sky_group(world)["mie_sky_atlas"] and len(api.world_images(world)) > 4
+    scene.render.engine = eevee
+    handlers.mie_sky_render_pre(scene)
+    assert sky_group(world)["mie_sky_atlas"] and len(api.world_images(world)) == 1
+    # No bake: the same bundle, not rewritten.
+    assert Path(world.mie_sky.bundle) == bundle
+    assert (bundle / "metadata.json").stat().st_mtime_ns == baked

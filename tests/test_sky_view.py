@@ -205,3 +205,74 @@ def test_lighting_image_lights_the_scene_as_the_tables_do(bundles, preset, eleva
     moved = _sun(elevation - 0.37)
     assert np.array_equal(sv.sky_view_rgb(bundle, layout, images, dirs[:500], moved, lighting=True),
                           sv.sky_view_rgb(bundle, layout, images, dirs[:500], moved))
+
+
+@pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
+def test_atlas_reads_as_the_separate_images(bundles, tmp_path, preset):
+    """Every sky-view image read through the atlas (EEVEE before 4.5) gives the separate
+    image's bilinear Extend lookup anywhere in [0, 1]², its edges and corners included, and
+    the whole sky (anchor sun, lighting rays, a moved sun) is the normal world's to float
+    rounding. Reused when there, rewritten when damaged, old atlases cleaned."""
+    import shutil
+
+    from mie_core.lut.atlas import ATLAS, KEEP, AtlasOps, ensure_atlas
+    from mie_core.lut.bundle import load_bundle, read_exr
+    from mie_core.ops import NumpyOps
+
+    shutil.copytree(bundles[preset].path, tmp_path / "b")
+    bundle = load_bundle(tmp_path / "b")
+    sun = _sun(20.0)
+    layout = sv.plan_layout(bundle, ALTITUDE, "lit", sun)
+    paths = sv.ensure_sky_view(bundle, layout)
+    images = sv.load_sky_view(paths)
+    path, atlas_layout, sha = ensure_atlas(bundle.path, paths, sv.sky_view_hashes(paths))
+    atlas = {ATLAS: read_exr(path)["RGB"]}
+    assert max(atlas_layout.size) <= 4096
+    rng = np.random.default_rng(5)
+    u, v = rng.random(20000), rng.random(20000)
+    u[:200], v[200:400], u[400:600], v[600:800] = 0.0, 0.0, 1.0, 1.0
+    u[800:804], v[800:804] = [0, 0, 1, 1], [0, 1, 0, 1]
+    ops, separate = AtlasOps(NumpyOps(atlas), atlas_layout), NumpyOps(images)
+    for name in images:
+        a, b = ops.texture(name, u, v), separate.texture(name, u, v)
+        assert np.abs(a - b).max() <= 1e-6 * np.abs(b).max(), name
+    dirs = _sphere()
+    for s, lighting in ((sun, False), (sun, True), (_sun(19.6), False)):
+        a = sv.sky_view_rgb(bundle, layout, atlas, dirs, s, lighting, atlas=atlas_layout)
+        b = sv.sky_view_rgb(bundle, layout, images, dirs, s, lighting)
+        assert np.abs(a - b).max() <= 1e-6 * np.abs(b).max()
+
+    stamp = path.stat().st_mtime_ns
+    assert ensure_atlas(bundle.path, paths, sv.sky_view_hashes(paths))[0] == path
+    assert path.stat().st_mtime_ns == stamp
+    path.write_bytes(path.read_bytes()[:100])
+    assert ensure_atlas(bundle.path, paths, sv.sky_view_hashes(paths))[2] == sha
+    for k in range(KEEP + 2):
+        ensure_atlas(bundle.path, {"t": lambda k=k: np.full((3, 5, 3), float(k))}, {"t": str(k)})
+    assert len(list((tmp_path / "b").glob("atlas-*.json"))) == KEEP
+    assert len(list((tmp_path / "b").glob("atlas-*.exr"))) == KEEP
+    assert not any(p.name.startswith(".") for p in (tmp_path / "b").iterdir())
+    load_bundle(tmp_path / "b")  # the bundle itself still verifies
+
+
+def test_atlas_tiles_do_not_bleed_into_each_other():
+    """A dim table beside a table 10⁶ times brighter reads only itself at its edges and
+    corners (u, v = 0 or 1: half a texel beyond the edge texels' centres, where an unpadded
+    atlas would mix the neighbour in by half) and just inside them; a transposed table
+    (taller than wide) reads as itself; a too large atlas is refused."""
+    from mie_core.lut.atlas import ATLAS, AtlasOps, pack_atlas, plan_atlas
+    from mie_core.ops import NumpyOps
+
+    tables = {"dim": np.ones((8, 8, 3)), "bright": np.full((8, 8, 3), 1e6),
+              "tall": np.arange(64.0 * 3).reshape(32, 2, 3)}
+    layout = plan_atlas({n: t.shape[:2] for n, t in tables.items()})
+    assert layout.places["tall"][4] and not layout.places["dim"][4]
+    atlas = pack_atlas(layout, tables)
+    ops = AtlasOps(NumpyOps({ATLAS: atlas}), layout)
+    edge = np.array([0.0, 1e-7, 0.5 / 8 * (1 + 1 / 256), 1 - 1e-7, 1.0])
+    uu, vv = np.meshgrid(edge, edge)
+    assert np.array_equal(ops.texture("dim", uu, vv), np.ones(uu.shape + (3,)))
+    t = np.linspace(0, 1, 57)
+    assert np.allclose(ops.texture("tall", t, t), NumpyOps(tables).texture("tall", t, t))
+    with pytest.raises(MieSkyError, match="16384 texels a side"):
+        plan_atlas({"a": (20000, 4)})
