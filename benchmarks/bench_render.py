@@ -7,7 +7,8 @@ The worlds: the node sky with the observer at 2 m (four lookups per 4D table) an
 an r slice of the tables (0 m: two lookups, what a 3D table sliced at that altitude would
 need); the sky view (:mod:`mie_core.runtime.sky_view`: the sky pre-sliced at the camera's altitude)
 for the sun it was built for (anchor images: one lookup per image) and with the sun moved
-0.5° after building (an animation's frames: two tiles blended).
+0.5° after building (an animation's frames: two tiles blended); the sky view and the node
+sky on one atlas image (what EEVEE before Blender 4.5 gets: :mod:`mie_core.lut.atlas`).
 
     python benchmarks/bench_render.py [--resolution 320x180] [--samples 64] [--rounds 5]
 
@@ -70,6 +71,12 @@ def main():
             (build_sky_view_world(bundle, new("view"), altitude=2.0, sun_direction=sun), False),
         "Mie Sky View at 2 m, sun moved 0.5° (animation: 2 tiles per image)":
             (moved(build_sky_view_world(bundle, new("moved"), altitude=2.0, sun_direction=sun)), False),
+        "Mie Sky View at 2 m, its own sun, atlas (EEVEE before 4.5: one image)":
+            (build_sky_view_world(bundle, new("view atlas"), altitude=2.0, sun_direction=sun,
+                                  atlas=True), False),
+        "Mie Sky nodes at 2 m, atlas (EEVEE before 4.5: one image)":
+            (build_world(bundle, new("nodes atlas"), altitude=2.0, sun_direction=sun,
+                         atlas=True), False),
     }
     scene.cycles.shading_system = True
     worlds["Mie Sky OSL"] = (build_osl_world(bundle, new("osl"), altitude=2.0, sun_direction=sun), True)
