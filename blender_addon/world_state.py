@@ -28,6 +28,7 @@ from bpy_extras import anim_utils
 from mie_core.atmosphere.settings import DEFAULT_TIER
 from mie_core.atmosphere.spec import DEFAULT_PRESET
 from mie_core.errors import BundleError, MieSkyError
+from mie_core.lut.atlas import verify_atlas_file
 from mie_core.lut.bundle import verify_bundle
 from mie_core.runtime.sky_view import AT_ANCHOR, verify_sky_view_file
 from shader_nodes.world import SUN_NODE, needs_atlas  # SUN_NODE: holds the sun direction
@@ -508,15 +509,17 @@ def _bundle_ok(path: str) -> bool:
     return _VERIFIED[key]
 
 
-def _sky_view_ok(file) -> bool:
-    """Whether a sky-view image matches its recorded hash (cached per size and mtime)."""
+def _derived_ok(file) -> bool:
+    """Whether a sky-view or atlas image made from the bundle matches its recorded hash
+    (cached per size and mtime)."""
     try:
         st = file.stat()
     except OSError:
         return False
     key = (str(file), st.st_size, st.st_mtime_ns)
     if key not in _VERIFIED:
-        _VERIFIED[key] = verify_sky_view_file(file)
+        verify = verify_atlas_file if file.name.startswith("atlas-") else verify_sky_view_file
+        _VERIFIED[key] = verify(file)
     return _VERIFIED[key]
 
 
@@ -546,7 +549,7 @@ def needs_bake(world) -> bool:
             return True
         if not _bundle_ok(str(file.parent)):
             return True
-        if file.name.startswith("skyview-") and not _sky_view_ok(file):
+        if file.name.startswith(("skyview-", "atlas-")) and not _derived_ok(file):
             return True
     return False
 

@@ -422,7 +422,7 @@ def test_eevee_before_4_5_gets_the_atlas_world(bpy_module, addon, own_cache, mon
     bpy = bpy_module
     import shader_nodes.world
     from blender_addon import api, handlers
-    from blender_addon.world_state import eevee_warning, needs_engine_rebuild, sky_group
+    from blender_addon.world_state import eevee_warning, needs_bake, needs_engine_rebuild, sky_group
 
     if bpy.app.version >= shader_nodes.world.EEVEE_FEW_IMAGES_BEFORE:
         monkeypatch.setattr(shader_nodes.world, "EEVEE_FEW_IMAGES_BEFORE",
@@ -447,3 +447,8 @@ def test_eevee_before_4_5_gets_the_atlas_world(bpy_module, addon, own_cache, mon
     # No bake: the same bundle, not rewritten.
     assert Path(world.mie_sky.bundle) == bundle
     assert (bundle / "metadata.json").stat().st_mtime_ns == baked
+    # The atlas is checked as the bundle's own files are: a damaged one makes the sky stale.
+    atlas = Path(bpy.path.abspath(api.world_images(world)[0].filepath))
+    assert atlas.name.startswith("atlas-") and not needs_bake(world)
+    atlas.write_bytes(atlas.read_bytes()[:100])
+    assert needs_bake(world)

@@ -193,7 +193,7 @@ def ensure_atlas(folder: Path, images: dict, sha256: dict) -> tuple[Path, AtlasL
     path, meta_path = folder / f"atlas-{key}.exr", folder / f"atlas-{key}.json"
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        if sha256_file(path) == meta["sha256"]:
+        if verify_atlas_file(path):
             os.utime(meta_path)  # recently used: kept by the clean-up
             return path, AtlasLayout.from_json(meta["layout"]), meta["sha256"]
     except (OSError, ValueError, KeyError):
@@ -217,6 +217,17 @@ def ensure_atlas(folder: Path, images: dict, sha256: dict) -> tuple[Path, AtlasL
     os.replace(tmp, meta_path)
     _clean(folder, KEEP)
     return path, layout, sha
+
+
+def verify_atlas_file(path: Path) -> bool:
+    """Whether an ``atlas-<key>.exr`` matches the SHA-256 its ``atlas-<key>.json`` records
+    (False for a missing, truncated, corrupt or orphaned file)."""
+    path = Path(path)
+    try:
+        meta = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
+        return sha256_file(path) == meta["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
 
 
 def _clean(folder: Path, keep: int) -> None:
