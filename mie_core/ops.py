@@ -55,6 +55,10 @@ class Ops(Protocol):
     def texture(self, name: str, u, v) -> Any:
         """Filtered colour lookup of image ``name`` at (u, v)."""
 
+    def texel(self, name: str, u, v) -> Any:
+        """Unfiltered colour of the texel of image ``name`` that holds (u, v) (edge texels
+        beyond the image), for filtering by hand (:class:`mie_core.lut.atlas.AtlasOps`)."""
+
     def cscale(self, c, s) -> Any:
         """Colour times scalar."""
 
@@ -163,6 +167,15 @@ class NumpyOps:
     def texture(self, name, u, v):
         """Filtered lookup of image ``name`` at (u, v)."""
         return sample_bilinear(self.textures[name], u, v)
+
+    def texel(self, name, u, v):
+        """Unfiltered lookup (Blender's Closest) of image ``name`` at (u, v)."""
+        image = self.textures[name]
+        height, width = image.shape[:2]
+        u, v = np.broadcast_arrays(np.asarray(u, float), np.asarray(v, float))
+        x = np.clip(np.floor(u * width), 0, width - 1).astype(np.intp)
+        y = np.clip(np.floor(v * height), 0, height - 1).astype(np.intp)
+        return image[y, x]
 
     @staticmethod
     def cscale(c, s):

@@ -315,10 +315,28 @@ def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
     cam.rotation_euler = (math.radians(100), 0.0, 0.0)  # looking north, 10° up
     scene.render.resolution_x, scene.render.resolution_y = 32, 16
     assert eevee_warning(scene, scene.world) == ""
+    scene.render.filter_size = 0.01  # each pixel along one direction, as in Cycles below
+    scene.eevee.taa_render_samples = 1
     rgb = render_exr(bpy, scene, tmp_path / "eevee.exr")
     top = rgb[0].mean(axis=0)
     assert np.all(np.isfinite(rgb)) and 0.1 < top.mean() < 100, top
     assert top[2] > top[1] > top[0], f"EEVEE sky {top} is not blue (magenta = shader error)"
+    if not atlas:
+        return
+    # The atlas world in EEVEE against the normal world in Cycles, away from the horizon
+    # (the sun is outside the frame). Measured on 4.2.0: mean 0.07 %, max 1.1 %.
+    from blender_addon.api import configure_cycles
+
+    configure_cycles(scene, 32, 16, 4)
+    scene.cycles.filter_width = 0.01
+    dirs = pixel_directions(bpy, scene, tmp_path)
+    scene.world = build(bundles["earth-clear"], altitude=10.0,
+                        sun_direction=(0.0, 0.5, math.sqrt(0.75)))
+    cycles = render_exr(bpy, scene, tmp_path / "cycles.exr")
+    keep = dirs[..., 2] > math.sin(math.radians(6))
+    assert keep.sum() > 200
+    rel = np.abs(rgb - cycles)[keep] / cycles[keep]
+    assert rel.mean() < 0.005 and np.percentile(rel, 99) < 0.02, (rel.mean(), rel.max())
 
 
 def test_osl_sky_refuses_and_flags_missing_tables(bpy_module, bundles, tmp_path):

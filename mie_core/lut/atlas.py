@@ -14,6 +14,12 @@ texel centres instead would still let those weights mix in 1/256 of the neighbou
 The formulas read every table inside [0, 1]² (texel centres, or a full [0, 1] range with
 Extend at the edge, as the anchor images' seam).
 
+The atlas is filtered by hand: each lookup is four unfiltered texel fetches (Closest) blended
+bilinearly, which is what Cycles' Linear does. EEVEE's Linear also mipmaps (and filters
+anisotropically) by the lookup's screen-space derivatives: measured on 4.2.0 and 5.0.1, the
+Martian sky view rendered up to 550 times too bright at some pixels (its mean 5–7 times),
+where the coordinates' derivatives are large; Closest is never mipmapped.
+
 Tables taller than wide are stored transposed (the phase images are 2 texels wide and
 thousands tall) so that shelves of similar heights pack them densely.
 """
@@ -141,10 +147,12 @@ def pack_atlas(layout: AtlasLayout, images: dict) -> np.ndarray:
 
 
 class AtlasOps:
-    """An ops back end whose ``texture(name, u, v)`` reads table ``name`` in the atlas.
+    """An ops back end whose ``texture(name, u, v)`` reads table ``name`` in the atlas,
+    bilinearly from four unfiltered texels (module docstring).
 
-    Everything else is the wrapped back end's; its texture :data:`ATLAS` must be the atlas.
-    Per lookup it adds one multiply-add per coordinate (folded for numbers).
+    Everything else is the wrapped back end's; its texture :data:`ATLAS` must be the atlas,
+    read by its ``texel``. Per lookup: four texel fetches, three blends and ten scalar
+    operations (folded for numbers).
 
     Parameters
     ----------
@@ -165,7 +173,18 @@ class AtlasOps:
         au, bu, av, bv, transposed = self.layout.coords(name)
         if transposed:
             u, v = v, u
-        return self.inner.texture(ATLAS, u * bu + au, v * bv + av)
+        width, height = self.layout.size
+        ops = self.inner
+        corners = []
+        for t, a, b, n in ((u, au, bu, width), (v, av, bv, height)):
+            x = t * (b * n) + (a * n - 0.5)  # texel units, texel centres on integers
+            x0 = ops.floor(x)
+            c0 = x0 * (1.0 / n) + 0.5 / n  # the centres of the two texels around it
+            corners.append((c0, c0 + 1.0 / n, x - x0))
+        (u0, u1, fu), (v0, v1, fv) = corners
+        lo = ops.cblend(ops.texel(ATLAS, u0, v0), ops.texel(ATLAS, u1, v0), fu)
+        hi = ops.cblend(ops.texel(ATLAS, u0, v1), ops.texel(ATLAS, u1, v1), fu)
+        return ops.cblend(lo, hi, fv)
 
 
 def ensure_atlas(folder: Path, images: dict, sha256: dict) -> tuple[Path, AtlasLayout, str]:
