@@ -188,10 +188,17 @@ class NodeOps:
             self._link(scale, n.inputs["Scale"])
         return Color(self, n.outputs["Vector"])
 
-    def texture(self, name: str, u, v, interpolation: str = "Linear"):
+    def texture(self, name: str, u, v):
         """Image Texture lookup (Linear, Extend) of the bundle image ``name`` at (u, v).
         With ``u is v`` (a value node) the value itself is the lookup vector (Blender turns
         a value t into (t, t, t)): no Combine XYZ node."""
+        return self._lookup(name, u, v, "Linear")
+
+    def texel(self, name: str, u, v):
+        """Unfiltered lookup (Closest, Extend) of image ``name`` at (u, v)."""
+        return self._lookup(name, u, v, "Closest")
+
+    def _lookup(self, name: str, u, v, interpolation: str):
         tex = self.node("ShaderNodeTexImage", image=self.images[name],
                         interpolation=interpolation, extension="EXTEND")
         if u is v and isinstance(u, Value):
@@ -202,10 +209,6 @@ class NodeOps:
             self._link(v, xyz.inputs[1])
             self.tree.links.new(xyz.outputs[0], tex.inputs["Vector"])
         return Color(self, tex.outputs["Color"])
-
-    def texel(self, name: str, u, v):
-        """Unfiltered lookup (Closest, Extend) of image ``name`` at (u, v)."""
-        return self.texture(name, u, v, "Closest")
 
     def cscale(self, c, s):
         if _is_num(s) and s == 1.0:

@@ -122,10 +122,17 @@ class OslOps:
 
     # colours
     def texture(self, name, u, v):
+        return self._lookup(name, u, v, "linear")
+
+    def texel(self, name, u, v):
+        """Unfiltered lookup (OSL's "closest") of image ``name`` at (u, v)."""
+        return self._lookup(name, u, v, "closest")
+
+    def _lookup(self, name, u, v, interp):
         path = self.textures[name].replace("\\", "/")
         # OSL's t runs down the image; Blender's v (and ours) up.
         return self._color(f'texture("{path}", {_code(u)}, 1.0 - {_code(v)}, "wrap", "clamp", '
-                           f'"interp", "linear", "width", 0.0)')
+                           f'"interp", "{interp}", "width", 0.0)')
 
     def cscale(self, c, s):
         if isinstance(s, Real) and s == 1.0:
