@@ -6,19 +6,16 @@ world's tables in one RGB image, and :class:`AtlasOps` wraps any ops back end
 (:mod:`mie_core.ops`) so that ``texture(name, u, v)`` reads table ``name``'s place in the
 atlas instead: the same formulas, one image.
 
-Filtering: each table is surrounded by one texel that repeats its edge texels (corners
-included), so a bilinear lookup anywhere in the table's [0, 1]² reads only the table and
-its own border, and gives what Extend gives on the table alone, including the GPU's
-low-precision filter weights at the table's edge (clamping the coordinates to the table's
-texel centres instead would still let those weights mix in 1/256 of the neighbour).
-The formulas read every table inside [0, 1]² (texel centres, or a full [0, 1] range with
-Extend at the edge, as the anchor images' seam).
-
-The atlas is filtered by hand: each lookup is four unfiltered texel fetches (Closest) blended
-bilinearly, which is what Cycles' Linear does. EEVEE's Linear also mipmaps (and filters
-anisotropically) by the lookup's screen-space derivatives: measured on 4.2.0 and 5.0.1, the
-Martian sky view rendered up to 550 times too bright at some pixels (its mean 5–7 times),
-where the coordinates' derivatives are large; Closest is never mipmapped.
+Filtering: the atlas is filtered by hand, each lookup four unfiltered texel fetches
+(Closest) blended bilinearly, which is what Cycles' Linear does. EEVEE's Linear also
+mipmaps (and filters anisotropically) by the lookup's screen-space derivatives: the Martian
+sky view rendered up to 550 times too bright at some pixels where they are large (its mean
+5–7 times; measured on 4.2.0 with a Linear atlas and on 5.0.1 with the normal world);
+with Closest, no such pixels. Each table is surrounded by one texel that repeats its edge
+texels (corners included), so a lookup anywhere in the table's [0, 1]² fetches only the
+table and its own border, and gives what Extend gives on the table alone. The formulas read
+every table inside [0, 1]² (texel centres, or a full [0, 1] range with Extend at the edge,
+as the anchor images' seam).
 
 Tables taller than wide are stored transposed (the phase images are 2 texels wide and
 thousands tall) so that shelves of similar heights pack them densely.
