@@ -28,9 +28,10 @@ from bpy_extras import anim_utils
 from mie_core.atmosphere.settings import DEFAULT_TIER
 from mie_core.atmosphere.spec import DEFAULT_PRESET
 from mie_core.errors import BundleError, MieSkyError
+from mie_core.lut.atlas import verify_atlas_file
 from mie_core.lut.bundle import verify_bundle
 from mie_core.runtime.sky_view import AT_ANCHOR, verify_sky_view_file
-from shader_nodes.world import SUN_NODE  # the world's node that holds the sun direction
+from shader_nodes.world import SUN_NODE, needs_atlas  # SUN_NODE: holds the sun direction
 
 from . import place_time
 from .scene_needs import SceneNeeds, covers_sun, scene_needs
@@ -508,15 +509,17 @@ def _bundle_ok(path: str) -> bool:
     return _VERIFIED[key]
 
 
-def _sky_view_ok(file) -> bool:
-    """Whether a sky-view image matches its recorded hash (cached per size and mtime)."""
+def _derived_ok(file) -> bool:
+    """Whether a sky-view or atlas image made from the bundle matches its recorded hash
+    (cached per size and mtime)."""
     try:
         st = file.stat()
     except OSError:
         return False
     key = (str(file), st.st_size, st.st_mtime_ns)
     if key not in _VERIFIED:
-        _VERIFIED[key] = verify_sky_view_file(file)
+        verify = verify_atlas_file if file.name.startswith("atlas-") else verify_sky_view_file
+        _VERIFIED[key] = verify(file)
     return _VERIFIED[key]
 
 
@@ -546,7 +549,7 @@ def needs_bake(world) -> bool:
             return True
         if not _bundle_ok(str(file.parent)):
             return True
-        if file.name.startswith("skyview-") and not _sky_view_ok(file):
+        if file.name.startswith(("skyview-", "atlas-")) and not _derived_ok(file):
             return True
     return False
 
@@ -598,7 +601,8 @@ def needs_reanchor(world) -> bool:
 
 #: Images a world shader can sample in EEVEE Next before Blender 4.5 (measured on 4.2.0:
 #: with a fifth, shader validation fails on overlapping samplers and the world renders
-#: black; 4.5.3 renders 8 and more).
+#: black; 4.5.3 renders 8 and more). Node worlds built for such a scene read one atlas
+#: image (:func:`shader_nodes.world.needs_atlas`).
 EEVEE_WORLD_IMAGES = 4
 
 
@@ -610,5 +614,15 @@ def eevee_warning(scene, world) -> str:
     if n <= EEVEE_WORLD_IMAGES:
         return ""
     return (f"EEVEE in Blender {bpy.app.version_string} samples at most {EEVEE_WORLD_IMAGES} "
-            f"images in a world and this sky uses {n}: it renders black. Render with Cycles, "
-            "or use Blender 4.5 LTS or later")
+            f"images in a world and this sky uses {n}: it renders black. Bake again (or "
+            "render: Bake Before Render rebuilds it) to read its tables from one image")
+
+
+def needs_engine_rebuild(scene, world) -> bool:
+    """Whether the world's node sky was built for another kind of render engine than the
+    scene's: an atlas (EEVEE before Blender 4.5) or not (:func:`shader_nodes.world.needs_atlas`).
+    False for a world without a node sky (OSL, or not Mie Sky's)."""
+    group = sky_group(world)
+    if group is None:
+        return False
+    return bool(group.get("mie_sky_atlas", False)) != needs_atlas(scene.render.engine)

@@ -192,8 +192,15 @@ class NodeOps:
         """Image Texture lookup (Linear, Extend) of the bundle image ``name`` at (u, v).
         With ``u is v`` (a value node) the value itself is the lookup vector (Blender turns
         a value t into (t, t, t)): no Combine XYZ node."""
-        tex = self.node("ShaderNodeTexImage", image=self.images[name], interpolation="Linear",
-                        extension="EXTEND")
+        return self._lookup(name, u, v, "Linear")
+
+    def texel(self, name: str, u, v):
+        """Unfiltered lookup (Closest, Extend) of image ``name`` at (u, v)."""
+        return self._lookup(name, u, v, "Closest")
+
+    def _lookup(self, name: str, u, v, interpolation: str):
+        tex = self.node("ShaderNodeTexImage", image=self.images[name],
+                        interpolation=interpolation, extension="EXTEND")
         if u is v and isinstance(u, Value):
             self.tree.links.new(u.socket, tex.inputs["Vector"])
         else:
