@@ -1,4 +1,4 @@
-"""How far the atlas worlds (EEVEE before Blender 4.5: every table in one image,
+"""How far the atlas worlds (EEVEE: every table in one image,
 :mod:`mie_core.lut.atlas`) render from the normal worlds, in Cycles CPU.
 
 An equirectangular panorama (near-zero pixel filter, so each pixel looks along one

@@ -8,7 +8,7 @@ an r slice of the tables (0 m: two lookups, what a 3D table sliced at that altit
 need); the sky view (:mod:`mie_core.runtime.sky_view`: the sky pre-sliced at the camera's altitude)
 for the sun it was built for (anchor images: one lookup per image) and with the sun moved
 0.5° after building (an animation's frames: two tiles blended); the sky view and the node
-sky on one atlas image (what EEVEE before Blender 4.5 gets: :mod:`mie_core.lut.atlas`).
+sky on one atlas image (what EEVEE gets: :mod:`mie_core.lut.atlas`).
 
     python benchmarks/bench_render.py [--resolution 320x180] [--samples 64] [--rounds 5]
 
@@ -71,10 +71,10 @@ def main():
             (build_sky_view_world(bundle, new("view"), altitude=2.0, sun_direction=sun), False),
         "Mie Sky View at 2 m, sun moved 0.5° (animation: 2 tiles per image)":
             (moved(build_sky_view_world(bundle, new("moved"), altitude=2.0, sun_direction=sun)), False),
-        "Mie Sky View at 2 m, its own sun, atlas (EEVEE before 4.5: one image)":
+        "Mie Sky View at 2 m, its own sun, atlas (EEVEE: one image)":
             (build_sky_view_world(bundle, new("view atlas"), altitude=2.0, sun_direction=sun,
                                   atlas=True), False),
-        "Mie Sky nodes at 2 m, atlas (EEVEE before 4.5: one image)":
+        "Mie Sky nodes at 2 m, atlas (EEVEE: one image)":
             (build_world(bundle, new("nodes atlas"), altitude=2.0, sun_direction=sun,
                          atlas=True), False),
     }

@@ -76,7 +76,7 @@ def mie_sky_render_pre(scene, *args):
 
 def _bake_before_render(scene, world) -> None:
     """Bake a stale sky, or rebuild one built for another sun or another kind of engine
-    (EEVEE before 4.5 reads one atlas image), before the render."""
+    (EEVEE reads one atlas image), before the render."""
     stale = needs_bake(world)
     if stale:
         why = "stale or missing: baking before the render"

@@ -620,7 +620,7 @@ def eevee_warning(scene, world) -> str:
 
 def needs_engine_rebuild(scene, world) -> bool:
     """Whether the world's node sky was built for another kind of render engine than the
-    scene's: an atlas (EEVEE before Blender 4.5) or not (:func:`shader_nodes.world.needs_atlas`).
+    scene's: an atlas (EEVEE) or not (:func:`shader_nodes.world.needs_atlas`).
     False for a world without a node sky (OSL, or not Mie Sky's)."""
     group = sky_group(world)
     if group is None:

@@ -11,7 +11,7 @@ for any other sun (an animation, where the add-on does not re-anchor each frame:
 chain of maths. Which of the two runs depends on the sun alone, as do the tile and its blend
 factor: constant per frame, so Cycles folds them before rendering and compiles one sky.
 
-With ``atlas`` (EEVEE before Blender 4.5, which samples at most 4 images in a world:
+With ``atlas`` (EEVEE, which samples at most 4 images in a world:
 :func:`shader_nodes.world.needs_atlas`) all these images are read from one atlas image
 (:mod:`mie_core.lut.atlas`), and the anchor images' Sphere projection is computed in Math
 nodes (:func:`anchor_coords`) so that the lookup can be moved into the atlas.

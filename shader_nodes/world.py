@@ -32,18 +32,17 @@ SKY_AOV = "mie_sky"
 #: the built-in sun disc, which costs 4–13 s per frame here; the sky is smooth (the sun is a
 #: lamp), so a manual map this size samples it as well for well under a second.
 IMPORTANCE_MAP_RESOLUTION = 512
-#: Blender versions whose EEVEE samples at most 4 images in a world shader (measured on
-#: 4.2.0: a fifth fails shader validation on overlapping samplers and the world renders
-#: black; 4.5.3 renders 8 and more): there the worlds read one atlas image.
-EEVEE_FEW_IMAGES_BEFORE = (4, 5, 0)
 
 
-def needs_atlas(engine: str, version=None) -> bool:
-    """Whether a world for the render ``engine`` (``scene.render.engine``) in Blender
-    ``version`` (default: this one) must read its tables from one atlas image
-    (:mod:`mie_core.lut.atlas`): EEVEE before 4.5."""
-    version = tuple(bpy.app.version if version is None else version)
-    return engine.startswith("BLENDER_EEVEE") and version < EEVEE_FEW_IMAGES_BEFORE
+def needs_atlas(engine: str) -> bool:
+    """Whether a world for the render ``engine`` (``scene.render.engine``) must read its
+    tables from one atlas image (:mod:`mie_core.lut.atlas`, lookups filtered by hand from
+    unfiltered fetches): every EEVEE. Before Blender 4.5 EEVEE samples at most 4 images in
+    a world (measured on 4.2.0: a fifth fails shader validation on overlapping samplers and
+    the world renders black); from 4.5 on it samples more but mipmaps their lookups, which
+    left the normal worlds 6–15 % off Cycles on Earth and the Mars sky view 3–6× too bright
+    (single pixels 800×) on 5.0.1, against 0.03–0.04 % for the atlas worlds."""
+    return engine.startswith("BLENDER_EEVEE")
 
 
 def _ensure_oslquery() -> None:
@@ -147,7 +146,7 @@ def build_sky_group(bundle: Bundle, altitude: float = 0.0, ground: str = "lit",
                     name: str | None = None, atlas: bool = False):
     """Build (or rebuild) the sky node group for ``bundle``, an observer ``altitude`` [m] and
     a ground mode (:data:`mie_core.runtime.evaluate.GROUND_MODES`). With ``atlas`` the
-    tables are read from one atlas image (EEVEE before Blender 4.5, :func:`needs_atlas`).
+    tables are read from one atlas image (EEVEE, :func:`needs_atlas`).
     Returns the node group."""
     model = SkyModel.from_bundle(bundle)
     r = observer_radius(model.shape, altitude)

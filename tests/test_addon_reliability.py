@@ -414,19 +414,13 @@ def test_render_time_loader_recovers_a_bundle_left_aside(bpy_module, tmp_path):
 
 
 @pytest.mark.parametrize("variant", ["sky_view", "nodes"])
-def test_eevee_before_4_5_gets_the_atlas_world(bpy_module, addon, own_cache, monkeypatch,
-                                                variant):
-    """A scene rendered in EEVEE before Blender 4.5 gets the atlas world (one image);
-    switching the engine rebuilds the world at render time, without a bake. On Blender 4.5
-    and later the version limit is moved past this Blender to test the same path."""
+def test_eevee_gets_the_atlas_world(bpy_module, addon, own_cache, monkeypatch, variant):
+    """A scene rendered in EEVEE gets the atlas world (one image); switching the engine
+    rebuilds the world at render time, without a bake."""
     bpy = bpy_module
-    import shader_nodes.world
     from blender_addon import api, handlers
     from blender_addon.world_state import eevee_warning, needs_bake, needs_engine_rebuild, sky_group
 
-    if bpy.app.version >= shader_nodes.world.EEVEE_FEW_IMAGES_BEFORE:
-        monkeypatch.setattr(shader_nodes.world, "EEVEE_FEW_IMAGES_BEFORE",
-                            tuple(bpy.app.version[:2]) + (bpy.app.version[2] + 1,))
     scene = bpy.context.scene
     engines = {e.identifier for e in scene.render.bl_rna.properties["engine"].enum_items}
     eevee = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in engines else "BLENDER_EEVEE"

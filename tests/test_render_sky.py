@@ -257,7 +257,7 @@ def test_a_mirror_shows_the_sharp_sky(bpy_module, bundles, tmp_path):
 @pytest.mark.parametrize("elevation", [30.0, 3.0])
 def test_atlas_world_renders_as_the_normal_world(bpy_module, panorama, bundles, tmp_path,
                                                  preset, elevation, variant):
-    """The atlas worlds (EEVEE before 4.5: every table in one image) render in Cycles
+    """The atlas worlds (EEVEE: every table in one image) render in Cycles
     within 2 % of the normal worlds away from the sun (10°) and the horizon (6°), with one
     image instead of 5–6; "sky_view_moved": the sun moved 0.4° (the tiles)."""
     from blender_addon.api import sun_direction
@@ -291,8 +291,10 @@ def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
 
     Before Blender 4.5 (measured on bpy 4.2.0; 4.5.3 renders 8 images and more) EEVEE
     Next's world shader samples at most 4 images ("Overlapping Sampler
-    irradiance_atlas_tx … while merging eevee_surf_world") and our worlds use 5–13: there
-    the worlds are built on one atlas image (needs_atlas), which must render."""
+    irradiance_atlas_tx … while merging eevee_surf_world") and our worlds use 5–13; from
+    4.5 on it mipmaps their lookups (the Mars sky view 3–6× too bright on 5.0.1): every
+    EEVEE world is built on one atlas image (needs_atlas), which must render and match
+    Cycles."""
     from blender_addon.world_state import eevee_warning, world_images
     from shader_nodes import build_world
     from shader_nodes.sky_view import build_sky_view_world
@@ -304,7 +306,7 @@ def test_node_sky_renders_in_eevee(bpy_module, bundles, tmp_path, variant):
     engines = {e.identifier for e in scene.render.bl_rna.properties["engine"].enum_items}
     scene.render.engine = "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in engines else "BLENDER_EEVEE"
     atlas = needs_atlas(scene.render.engine)
-    assert atlas == (bpy.app.version < (4, 5, 0))
+    assert atlas  # every EEVEE (see needs_atlas)
     build = build_sky_view_world if variant == "sky_view" else build_world
     scene.world = build(bundles["earth-clear"], altitude=10.0,
                         sun_direction=(0.0, 0.5, math.sqrt(0.75)), atlas=atlas)

@@ -209,7 +209,7 @@ def test_lighting_image_lights_the_scene_as_the_tables_do(bundles, preset, eleva
 
 @pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
 def test_atlas_reads_as_the_separate_images(bundles, tmp_path, preset):
-    """Every sky-view image read through the atlas (EEVEE before 4.5) gives the separate
+    """Every sky-view image read through the atlas (EEVEE) gives the separate
     image's bilinear Extend lookup anywhere in [0, 1]², its edges and corners included, and
     the whole sky (anchor sun, lighting rays, a moved sun) is the normal world's to float
     rounding. Reused when there, rewritten when damaged, old atlases cleaned."""
