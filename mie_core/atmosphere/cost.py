@@ -49,27 +49,28 @@ COST_STAGES = ("optics", "transmittance", "single_scattering", "coarse_single_sc
                "multiple_scattering", "assemble")
 
 #: Seconds per work unit and fixed seconds per stage run (set-up, per-call overheads: they
-#: dominate the preview tier), fitted through a preview and a production bake of mars-dust
-#: with an empty stage cache on the development machine (2 cores shared with other jobs,
-#: load 4–6; Python 3.11.7, numpy 1.26): ``benchmarks/bench_cost_model.py`` prints the
+#: dominate the preview tier), fitted through production bakes of earth-bruneton,
+#: earth-haze and mars-dust and a preview bake of earth-clear with an empty stage cache on
+#: the development machine (2 cores, load about 1, Python 3.11.7, numpy 1.26; the bakes'
+#: own ``timings_s`` and ``work_units``): ``benchmarks/bench_cost_model.py`` prints the
 #: figures. Hillaire's approximation was not measured: priced as Bruneton's iteration until
 #: this machine's own Hillaire bakes refine it (:func:`measured_rates` keeps them apart).
 DEFAULT_RATES = {
-    "optics": 1.95e-4,
-    "transmittance": 6.7e-8,
-    "single_scattering": 9.3e-9,
-    "coarse_single_scattering": 1.0e-8,
-    "multiple_scattering": 2.4e-9,
-    "multiple_scattering:hillaire": 2.4e-9,
-    "assemble": 6.8e-8,
+    "optics": 6.5e-5,
+    "transmittance": 2.8e-8,
+    "single_scattering": 4.7e-9,
+    "coarse_single_scattering": 5.0e-9,
+    "multiple_scattering": 9.8e-10,
+    "multiple_scattering:hillaire": 9.8e-10,
+    "assemble": 3.0e-8,
 }
 FIXED_S = {
-    "optics": 0.6,
+    "optics": 0.35,
     "transmittance": 0.01,
-    "single_scattering": 0.7,
-    "coarse_single_scattering": 0.12,
-    "multiple_scattering": 0.5,
-    "assemble": 0.11,
+    "single_scattering": 0.35,
+    "coarse_single_scattering": 0.05,
+    "multiple_scattering": 0.2,
+    "assemble": 0.08,
 }
 
 
