@@ -259,23 +259,14 @@ def scattering_uvwz(shape: TableShape, r, mu, mu_s, nu, hits_ground, ops=NUMPY):
     return nu_unit(nu, ops), u_mu_s, u_mu, u_r
 
 
-#: Share of the ν axis crowded towards the sun (the rest towards the antisolar point): see
-#: :func:`nu_unit`.
-NU_SUN_WEIGHT = 0.7
-
-
 def nu_unit(nu, ops=NUMPY):
     """The scattering-angle cosine ν mapped to the table's [0, 1] axis.
 
-    With s = θ/π (θ = arccos ν) and a = :data:`NU_SUN_WEIGHT`,
-    u = 1 − [a √s + (1 − a)(1 − √(1 − s))]: the texels crowd towards the sun (θ = 0),
-    where orders ≥ 2 of forward-peaked particles (Martian dust, haze) keep a sharp aureole,
-    and, less, towards the antisolar point, where the same particles' backscatter lobe
-    shapes orders ≥ 2 under a low sun (the horizon away from a Martian sun 4° high was
-    13 % too dark with √s alone, whose last texel spans 157–180°). Linear in ν
-    (Bruneton's mapping) put the first texel 29° (16 texels) to 44° (8) from the sun and
-    smeared the aureole over the sky. With 16 texels they lie 0°, 1.6°, 6.0°, 13.1°,
-    22.5° … 146°, 161.5°, 174°, 180° from the sun. (Its inverse is :func:`nu_from_unit`.)
+    u = 1 − √(θ/π), θ = arccos ν, so that the texels crowd towards the sun (θ = 0), where
+    orders ≥ 2 of forward-peaked particles (Martian dust, haze) keep a sharp aureole; linear
+    in ν (Bruneton's mapping) put the first texel 29° (16 texels) to 44° (8) from the sun and
+    smeared that aureole over the sky. With 16 texels they lie 0.8°, 3.2°, 7.2°, 12.8° …
+    from the sun. (Its inverse is :func:`nu_from_unit`.)
 
     Parameters
     ----------
@@ -289,17 +280,11 @@ def nu_unit(nu, ops=NUMPY):
     ops value
         The axis coordinate u in [0, 1].
     """
-    a = NU_SUN_WEIGHT
-    s = ops.arccos(nu) * (1.0 / np.pi)
-    return (1.0 - a) * ops.sqrt(1.0 - s) - a * ops.sqrt(s) + a
+    return 1.0 - ops.sqrt(ops.arccos(nu) * (1.0 / np.pi))
 
 
 def nu_from_unit(u):
     """Inverse of :func:`nu_unit` (numpy): ν at axis coordinate u in [0, 1].
-
-    With w = 1 − u, p = √s and q = √(1 − s) (p² + q² = 1), w = a p + (1 − a)(1 − q) is a
-    quadratic in p: (a² + c²) p² + 2a(c − w) p + (c − w)² − c² = 0 with c = 1 − a; its
-    root in [0, 1] gives s = p².
 
     Parameters
     ----------
@@ -311,12 +296,7 @@ def nu_from_unit(u):
     ndarray
         Cosine ν of the view–sun angle [unitless].
     """
-    a = NU_SUN_WEIGHT
-    c = 1.0 - a
-    b = c - (1.0 - np.asarray(u, float))
-    disc = np.maximum(a * a * b * b - (a * a + c * c) * (b * b - c * c), 0.0)
-    p = np.clip((np.sqrt(disc) - a * b) / (a * a + c * c), 0.0, 1.0)
-    return np.cos(np.pi * p * p)
+    return np.cos(np.pi * (1.0 - np.asarray(u, float)) ** 2)
 
 
 #: Weight of the zenith angle against Bruneton's distance mapping in the sky half of the μ

@@ -43,7 +43,7 @@ import numpy as np
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.lut.exr import ExrError, read_exr_file, write_exr_file
 
-FORMAT_VERSION = 3  # 3: ν crowded towards the sun and the antisolar point, μ with a zenith-angle term (2: ν towards the sun)
+FORMAT_VERSION = 3  # 3: μ with a zenith-angle term in its sky half (2: ν crowded towards the sun)
 METADATA = "metadata.json"
 
 

@@ -98,7 +98,7 @@ KEEP = 8
 #: The layout's fields that only the anchor images depend on.
 ANCHOR_FIELDS = ("anchor_sun", "anchor_size", "flip_y")
 #: Changing how the images are computed changes this, so old files are never reused.
-FORMAT = 5  # 5: the tables' ν axis crowded towards both ends (4: towards the sun)
+FORMAT = 5  # 5: the tables' μ axis with a zenith-angle term (4: ν crowded towards the sun)
 
 
 @dataclass(frozen=True)
