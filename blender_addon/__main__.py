@@ -137,6 +137,9 @@ def main(argv=None) -> int:
 
         bpy.ops.wm.read_homefile(use_empty=True)
         scene = bpy.context.scene
+        # Cycles before the world is built: the empty scene's EEVEE would get the atlas world
+        # (shader_nodes.world.needs_atlas), rebuilt for Cycles at render time.
+        scene.render.engine = "CYCLES"
 
         def progress(stage, fraction):
             _PROGRESS[0] = True

@@ -59,6 +59,9 @@ def addon(bpy_module):
     import blender_addon
 
     bpy_module.ops.wm.read_homefile(use_empty=True)
+    # The add-on's tests render with Cycles (the EEVEE tests set EEVEE): the empty scene's
+    # default EEVEE would get the atlas worlds (shader_nodes.world.needs_atlas).
+    bpy_module.context.scene.render.engine = "CYCLES"
     blender_addon.register()
     yield blender_addon
     if hasattr(bpy_module.types.World, "mie_sky"):

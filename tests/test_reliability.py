@@ -102,6 +102,19 @@ def test_bake_writes_into_new_empty_or_own_bundle_folders(tmp_path):
     assert (empty / "notes.txt").read_text() == "mine"
 
 
+def test_a_bundle_with_its_sky_view_and_atlas_files_is_still_ours(tmp_path):
+    """The files written into a bundle later (sky views; atlases for EEVEE) keep it ours: a
+    re-bake replaces it (an EEVEE scene's re-bake was refused as "not a Mie Sky bundle")."""
+    out = tmp_path / "b"
+    assert main("bake", "--preset", "earth-rayleigh", "--tier", "preview", "-q", "-o", out)[0] == 0
+    for name in ("atlas-0123abcd.exr", "atlas-0123abcd.json", "skyview-0123abcd.json"):
+        (out / name).write_bytes(b"derived")  # names as lut.atlas and runtime.sky_view write
+    assert bundle_mod.is_bundle_folder(out)
+    status, _, err = main("bake", "--preset", "earth-rayleigh", "--tier", "preview", "-q", "-o", out)
+    assert status == 0, err
+    bundle_mod.verify_bundle(out)
+
+
 def _preset(tmp_path, name: str, extra: str = "") -> Path:
     text = (ROOT / "presets" / "earth-rayleigh.toml").read_text()
     text = text.replace('name = "earth-rayleigh"', f"name = {json.dumps(name)}", 1)

@@ -375,12 +375,17 @@ def order_radiance(t: OrderTables, r, mu, mu_s, nu):
         Radiance [W·m⁻²·sr⁻¹·nm⁻¹], shape (..., L).
     """
     ground = geo.ray_hits_ground(t.shape, r, mu)
-    uvwz = geo.scattering_uvwz(t.shape, r, mu, mu_s, nu, ground)
+    return _radiance(t, geo.scattering_uvwz(t.shape, r, mu, mu_s, nu, ground), nu, sample_4d)
+
+
+def _radiance(t: OrderTables, uvwz, nu, sample):
+    """The order's radiance from its tables by ``sample`` at coordinates ``uvwz`` (order 1:
+    each table times its phase function at ν)."""
     if t.order >= 2:
-        return sample_4d(t.delta_scattering, uvwz)
-    out = sample_4d(t.single_molecular, uvwz) * geo.rayleigh_phase(nu)[..., None]
+        return sample(t.delta_scattering, uvwz)
+    out = sample(t.single_molecular, uvwz) * geo.rayleigh_phase(nu)[..., None]
     for table, optics in zip(t.single_particles, t.particle_optics):
-        out = out + sample_4d(table, uvwz) * np.moveaxis(optics.phase_at(nu), 0, -1)
+        out = out + sample(table, uvwz) * np.moveaxis(optics.phase_at(nu), 0, -1)
     return out
 
 
@@ -407,13 +412,8 @@ def order_radiance_directions(t: OrderTables, r, mu_s, mu, nu):
     r = np.asarray(r, float)[:, None]
     mu_s = np.asarray(mu_s, float)[:, None]
     ground = geo.ray_hits_ground(t.shape, r, mu)
-    uvwz = geo.scattering_uvwz(t.shape, r, mu, mu_s, nu, ground)
-    if t.order >= 2:
-        return sample_4d_directions(t.delta_scattering, uvwz)
-    out = sample_4d_directions(t.single_molecular, uvwz) * geo.rayleigh_phase(nu)[..., None]
-    for table, optics in zip(t.single_particles, t.particle_optics):
-        out = out + sample_4d_directions(table, uvwz) * np.moveaxis(optics.phase_at(nu), 0, -1)
-    return out
+    return _radiance(t, geo.scattering_uvwz(t.shape, r, mu, mu_s, nu, ground), nu,
+                     sample_4d_directions)
 
 
 # --- the iteration -----------------------------------------------------------------------

@@ -153,11 +153,11 @@ class Bundle:
         return np.stack([channels[c] for c in order], axis=-1)
 
 
-#: The files a bundle folder holds (the bake's images and metadata, the sky views written
-#: later, and their temporary names while being written).
+#: The files a bundle folder holds (the bake's images and metadata, the sky views and the
+#: EEVEE atlases written later, and their temporary names while being written).
 _BUNDLE_FILE = re.compile(
     r"\.?(metadata\.json|transmittance\.exr|optical_length\.exr|scattering\.exr|"
-    r"irradiance\.exr|(single|phase)_\d+\.exr|skyview-[A-Za-z0-9_.-]+\.(exr|json))"
+    r"irradiance\.exr|(single|phase)_\d+\.exr|(skyview|atlas)-[A-Za-z0-9_.-]+\.(exr|json))"
     r"(\.tmp-[A-Za-z0-9-]+)?")
 
 
