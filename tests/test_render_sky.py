@@ -19,13 +19,24 @@ ALTITUDE = 200.0
 
 
 @pytest.fixture(scope="module")
-def panorama(bpy_module, tmp_path_factory):
+def _panorama_dirs(bpy_module, tmp_path_factory):
+    """The tiny panorama's pixel directions (rendered once: they depend on the camera and
+    the resolution only)."""
+    bpy = bpy_module
+    bpy.ops.wm.read_homefile(use_empty=True)
+    tiny_panorama(bpy, bpy.context.scene)
+    return pixel_directions(bpy, bpy.context.scene, tmp_path_factory.mktemp("dirs"))
+
+
+@pytest.fixture
+def panorama(bpy_module, _panorama_dirs):
+    """A fresh tiny-panorama scene per test (other tests here read the home file, which
+    removes the scene a longer-lived fixture would hold) and its pixel directions."""
     bpy = bpy_module
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     tiny_panorama(bpy, scene)
-    dirs = pixel_directions(bpy, scene, tmp_path_factory.mktemp("dirs"))
-    return scene, dirs
+    return scene, _panorama_dirs
 
 
 @pytest.mark.parametrize("variant", ["nodes", "osl", "sky_view", "sky_view_moved"])
