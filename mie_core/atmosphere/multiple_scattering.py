@@ -522,9 +522,15 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
         # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
         # horizon, so the quadrature needs no node on it, and the aureole is resolved.
+        # In chunks of points: the radiance at every direction of every point would be
+        # (P, Q, L) — 100 MB and more at the production tier, times the temporaries.
         mu_h, nu_h = sun_frame_directions(quad, mu_s_irr.ravel())          # (P, Q)
-        l_h = order_radiance_directions(prev, r_irr.ravel(), mu_s_irr.ravel(), mu_h, nu_h)
-        delta_e = np.einsum("pq,pql->pl", quad.weight * np.maximum(mu_h, 0.0), l_h)
+        r_p, mu_s_p = r_irr.ravel(), mu_s_irr.ravel()
+        delta_e = np.empty((r_p.size, n_lambda))
+        for p0 in range(0, r_p.size, 128):
+            ps = slice(p0, p0 + 128)
+            l_h = order_radiance_directions(prev, r_p[ps], mu_s_p[ps], mu_h[ps], nu_h[ps])
+            delta_e[ps] = np.einsum("pq,pql->pl", quad.weight * np.maximum(mu_h[ps], 0.0), l_h)
         delta_e = delta_e.reshape(mu_s_irr.shape + (n_lambda,))
         total_e += delta_e
         # 3. radiance of order n: integrate J along the view rays.
