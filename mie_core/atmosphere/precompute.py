@@ -456,24 +456,20 @@ def _sun_transmittance(shape, ol32, beta_ext32, r, mu_s, sun_radius):
     over μ_s (u) is per sun direction.
     """
     height, width, n_c = ol32.shape
-    R0, H = shape.bottom_radius, shape.horizon_length
-    r_s = r[:, 0, 0, :]                                                     # (m, S+1)
-    rho = np.sqrt(r_s * r_s - R0 * R0)
-    y = geo.tex_coord(rho / H, height) * height - 0.5
+    # v depends on r alone: transmittance_uv returns it at the samples' shape (m, 1, 1, S+1).
+    u, v = geo.transmittance_uv(shape, r, mu_s)
+    y = v[:, 0, 0, :] * height - 0.5                                        # (m, S+1)
     y0 = np.floor(y)
     fy = (y - y0).astype(np.float32)[..., None, None]
     y0 = y0.astype(np.intp)
     rows = (ol32[np.clip(y0, 0, height - 1)] * (1 - fy)
             + ol32[np.clip(y0 + 1, 0, height - 1)] * fy)                   # (m, S+1, W, C)
-    d = geo.distance_to_top(shape, r, mu_s)
-    d_min = shape.top_radius - r
-    d_max = np.sqrt(r * r - R0 * R0) + H
-    x = geo.tex_coord(NUMPY.div(d - d_min, d_max - d_min), width) * width - 0.5
+    x = u * width - 0.5
     x0 = np.floor(x)
     fx = (x - x0).astype(np.float32)[..., None]
     x0 = x0.astype(np.intp)
-    n_s = r_s.shape[-1]
-    row = (np.arange(r_s.shape[0])[:, None, None, None] * n_s + np.arange(n_s)) * width
+    n_s = r.shape[-1]
+    row = (np.arange(r.shape[0])[:, None, None, None] * n_s + np.arange(n_s)) * width
     flat = rows.reshape(-1, n_c)
     ell = (np.take(flat, row + np.clip(x0, 0, width - 1), axis=0) * (1 - fx)
            + np.take(flat, row + np.clip(x0 + 1, 0, width - 1), axis=0) * fx)
