@@ -16,7 +16,7 @@ from mie_core.lut.bundle import load_bundle, write_bundle
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.atmosphere.settings import resolve_settings
 from mie_core.atmosphere.spec import load_preset
-from mie_core.lut.texture import pack_4d, sample_bilinear, unpack_4d
+from mie_core.lut.texture import lerp_geometric, pack_4d, sample_4d, sample_bilinear, unpack_4d
 
 
 @pytest.fixture(scope="module")
@@ -81,6 +81,29 @@ def test_bilinear_returns_texels_at_centres_and_blends_between():
     mid = sample_bilinear(img, 1.0 / 7, 0.5 / 5)  # halfway between texels 0 and 1 of row 0
     assert np.allclose(mid, 0.5 * (img[0, 0] + img[0, 1]))
     assert np.allclose(sample_bilinear(img, -1.0, 2.0), img[-1, 0])  # Extend
+
+
+def test_geometric_mu_s_is_exact_for_an_exponential_and_linear_elsewhere():
+    # Analytic limit: a table exponential in the μ_s texel index, f = e^{-a i}, is
+    # reproduced exactly between the texels by the log-linear filter (the linear filter
+    # overestimates its midpoint by cosh(a/2) − 1), and the other axes stay linear.
+    n_r, n_mu, n_mu_s, n_nu = 3, 4, 6, 5
+    a = 2.0
+    i_s = np.arange(n_mu_s)
+    lin_r = 1.0 + np.arange(n_r)
+    t = (lin_r[:, None, None, None] * np.exp(-a * i_s)[None, None, :, None]
+         * np.ones((n_r, n_mu, n_mu_s, n_nu)))[..., None]
+    x = np.array([0.25, 1.5, 3.75])             # μ_s in texel units
+    u_s = (x + 0.5) / n_mu_s
+    u_r = np.full_like(x, (0.5 + 0.5) / n_r)    # halfway between r texels 0 and 1
+    uvwz = (np.full_like(x, 0.3), u_s, np.full_like(x, 0.5), u_r)
+    geometric = sample_4d(t, uvwz, geometric_mu_s=True)[:, 0]
+    assert np.allclose(geometric, 1.5 * np.exp(-a * x), rtol=1e-12)
+    linear = sample_4d(t, uvwz)[:, 0]
+    assert np.allclose(linear[1], 1.5 * np.exp(-a * 1.5) * np.cosh(a / 2), rtol=1e-12)
+    # Where an end is zero or negative the filter is the linear one (no log of 0).
+    assert np.allclose(lerp_geometric(np.array([0.0, -1.0, 2.0]), np.array([4.0, 3.0, 8.0]), 0.5),
+                       [2.0, 1.0, 4.0])
 
 
 def test_pack_unpack_round_trip():

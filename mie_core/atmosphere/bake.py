@@ -509,8 +509,11 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
     coarse = stages["multiple"].astype(np.float32)
     for sl in precompute.texel_chunks(coords[0].size, 16, n_lambda):
         r, mu, mu_s, nu, ground = (a[sl] for a in coords)
+        # Geometric in μ_s, as the coarse grid's own integration of J: its twilight falls
+        # exponentially between its texels (linear overestimated it, issue 13).
         out[sl] = sample_4d(coarse,
-                            geo.scattering_uvwz(coarse_shape, r, mu, mu_s, nu, ground.astype(float)))
+                            geo.scattering_uvwz(coarse_shape, r, mu, mu_s, nu, ground.astype(float)),
+                            geometric_mu_s=True)
     return out.reshape(atm.shape.scattering + (n_lambda,))
 
 

@@ -41,7 +41,8 @@ from mie_core.atmosphere.parametrisation import (TableShape, irradiance_coordina
                                                  scattering_coordinates, sun_visibility)
 from mie_core.atmosphere.precompute import AtmosphereOptics
 from mie_core.atmosphere.workers import run_chunks
-from mie_core.lut.texture import axis_index, sample_4d, sample_4d_directions, sample_bilinear
+from mie_core.lut.texture import (axis_index, lerp_geometric, sample_4d, sample_4d_directions,
+                                  sample_bilinear)
 from mie_core.ops import NUMPY
 
 
@@ -688,7 +689,8 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
     :func:`~mie_core.lut.texture.sample_4d`'s): the (r, μ) filter of a sample is shared by
     all its (μ_s, ν), and ν is constant along a ray (the angle between the view and the
     sun does not change), so its filter is the texel's own; only μ_s varies per sample.
-    That leaves 4 gathered corners per sample instead of 16."""
+    That leaves 4 gathered corners per sample instead of 16. μ_s is interpolated
+    geometrically (twilight falls exponentially with it)."""
     from mie_core.atmosphere.precompute import march, segment_transmittance
 
     shape = atm.shape
@@ -745,10 +747,14 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
         base = ((ray + np.arange(n_samples)) * n_mu_s + i_s) * n_nu + i_nu[..., None]
         w_s = f_s.astype(np.float32)[..., None]
         w_nu = f_nu[..., None, None].astype(np.float32)
-        value = ((np.take(flat, base, axis=0) * (1 - w_nu)
-                  + np.take(flat, base + 1, axis=0) * w_nu) * (1 - w_s)
-                 + (np.take(flat, base + n_nu, axis=0) * (1 - w_nu)
-                    + np.take(flat, base + n_nu + 1, axis=0) * w_nu) * w_s)
+        # Geometric in μ_s (:func:`~mie_core.lut.texture.lerp_geometric`): along a view ray
+        # at twilight the sample points' suns sink below the texels' and J falls
+        # exponentially between them (linear: up to +44 % in the Earth's twilight sky).
+        lo = (np.take(flat, base, axis=0) * (1 - w_nu)
+              + np.take(flat, base + 1, axis=0) * w_nu)
+        hi = (np.take(flat, base + n_nu, axis=0) * (1 - w_nu)
+              + np.take(flat, base + n_nu + 1, axis=0) * w_nu)
+        value = lerp_geometric(lo, hi, w_s)
         out[k, js] = np.einsum("...il,...il->...l", value, ends)
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))

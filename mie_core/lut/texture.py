@@ -46,6 +46,38 @@ def sample_bilinear(image: np.ndarray, u, v) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
+def lerp_geometric(lo, hi, w):
+    """Log-linear interpolation lo^(1−w) · hi^w where both ends are positive, linear where
+    either is not.
+
+    The light of twilight falls exponentially as the sun sinks (the sunlit layer above the
+    planet's shadow thins and its sunlight crosses ever more air), by a factor of 2 to 10
+    per μ_s texel of the coarse multiple-scattering grid at 440 nm; a linear interpolation
+    of an exponential overestimates it between the texels (the midpoint of e^{-x} over
+    [0, x₁] by (cosh(x₁/2) − 1)), by up to +44 % in the Earth's twilight sky against the
+    Monte Carlo truth (issue 13). A geometric mean is exact for an exponential and differs
+    from the linear one by a relative w(1 − w)(ln hi/lo)²/2 only: 0.1 % at a ratio of 1.1,
+    where daylight is.
+
+    Parameters
+    ----------
+    lo, hi : ndarray
+        The values at the lower and upper texel (broadcast together), any unit.
+    w : ndarray
+        The weight of ``hi``, in [0, 1] (broadcast with ``lo`` and ``hi``).
+
+    Returns
+    -------
+    ndarray
+        The interpolated values, in the unit of ``lo`` and ``hi``.
+    """
+    ok = (lo > 0) & (hi > 0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ratio = np.where(ok, hi / np.where(ok, lo, 1), 1)
+        geometric = lo * np.exp(np.log(ratio) * w)
+    return np.where(ok, geometric, lo * (1 - w) + hi * w)
+
+
 def sample_4d_directions(table: np.ndarray, uvwz, chunk: int = 64) -> np.ndarray:
     """:func:`sample_4d` at many directions (μ, ν) from each of a set of points (r, μ_s).
 
@@ -168,7 +200,7 @@ def axis_index(u, n: int, centred: bool = True):
     return i0, x - i0
 
 
-def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
+def sample_4d(table: np.ndarray, uvwz, geometric_mu_s: bool = False) -> np.ndarray:
     """Quadrilinear lookup in an unpacked 4D table ``[r, μ, μ_s, ν, C]`` at Bruneton texture
     coordinates.
 
@@ -184,6 +216,10 @@ def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
         ``(u_ν, u_μs, u_μ, u_r)`` in [0, 1] (as
         :func:`mie_core.atmosphere.parametrisation.scattering_uvwz` returns them: texel
         centres for r, μ, μ_s; ν samples at both ends), broadcast together.
+    geometric_mu_s : bool, optional
+        Interpolate between the two μ_s texels with :func:`lerp_geometric` (the others
+        linearly): for the bake's orders ≥ 2, whose twilight falls exponentially with μ_s.
+        The renderer's lookups stay linear (the hardware filter).
 
     Returns
     -------
@@ -200,7 +236,10 @@ def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
     # An axis whose every coordinate sits on a texel (the multiple-scattering gather looks
     # up at the grid's own r and μ_s) needs only its lower corner: 4 or 8 gathers, not 16.
     on_texel = [bool(np.all(f == 0.0)) for f in frac]
-    out = np.zeros(base.shape + (c,), dtype=table.dtype)
+    geometric = geometric_mu_s and not on_texel[2]
+    # With geometric_mu_s the two μ_s faces are filtered apart (out[0] lower, out[1] upper)
+    # and then combined; otherwise both accumulate into out[0] with the μ_s weight.
+    out = np.zeros((2 if geometric else 1,) + base.shape + (c,), dtype=table.dtype)
     frac = [f.astype(table.dtype) for f in frac]
     for corner in range(16):
         if any((corner >> axis) & 1 and on_texel[axis] for axis in range(4)):
@@ -212,6 +251,12 @@ def sample_4d(table: np.ndarray, uvwz) -> np.ndarray:
                 continue
             bit = (corner >> axis) & 1
             offset = offset + bit * strides[axis]
+            if axis == 2 and geometric:
+                continue
             weight = weight * (frac[axis] if bit else 1.0 - frac[axis])
-        out += np.take(flat, base + offset, axis=0) * np.asarray(weight, table.dtype)[..., None]
-    return out
+        face = (corner >> 2) & 1 if geometric else 0
+        out[face] += (np.take(flat, base + offset, axis=0)
+                      * np.asarray(weight, table.dtype)[..., None])
+    if geometric:
+        return lerp_geometric(out[0], out[1], frac[2][..., None])
+    return out[0]
