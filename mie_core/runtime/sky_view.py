@@ -55,6 +55,7 @@ as in :mod:`mie_core.runtime.evaluate`; radiance in Blender RGB units.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -275,10 +276,7 @@ def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
             raise MieSkyError(f"{name} = {value!r}: allowed an integer >= {lo}")
     if n_view % 2:
         raise MieSkyError(f"n_view = {n_view}: allowed an even number (half for ground rays)")
-    sun = np.asarray(sun_direction, float)
-    if sun.shape != (3,) or not np.all(np.isfinite(sun)) or abs(np.linalg.norm(sun) - 1) > 1e-6:
-        raise MieSkyError(f"sun direction {tuple(np.ravel(sun_direction))!r}: allowed a unit "
-                          "vector (x, y, z)")
+    sun = _unit_sun(sun_direction)
     width, height = (int(v) for v in anchor_size)
     if width < 4 or height < 4 or height % 2:
         raise MieSkyError(f"anchor_size = {tuple(anchor_size)!r}: allowed (width, height) "
@@ -289,7 +287,45 @@ def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
                       for p in m.get("particles", []))
     return SkyViewLayout(shape, float(altitude), int(n_nu), n_view, grid,
                          int(tiles_per_texel), particles, ground, tuple(float(c) for c in sun),
-                         (width, height), 1.0 if sun[1] >= 0 else -1.0)
+                         (width, height), _flip_y(sun))
+
+
+def _unit_sun(sun_direction) -> np.ndarray:
+    sun = np.asarray(sun_direction, float)
+    if sun.shape != (3,) or not np.all(np.isfinite(sun)) or abs(np.linalg.norm(sun) - 1) > 1e-6:
+        raise MieSkyError(f"sun direction {tuple(np.ravel(sun_direction))!r}: allowed a unit "
+                          "vector (x, y, z)")
+    return sun
+
+
+def _flip_y(sun) -> float:
+    """The anchor mapping's sign of y: the image's seam (q along −y) away from the sun."""
+    return 1.0 if sun[1] >= 0 else -1.0
+
+
+def anchored_layout(layout: SkyViewLayout, sun_direction) -> SkyViewLayout:
+    """``layout`` anchored at another sun: the same tiles, the anchor fields
+    (:data:`ANCHOR_FIELDS`) of :func:`plan_layout` for ``sun_direction``.
+
+    Parameters
+    ----------
+    layout : SkyViewLayout
+        The sky view.
+    sun_direction : sequence of 3 float
+        Unit vector (x east, y north, z up) of the new anchor sun.
+
+    Returns
+    -------
+    SkyViewLayout
+
+    Raises
+    ------
+    MieSkyError
+        A sun direction that is not a unit vector.
+    """
+    sun = _unit_sun(sun_direction)
+    return dataclasses.replace(layout, anchor_sun=tuple(float(c) for c in sun),
+                               flip_y=_flip_y(sun))
 
 
 def tile_blend(layout: SkyViewLayout, ops, mu_s):
@@ -631,6 +667,26 @@ def _keys(bundle: Bundle, layout: SkyViewLayout) -> tuple[str, str]:
     anchor = json.dumps({"tiles": tiles_key, **{f: getattr(layout, f) for f in ANCHOR_FIELDS}},
                         sort_keys=True)
     return tiles_key, hashlib.sha256(anchor.encode()).hexdigest()[:16]
+
+
+def anchor_key(bundle: Bundle, layout: SkyViewLayout) -> str:
+    """The key of ``layout``'s anchor images: the hash of everything they depend on (the
+    bundle's tables, the tiles' layout, the anchor sun and the anchor image size), so equal
+    keys mean equal images.
+
+    Parameters
+    ----------
+    bundle : Bundle
+        The LUT bundle.
+    layout : SkyViewLayout
+        The sky view.
+
+    Returns
+    -------
+    str
+        16 hex digits.
+    """
+    return _keys(bundle, layout)[1]
 
 
 def _ensure_part(bundle: Bundle, layout: SkyViewLayout, key: str, part: str,
