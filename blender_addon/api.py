@@ -6,7 +6,8 @@
     mie_sky.setup_sky(scene, "earth-rayleigh", site="Brocken",                 # place and time
                       time="2024-06-21T21:15")                                 # (site's zone)
     mie_sky.setup_sky(scene, "earth-rayleigh", site="Curiosity", sol=1000, ltst_hours=17.5)
-    mie_sky.bake_sun_animation(scene)         # plain keyframes: animates without the add-on
+    mie_sky.bake_sun_animation(scene)         # plain keyframes: animates without the add-on,
+                                              # and per-frame anchor images (fast there too)
     mie_sky.make_portable(scene.world, "PACKED")
     mie_sky.render_still(scene, "sky.png")
 
@@ -27,8 +28,10 @@ from __future__ import annotations
 
 from mie_core.errors import MieSkyError
 
-from .build import (VARIANTS, bake_sun_animation, bake_world, place_and_time,
-                    reanchor_sky_view, save_preset, set_sun, setup_sky, sun_direction, sun_info)
+from .anchor_frames import anchor_frames_state
+from .build import (VARIANTS, bake_sun_animation, bake_world, clear_sun_animation,
+                    place_and_time, reanchor_sky_view, save_preset, set_sun, setup_sky,
+                    sun_direction, sun_info)
 from .cache import (ADDON_PACKAGE, bake_locked, bundle_path, cache_dir, ensure_bundle,
                     user_presets_dir)
 from .portable import BLEND_DIR_NAME, LUT_STORAGE, make_portable
@@ -43,7 +46,8 @@ __all__ = [
     "setup_sky", "bake_world", "SkyRequest", "request_from_world", "place_and_time",
     "VARIANTS", "observer_altitude", "camera_height", "overrides_of", "save_preset",
     # the sun
-    "set_sun", "sun_info", "sun_direction", "bake_sun_animation", "reanchor_sky_view",
+    "set_sun", "sun_info", "sun_direction", "bake_sun_animation", "clear_sun_animation",
+    "anchor_frames_state", "reanchor_sky_view",
     # the tables
     "cache_dir", "user_presets_dir", "bundle_path", "bake_locked", "ensure_bundle",
     "ADDON_PACKAGE", "sky_group", "world_images",

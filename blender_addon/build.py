@@ -26,7 +26,7 @@ from shader_nodes.aerial import apply_to_materials, build_aerial_group, enable_a
 from shader_nodes.osl import build_osl_world
 from shader_nodes.sky_view import build_sky_view_world
 
-from . import place_time, sun
+from . import anchor_frames, place_time, sun
 from .cache import (bundle_path, forget_preset_items, load_or_bake, predicted_seconds,
                     user_presets_dir, world_bundle)
 from .portable import LUT_STORAGE, make_portable
@@ -111,6 +111,7 @@ def build_sky(scene, world, req: SkyRequest, progress=None, bake_tier: str | Non
         raise
     scene.world = world
     world["mie_sky_bundle"] = str(bundle.path)
+    _forget_anchor_frames(world)
     s = getattr(world, "mie_sky", None)
     if s is not None:
         s.suppress_updates = True
@@ -152,7 +153,17 @@ def reanchor_sky_view(world, direction) -> bool:
     for img in before - set(world_images(world)):
         if img.users == 0:  # the last frame's anchor images: not kept in memory
             bpy.data.images.remove(img)
+    _forget_anchor_frames(world)
     return True
+
+
+def _forget_anchor_frames(world) -> None:
+    """A rebuilt world no longer reads its anchor frames: delete them (they were written
+    for the old nodes and, maybe, the old tables)."""
+    if anchor_frames.recorded(world) is not None:
+        anchor_frames.forget_anchor_frames(world)
+        print(f"Mie Sky: world {world.name!r} was rebuilt: its anchor frames were removed "
+              "(Bake Sun Animation writes them again)")
 
 
 #: The tier the panel's bake shows first while a finer one bakes (a few seconds).
@@ -391,14 +402,28 @@ def sun_info(world, frame=None):
     return e, a, info
 
 
-def bake_sun_animation(scene, frame_start=None, frame_end=None, step: int = 1) -> int:
+def bake_sun_animation(scene, frame_start=None, frame_end=None, step: int = 1,
+                       anchor_images: bool = True, progress=None) -> int:
     """Write the sun's path over the frame range (default: the scene's) as plain
     keyframes on the world's sun node and the Sun lamp, so the .blend animates on a machine
-    without the add-on. Returns the number of keyed frames."""
+    without the add-on. With ``anchor_images`` (a sky-view world whose tables are not
+    packed), also the anchor images of every keyed frame's sun as image sequences
+    (:mod:`.anchor_frames`: about 0.3–0.5 s and 2–3 MB a frame; ``progress(done, total)``
+    after each), so each keyed frame renders with the one-lookup sky there too. Returns
+    the number of keyed frames."""
     check_scene_world(scene, None, "bake_sun_animation")
     if scene.world is None:
         raise MieSkyError(f"scene {scene.name!r} has no world")
-    return sun.bake_sun_path(scene, scene.world, frame_start, frame_end, step)
+    return sun.bake_sun_path(scene, scene.world, frame_start, frame_end, step,
+                             anchor_images=anchor_images, progress=progress)
+
+
+def clear_sun_animation(scene) -> None:
+    """Remove what :func:`bake_sun_animation` wrote: the plain sun keyframes and the anchor
+    frames (the world's own anchor images back; only the files the bake wrote deleted)."""
+    check_scene_world(scene, None, "clear_sun_animation")
+    if scene.world is not None:
+        sun.clear_sun_path(scene, scene.world)
 
 
 def save_preset(world, name: str, description: str = "", overwrite: bool = False) -> Path:

@@ -1,9 +1,11 @@
 """Application handlers of Mie Sky (the preferences they follow are in :mod:`.properties`).
 
-- frame change: keyframed place/time moves the sun (no re-bake);
+- frame change: keyframed place/time moves the sun (no re-bake); while an animation
+  renders, the sky view is re-anchored on each frame's sun unless it reads anchor frames;
 - render start: a Mie Sky world whose tables are stale or missing is baked first
   (preference "Bake Before Render"); a still whose sun has moved since its sky view was
-  built gets it rebuilt for the new sun (the fast one-lookup sky; no re-bake);
+  built gets it rebuilt for the new sun (the fast one-lookup sky; no re-bake); anchor
+  frames (:mod:`.anchor_frames`) that are missing or out of date are written again;
 - save: packed tables stay packed after a re-bake, and the plain sun keyframes are
   refreshed when the timing keys changed (preference "Sun Keyframes on Save"), so the saved
   .blend animates without the add-on.
@@ -16,7 +18,7 @@ from bpy.app.handlers import persistent
 
 from mie_core.errors import MieSkyError
 
-from . import sun
+from . import anchor_frames, sun
 from .build import bake_world, reanchor_sky_view
 from .properties import preference, upgrade_preset_index
 from .world_state import (eevee_warning, forget_verified, is_sun_animated, needs_bake,
@@ -52,9 +54,11 @@ def mie_sky_frame_change(scene, *args):
     if is_sun_animated(world):
         d = sun.apply_sun(scene, world, scene.frame_current + scene.frame_subframe,
                                 strict=False)
-        # Rendering an animation (not scrubbing the timeline): each frame's own anchor.
+        # Rendering an animation (not scrubbing the timeline): each frame's own anchor,
+        # unless the world reads anchor frames (written once for every keyed frame).
         if d is not None and _RENDERING[0] and world.mie_sky.lut_storage == "CACHE" \
-                and preference("reanchor_animation"):
+                and preference("reanchor_animation") \
+                and anchor_frames.recorded(world) is None:
             try:
                 reanchor_sky_view(world, d)
             except (MieSkyError, OSError, KeyError) as exc:  # the tiles still render it
@@ -69,6 +73,7 @@ def mie_sky_render_pre(scene, *args):
         return
     if preference("bake_before_render"):
         _bake_before_render(scene, world)
+        _refresh_anchor_frames(scene, world)
     warning = eevee_warning(scene, world)
     if warning:
         print(f"Mie Sky: {warning}")
@@ -96,13 +101,29 @@ def _bake_before_render(scene, world) -> None:
         sun.apply_sun(scene, world, scene.frame_current, strict=False)
 
 
+def _refresh_anchor_frames(scene, world) -> None:
+    """Anchor frames whose files went missing, or whose sun keys moved since, are written
+    again before the render (their intact, unchanged frames reused)."""
+    info = anchor_frames.recorded(world)
+    if info is None:
+        return
+    state = anchor_frames.anchor_frames_state(world)
+    if state not in ("stale", "missing"):
+        return
+    print(f"Mie Sky: the anchor frames of world {world.name!r} are {state}: writing them again")
+    try:
+        anchor_frames.write_anchor_frames(scene, world, info["frames"])
+    except (MieSkyError, OSError) as exc:  # the tiles still render the stale frames
+        print(f"Mie Sky: could not write the anchor frames: {exc}")
+
+
 @persistent
 def mie_sky_save_pre(*args):
     for scene, world in _mie_worlds():
         try:
             if world.mie_sky.lut_storage == "PACKED":
                 for img in world_images(world):
-                    if not img.packed_file and img.filepath:
+                    if not img.packed_file and img.filepath and img.source != "SEQUENCE":
                         img.pack()
             if preference("sun_keys_on_save") and is_sun_animated(world):
                 state = sun.sun_path_state(scene, world)

@@ -5,8 +5,9 @@
   tier first and then the chosen tier (:class:`BakeJob`; Esc cancels, what the world shows
   stays), synchronous in background mode and from the bpy module;
 - ``bpy.ops.world.mie_sky_bake_sun_animation``: write the sun's path over the frame range as
-  plain keyframes (so a .blend animates without the add-on);
-- ``bpy.ops.world.mie_sky_clear_sun_animation``: remove those keyframes;
+  plain keyframes (so a .blend animates without the add-on), and the sky view's anchor
+  images for each keyed frame (so it renders as fast as a still there too);
+- ``bpy.ops.world.mie_sky_clear_sun_animation``: remove those keyframes and anchor frames;
 - ``bpy.ops.world.mie_sky_make_portable``: pack the tables or copy them next to the .blend;
 - ``bpy.ops.world.mie_sky_save_preset``: save the preset with its knobs as a user preset;
 - ``bpy.ops.world.mie_sky_auto_exposure``: the scene's exposure and view transform for this
@@ -21,8 +22,9 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from mie_core.atmosphere.bake import BakeCancelled
 from mie_core.errors import BundleError, MieSkyError
 
-from . import sun
-from .build import PREVIEW_TIER, bake_plan, bake_sun_animation, bake_world, save_preset
+from .anchor_frames import recorded as anchor_frames_of
+from .build import (PREVIEW_TIER, bake_plan, bake_sun_animation, bake_world,
+                    clear_sun_animation, save_preset)
 from .cache import bake_locked
 from .portable import make_portable
 from .render import auto_exposure, default_view_transform
@@ -235,28 +237,44 @@ class WORLD_OT_mie_sky_bake_sun_animation(bpy.types.Operator):
                            default=-1)
     step: IntProperty(name="Step", description="Frames between keys (linear in between)",
                       default=1, min=1)
+    anchor_images: BoolProperty(
+        name="Anchor Frames", default=True,
+        description="Also write the sky view's anchor images for every keyed frame (image "
+        "sequences, about 2-3 MB a frame, not in a packed .blend), so each keyed frame "
+        "renders as fast as a still on machines without the add-on")
 
     @_reports_errors
     def execute(self, context):
         scene = context.scene
         start = self.frame_start if self.frame_start >= 0 else scene.frame_start
         end = self.frame_end if self.frame_end >= 0 else scene.frame_end
-        n = bake_sun_animation(scene, start, end, self.step)
-        self.report({"INFO"}, f"Mie Sky: sun keyed on {n} frames ({start}–{end})")
+        wm = context.window_manager
+        wm.progress_begin(0, 1)
+        try:
+            n = bake_sun_animation(scene, start, end, self.step, self.anchor_images,
+                                   progress=lambda done, total: wm.progress_update(done / total))
+        finally:
+            wm.progress_end()
+        text = f"Mie Sky: sun keyed on {n} frames ({start}–{end})"
+        info = anchor_frames_of(scene.world) if self.anchor_images else None
+        if info is not None:
+            text += f", anchor frames {info['bytes'] / 1e6:.0f} MB"
+        self.report({"INFO"}, text)
         return {"FINISHED"}
 
 
 class WORLD_OT_mie_sky_clear_sun_animation(bpy.types.Operator):
-    """Remove the plain sun keyframes written by Bake Sun Animation"""
+    """Remove the plain sun keyframes and the anchor frames written by Bake Sun Animation"""
 
     bl_idname = "world.mie_sky_clear_sun_animation"
     bl_label = "Clear Sun Animation"
     bl_options = {"REGISTER", "UNDO"}
 
+    @_reports_errors
     def execute(self, context):
         if context.scene.world is None:
             return {"CANCELLED"}
-        sun.clear_sun_path(context.scene, context.scene.world)
+        clear_sun_animation(context.scene)
         return {"FINISHED"}
 
 

@@ -1,5 +1,7 @@
 """Making a Mie Sky world's tables travel with the .blend: packed into it, copied next to it,
-or back to this machine's cache (:func:`make_portable`)."""
+or back to this machine's cache (:func:`make_portable`); the anchor frames of a baked sun
+path (:mod:`.anchor_frames`) move with them, except into a packed .blend, which cannot hold
+image sequences."""
 from __future__ import annotations
 
 import os
@@ -12,10 +14,14 @@ import bpy
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.lut.bundle import verify_bundle
 
+from mie_core.runtime.anchor_sequence import SEQUENCES
+
+from .anchor_frames import (BLEND_DIR_NAME, clear_anchor_frames, recorded,
+                            relocate_anchor_frames)
 from .world_state import expect_id, world_images
 
 LUT_STORAGE = ("CACHE", "BLEND_DIR", "PACKED")
-BLEND_DIR_NAME = "mie_sky_luts"
+__all__ = ["BLEND_DIR_NAME", "LUT_STORAGE", "make_portable"]
 
 
 def _copy_bundle(src: Path, dest: Path) -> None:
@@ -28,7 +34,9 @@ def _copy_bundle(src: Path, dest: Path) -> None:
     tmp = dest.parent / f".{dest.name}.tmp-{uuid.uuid4().hex[:8]}"
     dest.parent.mkdir(parents=True, exist_ok=True)
     try:
-        shutil.copytree(src, tmp)
+        # Anchor sequences travel on their own (relocate_anchor_frames): a bundle folder in
+        # the cache may hold other .blends' too.
+        shutil.copytree(src, tmp, ignore=shutil.ignore_patterns(SEQUENCES))
         verify_bundle(tmp)
         if dest.exists():
             shutil.rmtree(dest)
@@ -40,10 +48,14 @@ def _copy_bundle(src: Path, dest: Path) -> None:
 def make_portable(world, mode: str = "PACKED") -> list:
     """Make a Mie Sky world's tables travel with the .blend. ``mode``:
 
-    - ``"PACKED"``: pack the EXR tables into the .blend (always portable);
+    - ``"PACKED"``: pack the EXR tables into the .blend (always portable). Blender cannot
+      pack image sequences: anchor frames (:mod:`.anchor_frames`) are removed and the
+      world's own anchor images put back, so moving suns render with the tiles there;
     - ``"BLEND_DIR"``: copy the bundle into ``mie_sky_luts/`` next to the saved .blend and
-      reference it with ``//``-relative paths (the .blend must be saved);
-    - ``"CACHE"``: back to the cache files on this machine (unpacks).
+      reference it with ``//``-relative paths (the .blend must be saved); anchor frames
+      move there too;
+    - ``"CACHE"``: back to the cache files on this machine (unpacks; anchor frames move
+      back into the cache).
 
     Returns the images touched. Raises :class:`MieSkyError` naming what is missing.
     """
@@ -56,8 +68,13 @@ def make_portable(world, mode: str = "PACKED") -> list:
     bundle = Path(world.get("mie_sky_bundle", "") or "")
     s = getattr(world, "mie_sky", None)
     if mode == "PACKED":
+        if recorded(world) is not None and clear_anchor_frames(world):
+            print(f"Mie Sky: world {world.name!r}: Blender cannot pack image sequences, so "
+                  "its anchor frames were removed: moving suns render with the tiles on "
+                  "machines without the add-on ('Next to .blend' keeps them)")
+            images = world_images(world)
         for img in images:
-            if not img.packed_file:
+            if not img.packed_file and img.source != "SEQUENCE":
                 img.pack()
     else:
         if mode == "BLEND_DIR":
@@ -76,6 +93,8 @@ def make_portable(world, mode: str = "PACKED") -> list:
         elif not (target / "metadata.json").is_file():
             raise MieSkyError(f"the bundle {target} is not in the cache: bake first")
         for img in images:
+            if img.source == "SEQUENCE":
+                continue  # anchor frames: relocate_anchor_frames below
             source = Path(bpy.path.abspath(img.filepath))
             file = target / source.name
             if mode == "BLEND_DIR" and not file.is_file() and source.is_file() \
@@ -90,6 +109,7 @@ def make_portable(world, mode: str = "PACKED") -> list:
                 img.unpack(method="REMOVE")
             img.filepath = bpy.path.relpath(str(file)) if mode == "BLEND_DIR" else str(file)
             img.reload()
+        relocate_anchor_frames(world, mode)
     if s is not None:
         s.suppress_updates = True
         try:

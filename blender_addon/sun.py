@@ -8,6 +8,9 @@ Handlers do not run on a render-farm worker without the add-on, so
 :func:`bake_sun_path` also writes the sun's motion as plain keyframes on the inputs of the
 world's "Mie Sky Sun" node (and on the Sun lamp's rotation): a saved .blend animates
 anywhere. The save handler refreshes those keyframes when the timing keys changed.
+With ``anchor_images`` the bake also writes the sky view's anchor images for every keyed
+frame (:mod:`.anchor_frames`), so that each keyed frame renders with the one-lookup sky on
+such a worker too.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from mie_core.errors import MieSkyError
 from shader_nodes.aerial import set_aerial_sun
 from shader_nodes.sun_lamp import update_sun_lamp
 
-from . import place_time
+from . import anchor_frames, place_time
 from .cache import world_bundle
 from .world_state import (SUN_NODE, SUN_PROPERTIES, fcurves, observer_altitude, sun_at,
                           sun_fcurves)
@@ -153,7 +156,14 @@ def sun_path_state(scene, world) -> str:
 
 
 def clear_sun_path(scene, world) -> None:
-    """Remove the plain sun keyframes (node inputs and lamp rotation)."""
+    """Remove the plain sun keyframes (node inputs and lamp rotation) and the anchor frames
+    written with them (:func:`.anchor_frames.clear_anchor_frames`: the world's own anchor
+    images back, the files deleted)."""
+    anchor_frames.clear_anchor_frames(world)
+    _clear_sun_keys(scene, world)
+
+
+def _clear_sun_keys(scene, world) -> None:
     tree = world.node_tree
     if tree is not None:
         prefix = f'nodes["{SUN_NODE}"].inputs'
@@ -166,10 +176,14 @@ def clear_sun_path(scene, world) -> None:
         del world[SUN_PATH_PROPERTY]
 
 
-def bake_sun_path(scene, world, frame_start=None, frame_end=None, step: int = 1) -> int:
+def bake_sun_path(scene, world, frame_start=None, frame_end=None, step: int = 1,
+                  anchor_images: bool = False, progress=None) -> int:
     """Write the sun's direction for every ``step``-th frame of ``frame_start``…``frame_end``
     (default: the scene's range) as linear keyframes on the world's sun node (and on the Sun
-    lamp's rotation). Returns the number of frames written.
+    lamp's rotation). With ``anchor_images``, also the sky view's anchor images for each of
+    those frames (:func:`.anchor_frames.write_anchor_frames`, ``progress(done, total)``
+    after each; none for a packed or atlas world, which says why). Returns the number of
+    frames written.
 
     Raises :class:`MieSkyError` for an empty range or a frame whose time is invalid.
     """
@@ -184,7 +198,7 @@ def bake_sun_path(scene, world, frame_start=None, frame_end=None, step: int = 1)
     if frames[-1] != frame_end:
         frames.append(frame_end)
     dirs = np.array([sun_at(world, f, strict=False)[0] for f in frames])
-    clear_sun_path(scene, world)
+    _clear_sun_keys(scene, world)
     aerial = bpy.data.node_groups.get("Mie Sky Aerial Perspective")
     aerial_node = aerial.nodes.get(SUN_NODE) if aerial is not None else None
     for f, d in zip(frames, dirs):
@@ -212,14 +226,18 @@ def bake_sun_path(scene, world, frame_start=None, frame_end=None, step: int = 1)
                     k.interpolation = "LINEAR"
     world[SUN_PATH_PROPERTY] = {"start": frame_start, "end": frame_end, "step": step,
                                 "hash": _path_hash(world, frame_start, frame_end, step)}
+    if anchor_images:
+        anchor_frames.write_anchor_frames(scene, world, frames, progress=progress)
     apply_sun(scene, world, scene.frame_current, strict=False)
     return len(frames)
 
 
 def refresh_sun_path(scene, world) -> bool:
-    """Re-bake the plain sun keyframes if they are out of date. Returns whether it did."""
+    """Re-bake the plain sun keyframes if they are out of date, and the anchor frames with
+    them where the world has some (their unchanged frames reused). Returns whether it did."""
     if sun_path_state(scene, world) != "stale":
         return False
     info = world[SUN_PATH_PROPERTY]
-    bake_sun_path(scene, world, int(info["start"]), int(info["end"]), int(info["step"]))
+    bake_sun_path(scene, world, int(info["start"]), int(info["end"]), int(info["step"]),
+                  anchor_images=anchor_frames.recorded(world) is not None)
     return True

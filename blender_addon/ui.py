@@ -3,7 +3,7 @@ import bpy
 
 from mie_core.atmosphere.spec import load_preset
 
-from . import sun
+from . import anchor_frames, sun
 from .build import bake_estimate
 from .world_state import eevee_warning, is_sun_animated
 
@@ -127,6 +127,14 @@ class WORLD_PT_mie_sky(bpy.types.Panel):
             col.label(text="Sun keys are out of date (refreshed on save)", icon="ERROR")
         elif is_sun_animated(context.world):
             col.label(text="Time is animated: sun keys are written on save", icon="INFO")
+        frames = anchor_frames.anchor_frames_state(context.world)
+        if frames != "none":
+            info = anchor_frames.recorded(context.world)
+            text = {"current": f"Anchor frames: {len(info['frames'])}, "
+                               f"{info['bytes'] / 1e6:.0f} MB",
+                    "stale": "Anchor frames out of date (written again on render)",
+                    "missing": "Anchor frames missing (written again on render)"}[frames]
+            col.label(text=text, icon="CHECKMARK" if frames == "current" else "ERROR")
 
         col = layout.column()
         col.prop(s, "lut_storage")

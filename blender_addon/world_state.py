@@ -544,6 +544,12 @@ def needs_bake(world) -> bool:
     for img in images:
         if img.packed_file:
             continue
+        if img.source == "SEQUENCE":
+            # anchor frames (:mod:`.anchor_frames`): <bundle>/anchor-sequences/seq-<key>/,
+            # made from the tables, checked on their own (anchor_frames_state)
+            if not _bundle_ok(str(Path(bpy.path.abspath(img.filepath)).parent.parent.parent)):
+                return True
+            continue
         file = Path(bpy.path.abspath(img.filepath))
         if not file.is_file():
             return True

@@ -41,6 +41,17 @@ from shader_nodes.world import (SKY_GROUP_PREFIX, atlas_image, empty_sky_group, 
 
 #: Custom property of the group naming the variant, so the add-on knows what it built.
 VARIANT = "sky_view"
+#: The group's Vector Math node comparing the sun with the anchor sun (DISTANCE; its
+#: second input is the anchor sun, keyframed by an anchor sequence).
+ANCHOR_SUN_NODE = "Mie Sky Anchor Sun"
+#: The group's Vector Math node mapping a view vector to the anchor images' Sphere
+#: projection (MULTIPLY_ADD; its scale's y is the anchor's ``flip_y``).
+ANCHOR_VECTOR_NODE = "Mie Sky Anchor Vector"
+
+
+def anchor_node_name(image: str) -> str:
+    """The name of the group's Image Texture node reading anchor image ``image``."""
+    return f"Mie Sky {image}"
 
 
 def anchor_coords(ops: NodeOps, layout: SkyViewLayout, view):
@@ -73,6 +84,9 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     group = empty_sky_group(name or f"{SKY_GROUP_PREFIX} View ({bundle.metadata['preset']})",
                             bundle, layout.altitude, layout.ground)
     group["mie_sky_variant"] = VARIANT
+    # Keyframes on the old nodes (an anchor sequence's) would drive the new ones of the
+    # same name: the rebuilt group starts without them.
+    group.animation_data_clear()
     group["mie_sky_anchor"] = list(layout.anchor_sun)
     group["mie_sky_atlas"] = bool(atlas)
 
@@ -102,6 +116,7 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     else:
         # The anchor images: one Vector Math node, then the Image Texture's Sphere projection.
         q = ops.node("ShaderNodeVectorMath", operation="MULTIPLY_ADD")
+        q.name = q.label = ANCHOR_VECTOR_NODE
         group.links.new(view, q.inputs[0])
         scale, offset = layout.anchor_vector()
         q.inputs[1].default_value, q.inputs[2].default_value = scale, offset
@@ -109,6 +124,7 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
         def anchor_lookup(name):
             tex = ops.node("ShaderNodeTexImage", image=images[ANCHOR + name],
                            interpolation="Linear", extension="EXTEND", projection="SPHERE")
+            tex.name = tex.label = anchor_node_name(ANCHOR + name)
             group.links.new(q.outputs["Vector"], tex.inputs["Vector"])
             return Color(ops, tex.outputs["Color"])
 
@@ -118,6 +134,7 @@ def build_sky_view_group(bundle: Bundle, layout: SkyViewLayout, paths: dict, nam
     # 1 for the anchor's sun: depends on the sun alone, so Cycles folds the Mix and compiles
     # only one of the two skies.
     distance = ops.node("ShaderNodeVectorMath", operation="DISTANCE")
+    distance.name = distance.label = ANCHOR_SUN_NODE
     group.links.new(sun, distance.inputs[0])
     distance.inputs[1].default_value = layout.anchor_sun
     at_anchor = ops.less(Value(nodes, distance.outputs["Value"]), AT_ANCHOR)
@@ -171,3 +188,37 @@ def build_sky_view_world(bundle: Bundle, world=None, altitude: float = 0.0,
     group_node.node_tree = build_sky_view_group(bundle, layout, paths,
                                                 group_name(bundle, world, " View"), atlas)
     return wire_world(world, group_node, "Direction", "Sun Direction", sun_direction)
+
+
+def use_anchor_sequence(group, first_files: dict, frame_start: int, duration: int):
+    """Make the anchor Image Texture nodes of a sky-view ``group`` (not an atlas one) read
+    image sequences: ``first_files`` maps each anchor image name to the file path of its
+    number 1 (as Blender stores it: absolute, or ``//``-relative), numbered frames
+    ``frame_start`` … ``frame_start + duration − 1`` (number n at frame
+    ``frame_start + n − 1``). The anchor sun and the anchor vector's ``flip_y``
+    (:data:`ANCHOR_SUN_NODE`, :data:`ANCHOR_VECTOR_NODE`) are the caller's to keyframe.
+    Returns the images (one per name, named ``MieSky <folder>-<name>``).
+
+    Raises KeyError for a group without the named anchor nodes (built before they were
+    named, or an atlas group)."""
+    images = []
+    for name, path in first_files.items():
+        node = group.nodes[anchor_node_name(name)]
+        folder = Path(bpy.path.abspath(str(path))).parent.name
+        label = f"MieSky {folder}-{name}"
+        img = bpy.data.images.get(label)
+        if img is None or img.filepath != str(path):
+            img = bpy.data.images.load(bpy.path.abspath(str(path)), check_existing=False)
+            img.name = label
+            img.filepath = str(path)
+        img.source = "SEQUENCE"
+        img.colorspace_settings.name = "Non-Color"
+        img.alpha_mode = "NONE"
+        node.image = img
+        user = node.image_user
+        user.frame_start, user.frame_offset = int(frame_start), 0
+        user.frame_duration = int(duration)
+        user.use_cyclic = False
+        user.use_auto_refresh = True
+        images.append(img)
+    return images
