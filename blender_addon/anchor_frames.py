@@ -158,14 +158,17 @@ def write_anchor_frames(scene, world, frames, storage: str | None = None, progre
     bundle = world_bundle(world)
     if bundle is None:
         raise MieSkyError(f"the tables of world {world.name!r} are not on this machine")
+    root = sequence_root(world, storage)
+    if storage == "BLEND_DIR" and not (root.parent / "metadata.json").is_file():
+        raise MieSkyError(f"the tables of world {world.name!r} are not beside the .blend yet "
+                          f"({root.parent}): make them portable ('Next to .blend') first")
     suns = sun_keys(world, frames)
     layout = _layout(world, bundle)
     start = frames[0]
     old = recorded(world)
     previous = read_anchor_sequence(Path(bpy.path.abspath(old["folder"]))) if old else None
     seq = ensure_anchor_sequence(bundle, layout, suns, [f - start + 1 for f in frames],
-                                 sequence_root(world, storage),
-                                 reuse=[previous] if previous is not None else [],
+                                 root, reuse=[previous] if previous is not None else [],
                                  progress=progress)
     group = _group(world)
     before = set(world_images(world))

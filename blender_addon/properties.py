@@ -308,8 +308,11 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
         items=[("CACHE", "Cache", "In the add-on's cache folder on this machine (default); "
                 "a render farm needs the tables packed or next to the .blend", 0),
                ("BLEND_DIR", "Next to .blend", "Copied into a mie_sky_luts folder beside the "
-                "saved .blend and referenced with //-relative paths", 1),
-               ("PACKED", "Packed", "Packed into the .blend (largest file, always portable)", 2)],
+                "saved .blend and referenced with //-relative paths (with the anchor frames "
+                "of a baked sun animation)", 1),
+               ("PACKED", "Packed", "Packed into the .blend (largest file, always portable; "
+                "Blender cannot pack image sequences, so a moving sun gets no anchor frames "
+                "and renders with the tiles)", 2)],
         default="CACHE")
 
     # --- sun: manual angles ---
