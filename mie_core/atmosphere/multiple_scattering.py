@@ -19,9 +19,10 @@ How the work is shared (what makes it fast in numpy):
   θ' = πt², Gauss-Legendre in t, even azimuths ψ about the sun), where the light of the
   previous order has its aureole. The directions are the same in the sun's frame at every
   point, so the phase-function kernel K_c[λ, p, q] = P_c,λ(ω_p·ω_q) w_q is built once per
-  bake and J at all quadrature directions is one matrix product per (r, μ_s); J at the
-  table's directions is then interpolated in (t, ψ), and along the view rays J/σ_s is
-  interpolated (smooth in r where J falls like the density). Each row of K is normalised to sum to 1, so the quadrature
+  bake and J at all quadrature directions is one matrix product per (r, μ_s). J stays in
+  that frame: along the view rays J/σ_s is looked up at (r, μ_s, θ', ψ) (smooth in r
+  where J falls like the density; no edge, see :func:`_integrate_density`). Each row of
+  K is normalised to sum to 1, so the quadrature
   conserves energy even for phase functions whose forward peak is narrower than the
   quadrature spacing: the unresolved part of the peak stays in its own direction, which is
   what the δ-M method of Wiscombe (1977) does on purpose.
@@ -474,6 +475,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     # J is gathered and interpolated on a quadrature centred on the sun (see
     # :func:`sun_quadrature`), and the irradiance integrated on the same directions.
     quad = sun_quadrature(*settings.directions)
+    t_nodes, _ = _sun_t_nodes(settings.directions[0])
     kernels = phase_kernels(atm, quad, _sun_cell_subsamples(*settings.directions))  # (C, L, Q, Q)
     beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
     r_irr, mu_s_irr = irradiance_coordinates(shape)
@@ -492,7 +494,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     order = 1
     for order in range(2, n_orders + 1):
         # 1. scattering density J_n on the coarse grid.
-        J = np.zeros_like(total_s)
+        J = np.zeros((n_r, mu_s4.shape[2]) + tuple(settings.directions) + (n_lambda,), np.float32)
         for i in range(n_r):
             r = r4[i, 0, 0, 0]
             mu_s_axis = mu_s4[i, 0, :, 0]                                  # (S,)
@@ -519,7 +521,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             # one to its own loop (30× slower here).
             j_quad = np.matmul(k, np.ascontiguousarray(incident.transpose(2, 1, 0), np.float32))
             j_quad = j_quad.transpose(2, 1, 0)                                     # (S, Q, L)
-            J[i] = _interpolate_sun_frame(j_quad, settings.directions, mu4[i], mu_s4[i], nu4[i])
+            J[i] = j_quad.reshape(J.shape[1:])
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
         # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
         # horizon, so the quadrature needs no node on it, and the aureole is resolved.
@@ -535,7 +537,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         delta_e = delta_e.reshape(mu_s_irr.shape + (n_lambda,))
         total_e += delta_e
         # 3. radiance of order n: integrate J along the view rays.
-        delta_s = _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4,
+        delta_s = _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4,
                                      settings.multiple_scattering_steps)
         total_s += delta_s
         energies.append(float(np.mean(delta_s @ lum)))
@@ -629,8 +631,9 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     # J = σ_s(r) Ψ_ms(r, μ_s): isotropic, so the same for every μ and ν.
     h = r_axis - R0
     sigma = np.einsum("cr,cl->rl", np.array([dens(h) for dens in atm.densities]), beta_sca)
-    J = np.broadcast_to((sigma[:, None, :] * psi)[:, None, :, None, :], r4.shape + (n_lambda,))
-    total_s = _integrate_density(atm, np.ascontiguousarray(J), r4, mu4, mu_s4, nu4, ground4, steps)
+    # Isotropic: one value per (r, μ_s), the sun's frame with one node in t and in ψ.
+    J = (sigma[:, None, :] * psi)[:, :, None, None, :]
+    total_s = _integrate_density(atm, J, np.zeros(1), r4, mu4, mu_s4, nu4, ground4, steps)
     # Ground and sky irradiance: hemisphere of single + multiple scattering.
     single = OrderTables(shape, 1, single_coarse[0], tuple(single_coarse[1]), atm.particles)
     multi = OrderTables(shape, 2, delta_scattering=total_s)
@@ -655,69 +658,92 @@ def _ground_lookup(shape, r_irr, mu_s_irr, table):
     return lookup
 
 
-def _interpolate_sun_frame(j_quad, directions, mu, mu_s, nu):
-    """J known at the directions of :func:`sun_quadrature` for each μ_s (axis 0 of
-    ``j_quad``: (S, Q, L)) → J at the table's (μ, μ_s, ν) texels (n_μ, S, n_ν, L): linear in
-    t = √(θ'/π) between the nodes (θ' = arccos ν exactly, clamped at the end nodes) and in
-    the azimuth ψ about the sun (periodic)."""
-    n_t, n_psi = directions
-    grid = j_quad.reshape(j_quad.shape[0], n_t, n_psi, -1)             # (S, M, F, L)
-    t_nodes, _ = _sun_t_nodes(n_t)
-    theta = np.arccos(np.clip(nu, -1.0, 1.0))
-    sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
-    cos_psi = NUMPY.div(nu * mu_s - mu, np.sin(theta) * sin_s)
-    psi = np.arccos(np.clip(cos_psi, -1.0, 1.0))                        # (n_mu, S, n_nu)
-    xt = np.interp(np.sqrt(theta / np.pi), t_nodes, np.arange(n_t))
-    i0 = np.clip(np.floor(xt).astype(int), 0, n_t - 2)
-    fx = (xt - i0)[..., None]
-    y = psi / (2.0 * np.pi / n_psi) - 0.5
-    j0 = np.floor(y).astype(int)
-    fy = (y - j0)[..., None]
-    j0 %= n_psi
-    j1 = (j0 + 1) % n_psi
-    k = np.broadcast_to(np.arange(mu.shape[1])[None, :, None], mu.shape)
-    return ((grid[k, i0, j0] * (1 - fy) + grid[k, i0, j1] * fy) * (1 - fx)
-            + (grid[k, i0 + 1, j0] * (1 - fy) + grid[k, i0 + 1, j1] * fy) * fx)
+SUB = 4   # θ' samples per ν texel of the J lookup (:func:`_integrate_density`)
 
 
-def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
+def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     """ΔS_n at every coarse texel: ∫ T(observer → x) J(x) ds along the view ray, segment by
     segment with the energy-conserving factor of :func:`mie_core.atmosphere.precompute.segment_transmittance`.
 
+    J is looked up where it was computed, in the *sun's frame*: at the coarse grid's r and
+    μ_s texels, the angle θ' from the sun and the azimuth ψ about it of
+    :func:`sun_quadrature`. Every (r, μ_s, θ', ψ) is a real direction, so this lookup has
+    no edge, unlike one in (μ, μ_s, ν): ν is only valid in [cos(θ_v + θ_s), cos(θ_v −
+    θ_s)], the texels outside hold a direction farther from the sun, and a lookup just
+    above or below the sun (on the band's edge, where the μ and μ_s neighbours lie
+    outside) mixed them in — the Martian dust's second order came out 15–27 % low 5°
+    above the sun against the deterministic order-2 quadrature (issue 13).
+
+    θ' is constant along a ray (the angle between the view and the sun does not change),
+    so J is first interpolated to each ν texel's θ', geometrically in t: between the t
+    nodes (14° and 21° from the sun, say) the dust's J is convex and a linear
+    interpolation overestimated it by up to 13 %, a geometric one by 7 %. Each texel's ray
+    is marched at its own ν — outside the band too, where that is no direction but a
+    smooth extension (the sun at angle θ' in its own vertical plane, ψ clamped) — and the
+    two texels nearest the band on either side are then replaced by a linear
+    extrapolation from inside it (:func:`_extend_beyond_band`).
+
     The view path depends on (r, μ) only, so it is marched once and shared over (μ_s, ν);
-    the quadrilinear lookup of J at the ray's samples is split the same way (the result is
-    :func:`~mie_core.lut.texture.sample_4d`'s): the (r, μ) filter of a sample is shared by
-    all its (μ_s, ν), and ν is constant along a ray (the angle between the view and the
-    sun does not change), so its filter is the texel's own; only μ_s varies per sample.
-    That leaves 4 gathered corners per sample instead of 16. μ_s is interpolated
-    geometrically (twilight falls exponentially with it)."""
+    r, μ_s and ψ vary per sample. J is proportional to the local scattering coefficient
+    σ_s(r), which falls exponentially with altitude (Martian dust: H = 4 km, the coarse
+    grid's r texels lie 2 to 12 km apart), and a linear interpolation of an exponential
+    between texels overestimates it (by 10 % and more on Mars): J/σ_s — the
+    phase-weighted mean radiance — is smooth in r, so that is interpolated and multiplied
+    by σ_s at each sample. μ_s is interpolated geometrically (twilight falls
+    exponentially with it, :func:`~mie_core.lut.texture.lerp_geometric`).
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        On the coarse grid.
+    J : ndarray
+        (n_r, n_μs, n_t, n_ψ, L) scattering density [W·m⁻³·sr⁻¹·nm⁻¹] in the sun's frame.
+    t_nodes : ndarray
+        (n_t,) increasing t = √(θ'/π) of J's third axis (held constant beyond the ends).
+    r4, mu4, mu_s4, nu4, ground4 : ndarray
+        The coarse texels (:func:`~mie_core.atmosphere.parametrisation.scattering_coordinates`).
+    steps : int
+        Integration steps along each view ray.
+
+    Returns
+    -------
+    ndarray
+        (n_r, n_μ, n_μs, n_ν, L) radiance [W·m⁻²·sr⁻¹·nm⁻¹].
+    """
     from mie_core.atmosphere.precompute import march, segment_transmittance
 
     shape = atm.shape
     n_r, n_mu, n_mu_s, n_nu = shape.scattering
-    n_lambda = J.shape[-1]
-    # J is proportional to the local scattering coefficient σ_s(r), which falls
-    # exponentially with altitude (Martian dust: H = 4 km, the coarse grid's r texels lie
-    # 2 to 12 km apart), and a linear interpolation of an exponential between texels
-    # overestimates it (by 10 % and more on Mars). J/σ_s — the phase-weighted mean radiance
-    # — is smooth in r: interpolate that and multiply by σ_s at each sample point.
+    _, _, n_t, n_psi, n_lambda = J.shape
     beta_sca = np.array([o.beta_sca for o in atm.optics])             # (C, L)
 
     def sigma(rho):
         """σ_s (..., L) [1/m] from the constituents' densities (..., C)."""
         return np.maximum(rho @ beta_sca, 1e-30)
 
+    # J at the θ' of each ν texel and of SUB − 1 more between two (geometric in t), per
+    # unit σ_s: (n_r, n_μs, n_θ, n_ψ, L). A ray inside the band is at its texel's ν; one
+    # outside (clamped, see below) takes the nearest of these.
+    n_theta = SUB * (n_nu - 1) + 1
+    theta_axis = np.arccos(np.clip(geo.nu_from_unit(np.arange(n_theta) / (n_theta - 1)), -1.0, 1.0))
+    x_t = np.interp(np.sqrt(theta_axis / np.pi), t_nodes, np.arange(n_t))
+    i_t = np.clip(np.floor(x_t).astype(np.intp), 0, max(n_t - 2, 0))
+    f_t = np.clip(x_t - i_t, 0.0, 1.0)[:, None, None]
+    if n_t > 1:
+        J_nu = lerp_geometric(J[:, :, i_t], J[:, :, i_t + 1], f_t)
+    else:
+        J_nu = J[:, :, i_t]
     rho_texels = np.stack([dens(r4[:, 0, 0, 0] - shape.bottom_radius)
                            for dens in atm.densities], axis=-1)
-    J32 = (J / sigma(rho_texels)[:, None, None, None, :]).astype(np.float32)
-    out = np.zeros_like(J)
+    flat = (J_nu / sigma(rho_texels)[:, None, None, None, :]).astype(np.float32).reshape(-1, n_lambda)
+    out = np.zeros(r4.shape + (n_lambda,))
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
     n_samples = steps + 1
-    per_mu = max(1, 2_000_000 // (n_mu_s * n_nu * n_samples * n_lambda))
+    per_mu = max(1, 1_000_000 // (n_mu_s * n_nu * n_samples * n_lambda))
+    dpsi = 2.0 * np.pi / n_psi
 
     def chunk(kj):
         k, js = kj
-        i_nu, f_nu = axis_index(geo.nu_unit(nu4[k, js]), n_nu, centred=False)   # (m, n_μs, n_ν)
         r = r4[k, js, 0, 0][:, None, None, None]
         mu = mu4[k, js, 0, 0][:, None, None, None]
         ground = ground4[k, js, 0, 0][:, None, None, None]
@@ -728,37 +754,85 @@ def _integrate_density(atm, J, r4, mu4, mu_s4, nu4, ground4, steps):
         ends[..., 1:, :] += 0.5 * g
         ends[..., :-1, :] += 0.5 * g
         ends = ends * sigma(m.rho).astype(np.float32)               # (m, 1, 1, S+1, L)
-        # (r, μ) filter of each sample, shared by all (μ_s, ν): J on the sample's
-        # (μ_s, ν) slice, (m, S+1, n_μs, n_ν, L).
-        _, _, u_mu, u_r = geo.scattering_uvwz(shape, m.r[:, 0, 0], m.mu[:, 0, 0], 1.0, 1.0,
-                                              np.broadcast_to(ground[:, 0, 0], m.r[:, 0, 0].shape))
-        i_r, f_r = axis_index(u_r, n_r)
-        i_m, f_m = axis_index(u_mu, n_mu)
-        f_r = f_r.astype(np.float32)[..., None, None, None]
-        f_m = f_m.astype(np.float32)[..., None, None, None]
-        slab = ((J32[i_r, i_m] * (1 - f_m) + J32[i_r, i_m + 1] * f_m) * (1 - f_r)
-                + (J32[i_r + 1, i_m] * (1 - f_m) + J32[i_r + 1, i_m + 1] * f_m) * f_r)
-        flat = slab.reshape(-1, n_lambda)
-        # μ_s at every sample of every (μ_s, ν) ray: (m, n_μs, n_ν, S+1).
+        # r filter of each sample (shared by all its (μ_s, ν)).
+        _, _, _, u_r = geo.scattering_uvwz(shape, m.r, m.mu, 1.0, 1.0,
+                                           np.broadcast_to(ground, m.r.shape))
+        i_r, f_r = axis_index(u_r, n_r)                                # (m, 1, 1, S+1)
+        # μ_s and ψ at every sample of every (μ_s, ν) ray: (m, n_μs, n_ν, S+1).
         nu = nu4[k, js][..., None]
+        k_nu = np.rint(geo.nu_unit(nu) * (n_theta - 1)).astype(np.intp)
+        sin_theta = np.sqrt(np.maximum(1.0 - nu * nu, 0.0))
         mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)
         i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, mu_s), n_mu_s), n_mu_s)
-        ray = np.arange(mu_s.shape[0])[:, None, None, None] * n_samples
-        base = ((ray + np.arange(n_samples)) * n_mu_s + i_s) * n_nu + i_nu[..., None]
-        w_s = f_s.astype(np.float32)[..., None]
-        w_nu = f_nu[..., None, None].astype(np.float32)
-        # Geometric in μ_s (:func:`~mie_core.lut.texture.lerp_geometric`): along a view ray
-        # at twilight the sample points' suns sink below the texels' and J falls
-        # exponentially between them (linear: up to +44 % in the Earth's twilight sky).
-        lo = (np.take(flat, base, axis=0) * (1 - w_nu)
-              + np.take(flat, base + 1, axis=0) * w_nu)
-        hi = (np.take(flat, base + n_nu, axis=0) * (1 - w_nu)
-              + np.take(flat, base + n_nu + 1, axis=0) * w_nu)
-        value = lerp_geometric(lo, hi, w_s)
+        # The azimuth about the sun (sun_frame_directions: μ = cos θ' μ_s − sin θ' cos ψ
+        # sin θ_s); J is even in ψ (the sun's vertical plane is a mirror), so ψ ∈ [0, π].
+        sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
+        cos_psi = NUMPY.div(nu * mu_s - m.mu, sin_theta * sin_s)
+        y = np.arccos(np.clip(cos_psi, -1.0, 1.0)) / dpsi - 0.5
+        j0 = np.floor(y).astype(np.intp)
+        f_p = (y - j0).astype(np.float32)[..., None]
+        j1 = (j0 + 1) % n_psi
+        j0 %= n_psi
+        fr = f_r.astype(np.float32)[..., None]
+        sides = []
+        for ds in (0, 1):
+            row = ((i_r * n_mu_s + i_s + ds) * n_theta + k_nu) * n_psi
+            up = n_mu_s * n_theta * n_psi                                     # the next r texel
+            v = ((np.take(flat, row + j0, axis=0) * (1.0 - f_p)
+                  + np.take(flat, row + j1, axis=0) * f_p) * (1.0 - fr)
+                 + (np.take(flat, row + up + j0, axis=0) * (1.0 - f_p)
+                    + np.take(flat, row + up + j1, axis=0) * f_p) * fr)
+            sides.append(v)
+        value = lerp_geometric(sides[0], sides[1], f_s.astype(np.float32)[..., None])
         out[k, js] = np.einsum("...il,...il->...l", value, ends)
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)])
+    nominal = geo.nominal_scattering_coordinates(shape)[3]
+    return _extend_beyond_band(out, np.abs(nu4 - nominal) < 1e-9)
+
+
+def _extend_beyond_band(table, valid, passes: int = 2):
+    """The texels outside the valid (μ, ν) band, ``passes`` deep, by linear extrapolation
+    along μ from the two texels inside.
+
+    At fixed (r, μ_s, ν) a table is linear in μ near the band's edge: there μ − μ_edge ∝ ψ²
+    (ψ the azimuth about the sun) and the light is even in ψ. So the texel just outside
+    should hold 2 f₁ − f₂ from the two next to it, and the filter then reads the right
+    value on the edge; held within [½, 2] × f₁. Each half of the μ axis (ground, sky) on
+    its own, as the filter never blends them.
+
+    Parameters
+    ----------
+    table : ndarray
+        (n_r, n_μ, n_μs, n_ν, L), any unit.
+    valid : ndarray of bool
+        (n_r, n_μ, n_μs, n_ν): texels inside the band.
+    passes : int, optional
+        How many texels deep to extend.
+
+    Returns
+    -------
+    ndarray
+        A copy of ``table`` with the extended texels replaced.
+    """
+    n_mu = table.shape[1]
+    half = n_mu // 2
+    out = table.copy()
+    known = valid.copy()
+    for _ in range(passes):
+        before = known.copy()
+        for i in range(n_mu):
+            for step in (1, -1):
+                i1, i2 = i + step, i + 2 * step
+                if not (0 <= i2 < n_mu) or (i < half) != (i2 < half):
+                    continue
+                fill = ~known[:, i] & before[:, i1] & before[:, i2]
+                if not fill.any():
+                    continue
+                f1, f2 = out[:, i1][fill], out[:, i2][fill]
+                out[:, i][fill] = np.clip(2.0 * f1 - f2, 0.5 * f1, 2.0 * f1)
+                known[:, i] |= fill
     return out
 
 

@@ -701,6 +701,34 @@ def scattering_coordinates(shape: TableShape):
     return r4, mu4, mu_s4, nu4, ground4
 
 
+def nominal_scattering_coordinates(shape: TableShape):
+    """(r, μ, μ_s, ν, hits_ground) of the texel centres *without* the (μ, ν) band clamp.
+
+    Outside cos(θ_v + θ_s) ≤ ν ≤ cos(θ_v − θ_s) these are no direction at all; they are
+    where a texel lies in texture space, which is what a table resampled from another
+    (the full grid's orders ≥ 2 from the coarse grid) needs: at these coordinates the
+    coarse grid's filter gives a smooth extension of its values beyond the band, so the
+    resampled table's own filter reproduces the coarse one everywhere, on the band's edge
+    too. Sampled at the clamped ν instead, a texel outside the band holds a direction
+    farther from the sun, and the forward-peaked second order of Martian dust came out
+    9–17 % low 5° above the sun (issue 13).
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+
+    Returns
+    -------
+    r, mu, mu_s, nu, hits_ground : ndarray
+        As :func:`scattering_coordinates`, ν the axis's own value, each (n_r, n_μ, n_μs, n_ν).
+    """
+    r4, mu4, mu_s4, _, ground4 = scattering_coordinates(shape)
+    n_nu = shape.scattering[3]
+    nu = np.clip(nu_from_unit(np.arange(n_nu) / (n_nu - 1)), -1.0, 1.0)
+    return r4, mu4, mu_s4, np.broadcast_to(nu, r4.shape), ground4
+
+
 # --- the sun's disc at the horizon -------------------------------------------------------
 
 def sun_visibility(shape: TableShape, r, mu_s, sun_angular_radius: float):

@@ -13,7 +13,6 @@ import numpy as np
 from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere import multiple_scattering as ms
 from mie_core.atmosphere.bake import compute_stages, fine_multiple_scattering
-from mie_core.atmosphere.parametrisation import scattering_coordinates
 from mie_core.lut.texture import sample_4d, sample_bilinear
 
 
@@ -39,7 +38,7 @@ class SpectralSky:
         combined = stages["single_molecular"]
         multiple = fine_multiple_scattering(stages, settings)
         if multiple is not None:
-            _, _, _, nu, _ = scattering_coordinates(self.shape)
+            _, _, _, nu, _ = geo.nominal_scattering_coordinates(self.shape)
             combined = combined + multiple / geo.rayleigh_phase(nu)[..., None]
         self.combined = combined
         self.xyz_weights = stages["xyz_weights"]
