@@ -503,9 +503,9 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
         return None
     atm = stages["atm"]
     coarse_shape = ms.coarse_optics(atm, settings).shape
-    # Each texel at its own coordinates, outside the valid (μ, ν) band too (see
-    # :func:`~mie_core.atmosphere.parametrisation.nominal_scattering_coordinates`).
-    coords = [a.reshape(-1) for a in geo.nominal_scattering_coordinates(atm.shape)]
+    # Near the sun each texel at its own coordinates, outside the valid (μ, ν) band too
+    # (see :func:`~mie_core.atmosphere.multiple_scattering.resampling_coordinates`).
+    coords = [a.reshape(-1) for a in ms.resampling_coordinates(atm.shape)]
     n_lambda = stages["multiple"].shape[-1]
     out = np.empty((coords[0].size, n_lambda), np.float32)   # as the images: float32
     coarse = stages["multiple"].astype(np.float32)
@@ -727,7 +727,7 @@ def assemble_images(stages: dict, settings: BakeSettings):
     if multiple is not None:
         # Bruneton's combined texture: orders ≥ 2 divided by the Rayleigh phase function,
         # which the renderer multiplies back (so one table carries both).
-        _, _, _, nu, _ = geo.nominal_scattering_coordinates(atm.shape)
+        _, _, _, nu, _ = ms.resampling_coordinates(atm.shape)
         multiple /= geo.rayleigh_phase(nu)[..., None].astype(np.float32)   # in place: the
         multiple += combined                                                # largest array
         combined = multiple

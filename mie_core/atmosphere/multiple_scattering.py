@@ -658,6 +658,12 @@ def _ground_lookup(shape, r_irr, mu_s_irr, table):
     return lookup
 
 
+#: Rays of coarse texels outside the (μ, ν) band whose own ν is within this angle of the
+#: sun are marched at that ν (a smooth extension, see :func:`_integrate_density`); farther
+#: out at the clamped ν (the band's edge). Chosen by measurement against the order-2
+#: quadrature: mars-dust mean |error| 5.2 % with the clamp everywhere, 4.6 % with 10°
+#: (5° below a sun 30° high −9/−14/−20 % → −2/−2/+1 %), 4.8 % with 30°; Earth unchanged.
+NOMINAL_NU_WITHIN = np.radians(10.0)
 SUB = 4   # θ' samples per ν texel of the J lookup (:func:`_integrate_density`)
 
 
@@ -678,10 +684,12 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     so J is first interpolated to each ν texel's θ', geometrically in t: between the t
     nodes (14° and 21° from the sun, say) the dust's J is convex and a linear
     interpolation overestimated it by up to 13 %, a geometric one by 7 %. Each texel's ray
-    is marched at its own ν — outside the band too, where that is no direction but a
-    smooth extension (the sun at angle θ' in its own vertical plane, ψ clamped) — and the
-    two texels nearest the band on either side are then replaced by a linear
-    extrapolation from inside it (:func:`_extend_beyond_band`).
+    is marched at the clamped ν outside the band (the edge's direction; J there from the
+    nearest of ``SUB`` θ' samples per ν texel) — or, within ``NOMINAL_NU_WITHIN`` of the
+    sun, at its own ν, where that is no direction but a smooth extension (the sun at angle
+    θ' in its own vertical plane, ψ clamped) — and the two texels nearest the band on
+    either side are then replaced by a linear extrapolation from inside it
+    (:func:`_extend_beyond_band`).
 
     The view path depends on (r, μ) only, so it is marched once and shared over (μ_s, ν);
     r, μ_s and ψ vary per sample. J is proportional to the local scattering coefficient
@@ -742,6 +750,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     per_mu = max(1, 1_000_000 // (n_mu_s * n_nu * n_samples * n_lambda))
     dpsi = 2.0 * np.pi / n_psi
 
+    nominal = geo.nominal_scattering_coordinates(shape)[3]
+
     def chunk(kj):
         k, js = kj
         r = r4[k, js, 0, 0][:, None, None, None]
@@ -760,6 +770,9 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         i_r, f_r = axis_index(u_r, n_r)                                # (m, 1, 1, S+1)
         # μ_s and ψ at every sample of every (μ_s, ν) ray: (m, n_μs, n_ν, S+1).
         nu = nu4[k, js][..., None]
+        # Near the sun the light changes fastest with the angle from it: keep that angle.
+        near = nominal[k, js][..., None] > np.cos(NOMINAL_NU_WITHIN)
+        nu = np.where(near, nominal[k, js][..., None], nu)
         k_nu = np.rint(geo.nu_unit(nu) * (n_theta - 1)).astype(np.intp)
         sin_theta = np.sqrt(np.maximum(1.0 - nu * nu, 0.0))
         mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)
@@ -788,8 +801,35 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)])
-    nominal = geo.nominal_scattering_coordinates(shape)[3]
     return _extend_beyond_band(out, np.abs(nu4 - nominal) < 1e-9)
+
+
+def resampling_coordinates(shape):
+    """(r, μ, μ_s, ν, hits_ground) at which the full grid samples the coarse grid's orders ≥ 2.
+
+    Sky rays at each texel's own ν, outside the (μ, ν) band too
+    (:func:`~mie_core.atmosphere.parametrisation.nominal_scattering_coordinates`): there
+    the coarse grid's filter is a smooth extension beyond the band, and the full grid's
+    filter reproduces the coarse one on the band's edge (sampled at the clamped ν, a
+    texel just above or below the sun held a direction farther from it, and the Martian
+    second order came out 9–17 % low 5° above the sun, issue 13). Ground rays at the
+    clamped ν (a real direction): they end on the ground within a short distance, no
+    aureole to keep, and the nominal ν left a kink 6° below the horizon (the sky view
+    missed it by 1.2 %).
+
+    Parameters
+    ----------
+    shape : TableShape
+        The full grid's shape.
+
+    Returns
+    -------
+    r, mu, mu_s, nu, hits_ground : ndarray
+        Each (n_r, n_μ, n_μs, n_ν).
+    """
+    r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
+    nominal = geo.nominal_scattering_coordinates(shape)[3]
+    return r4, mu4, mu_s4, np.where(ground4, nu4, nominal), ground4
 
 
 def _extend_beyond_band(table, valid, passes: int = 2):

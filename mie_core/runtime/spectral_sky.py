@@ -38,7 +38,7 @@ class SpectralSky:
         combined = stages["single_molecular"]
         multiple = fine_multiple_scattering(stages, settings)
         if multiple is not None:
-            _, _, _, nu, _ = geo.nominal_scattering_coordinates(self.shape)
+            _, _, _, nu, _ = ms.resampling_coordinates(self.shape)
             combined = combined + multiple / geo.rayleigh_phase(nu)[..., None]
         self.combined = combined
         self.xyz_weights = stages["xyz_weights"]
