@@ -681,9 +681,9 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     above the sun against the deterministic order-2 quadrature (issue 13).
 
     θ' is constant along a ray (the angle between the view and the sun does not change),
-    so J is first interpolated to each ν texel's θ', geometrically in t: between the t
-    nodes (14° and 21° from the sun, say) the dust's J is convex and a linear
-    interpolation overestimated it by up to 13 %, a geometric one by 7 %. Each texel's ray
+    so J is first interpolated to each ν texel's θ' (:func:`_interpolate_t`, a monotone
+    cubic of ln J in t: between the t nodes the dust's J is convex, and a linear
+    interpolation overestimated it by up to 13 %). Each texel's ray
     is marched at the clamped ν outside the band (the edge's direction; J there from the
     nearest of ``SUB`` θ' samples per ν texel) — or, within ``NOMINAL_NU_WITHIN`` of the
     sun, at its own ν, where that is no direction but a smooth extension (the sun at angle
@@ -729,18 +729,12 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         """σ_s (..., L) [1/m] from the constituents' densities (..., C)."""
         return np.maximum(rho @ beta_sca, 1e-30)
 
-    # J at the θ' of each ν texel and of SUB − 1 more between two (geometric in t), per
+    # J at the θ' of each ν texel and of SUB − 1 more between two (_interpolate_t), per
     # unit σ_s: (n_r, n_μs, n_θ, n_ψ, L). A ray inside the band is at its texel's ν; one
     # outside (clamped, see below) takes the nearest of these.
     n_theta = SUB * (n_nu - 1) + 1
     theta_axis = np.arccos(np.clip(geo.nu_from_unit(np.arange(n_theta) / (n_theta - 1)), -1.0, 1.0))
-    x_t = np.interp(np.sqrt(theta_axis / np.pi), t_nodes, np.arange(n_t))
-    i_t = np.clip(np.floor(x_t).astype(np.intp), 0, max(n_t - 2, 0))
-    f_t = np.clip(x_t - i_t, 0.0, 1.0)[:, None, None]
-    if n_t > 1:
-        J_nu = lerp_geometric(J[:, :, i_t], J[:, :, i_t + 1], f_t)
-    else:
-        J_nu = J[:, :, i_t]
+    J_nu = _interpolate_t(J, t_nodes, np.sqrt(theta_axis / np.pi))
     rho_texels = np.stack([dens(r4[:, 0, 0, 0] - shape.bottom_radius)
                            for dens in atm.densities], axis=-1)
     flat = (J_nu / sigma(rho_texels)[:, None, None, None, :]).astype(np.float32).reshape(-1, n_lambda)
@@ -830,6 +824,24 @@ def resampling_coordinates(shape):
     r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
     nominal = geo.nominal_scattering_coordinates(shape)[3]
     return r4, mu4, mu_s4, np.where(ground4, nu4, nominal), ground4
+
+
+def _interpolate_t(J, t_nodes, t):
+    """J (n_r, n_μs, n_t, n_ψ, L) at t = √(θ'/π) (axis 2): a monotone cubic (PCHIP,
+    Fritsch & Carlson 1980, :class:`scipy.interpolate.PchipInterpolator`) of ln J.
+
+    Between the quadrature's t nodes the Martian dust's J is strongly convex (its forward
+    peak convolved with the aureole): 17.5° from the sun, between nodes 14° and 21°, a
+    linear interpolation of J was 6–13 % high and a linear one of ln J 3–7 %, against the
+    truth's angular quadrature of the order-1 light; a PCHIP of ln J 2–3 %, what J has at
+    the nodes themselves. Monotone, so it never overshoots between nodes; held constant
+    beyond the end nodes; J ≤ 0 (no light) is floored at 1e-300 first."""
+    if J.shape[2] == 1:
+        return np.repeat(J, t.size, axis=2)
+    from scipy.interpolate import PchipInterpolator
+
+    log_j = np.log(np.maximum(J, 1e-300))
+    return np.exp(PchipInterpolator(t_nodes, log_j, axis=2)(np.clip(t, t_nodes[0], t_nodes[-1])))
 
 
 def _extend_beyond_band(table, valid, passes: int = 2):
