@@ -840,7 +840,7 @@ def _interpolate_t(J, t_nodes, t):
         return np.repeat(J, t.size, axis=2)
     from scipy.interpolate import PchipInterpolator
 
-    log_j = np.log(np.maximum(J, 1e-300))
+    log_j = np.log(np.maximum(J.astype(np.float64), 1e-300))
     return np.exp(PchipInterpolator(t_nodes, log_j, axis=2)(np.clip(t, t_nodes[0], t_nodes[-1])))
 
 
