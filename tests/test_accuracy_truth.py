@@ -131,3 +131,34 @@ def test_mars_all_orders_match_the_monte_carlo(all_orders_mars, direction):
           "σ", np.round(mc.total_se / mc.total, 4))
     assert np.all(np.abs(ours - mc.total) <= 0.05 * mc.total + 4.0 * mc.total_se), \
         (direction, ours, mc.total, mc.total_se)
+
+
+@pytest.fixture(scope="module")
+def second_order_mars(stage_cache, single_mars):
+    """Order 2 alone of the production tables: sky(orders 2) − sky(orders 1)."""
+    orders_2 = _sky("mars-dust", stage_cache, 2)
+    return lambda *d: orders_2(*d) - single_mars(*d)
+
+
+# The forward peak's second scattering just above and below a sun 30° high, 17° beside it,
+# and the antisolar side (the (μ, ν) band's edge, where the old lookup of J failed).
+MARS_O2 = [(0.0, 60.0, 55.0, 0.0),    # 5° above the sun
+           (0.0, 60.0, 65.0, 0.0),    # 5° below
+           (0.0, 60.0, 60.0, 180.0)]  # 120° from the sun, across the zenith
+
+
+@pytest.mark.parametrize("direction", MARS_O2)
+def test_mars_second_order_matches_the_quadrature(second_order_mars, direction):
+    """The Martian dust's second order on the edge of the tables' (μ, ν) band within 6 % of
+    the deterministic order-2 quadrature (``truth.order2_quadrature``; itself checked
+    against the Monte Carlo's order 2 in test_truth_monte_carlo.py). Before J stayed in
+    the sun's frame (issue 13): 5° above the sun −15/−21/−27 % (R/G/B), 5° below
+    −15/−21/−27 %, antisolar +11/+12/+10 %; measured now +0.8/+1.4/+4.0 %, −0.8/−0.4/+1.9 %,
+    +4.0/+4.3/+3.4 %."""
+    from tests.truth.order2_quadrature import order2
+
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    ref = order2(truth, *direction)
+    err = second_order_mars(*direction) / ref - 1.0
+    print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.06), (direction, err)
