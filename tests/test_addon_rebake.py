@@ -124,9 +124,13 @@ def test_panel_shows_the_expected_time_before_bake(bpy_module, addon, cache_dir,
     from blender_addon.ui import WORLD_PT_mie_sky
     from tests.test_addon import _Layout
 
-    # A sky no other test bakes (mars-dust at this amount): nothing of it is in the cache.
+    # A sky no other test bakes (mars-dust at this amount and hematite fraction): nothing
+    # of it is in the cache, its Mie optics included (an amount alone reuses the optics of
+    # another test's mars-dust bake, and without them in the first estimate the ratio
+    # below hung on the multiple scattering's share of a preview bake, about one half).
     scene, world = _world(bpy_module, "mars-dust", albedo=0.27)
     world.mie_sky.particle_amount = 0.77
+    world.mie_sky.use_inclusion_fraction, world.mie_sky.inclusion_fraction = True, 0.037
     ctx = type("Ctx", (), {"world": world, "scene": scene})()
 
     def lines():
