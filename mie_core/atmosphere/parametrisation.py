@@ -659,48 +659,6 @@ def transmittance_r_mu(shape: TableShape, u, v):
     return r, np.clip(mu, -1.0, 1.0)
 
 
-def scattering_coordinates(shape: TableShape):
-    """(r, μ, μ_s, ν, hits_ground) at every texel centre of the 4D tables.
-
-    Bruneton's GetRMuMuSNuFromScatteringTextureFragCoord.
-
-    Parameters
-    ----------
-    shape : TableShape
-        The tables' shape.
-
-    Returns
-    -------
-    r, mu, mu_s, nu, hits_ground : ndarray
-        Radius [m], cosines of the view zenith, sun zenith and view–sun angles
-        [unitless] and whether the ray hits the ground, each of shape
-        (n_r, n_μ, n_μs, n_ν).
-    """
-    n_r, n_mu, n_mu_s, n_nu = shape.scattering
-    R0 = shape.bottom_radius
-    u_r = (np.arange(n_r) + 0.5) / n_r
-    u_mu = (np.arange(n_mu) + 0.5) / n_mu
-    u_mu_s = (np.arange(n_mu_s) + 0.5) / n_mu_s
-    u_nu = np.arange(n_nu) / (n_nu - 1)  # ν samples include both ends
-
-    rho_lo, rho_hi = shape.rho_bounds
-    rho = rho_lo + (rho_hi - rho_lo) * unit_range(u_r, n_r)
-    r = np.sqrt(rho * rho + R0 * R0)
-    mu, ground = mu_from_view_coord(shape, r[:, None], u_mu[None, :], n_mu)  # (n_r, n_μ)
-    ground = ground[0]
-    mu_s = mu_s_from_unit(shape, unit_range(u_mu_s, n_mu_s))
-    nu = np.clip(nu_from_unit(u_nu), -1.0, 1.0)
-
-    r4 = np.broadcast_to(r[:, None, None, None], (n_r, n_mu, n_mu_s, n_nu))
-    mu4 = np.broadcast_to(mu[:, :, None, None], r4.shape)
-    mu_s4 = np.broadcast_to(mu_s[None, None, :, None], r4.shape)
-    # ν is limited by μ and μ_s: cos(θ_v + θ_s) ≤ ν ≤ cos(θ_v − θ_s).
-    s = np.sqrt((1.0 - mu4 ** 2) * (1.0 - mu_s4 ** 2))
-    nu4 = np.clip(nu[None, None, None, :], mu4 * mu_s4 - s, mu4 * mu_s4 + s)
-    ground4 = np.broadcast_to(ground[None, :, None, None], r4.shape)
-    return r4, mu4, mu_s4, nu4, ground4
-
-
 def nominal_scattering_coordinates(shape: TableShape):
     """(r, μ, μ_s, ν, hits_ground) of the texel centres *without* the (μ, ν) band clamp.
 
@@ -723,10 +681,51 @@ def nominal_scattering_coordinates(shape: TableShape):
     r, mu, mu_s, nu, hits_ground : ndarray
         As :func:`scattering_coordinates`, ν the axis's own value, each (n_r, n_μ, n_μs, n_ν).
     """
-    r4, mu4, mu_s4, _, ground4 = scattering_coordinates(shape)
-    n_nu = shape.scattering[3]
-    nu = np.clip(nu_from_unit(np.arange(n_nu) / (n_nu - 1)), -1.0, 1.0)
-    return r4, mu4, mu_s4, np.broadcast_to(nu, r4.shape), ground4
+    n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    R0 = shape.bottom_radius
+    u_r = (np.arange(n_r) + 0.5) / n_r
+    u_mu = (np.arange(n_mu) + 0.5) / n_mu
+    u_mu_s = (np.arange(n_mu_s) + 0.5) / n_mu_s
+    u_nu = np.arange(n_nu) / (n_nu - 1)  # ν samples include both ends
+
+    rho_lo, rho_hi = shape.rho_bounds
+    rho = rho_lo + (rho_hi - rho_lo) * unit_range(u_r, n_r)
+    r = np.sqrt(rho * rho + R0 * R0)
+    mu, ground = mu_from_view_coord(shape, r[:, None], u_mu[None, :], n_mu)  # (n_r, n_μ)
+    ground = ground[0]
+    mu_s = mu_s_from_unit(shape, unit_range(u_mu_s, n_mu_s))
+    nu = np.clip(nu_from_unit(u_nu), -1.0, 1.0)
+
+    r4 = np.broadcast_to(r[:, None, None, None], (n_r, n_mu, n_mu_s, n_nu))
+    mu4 = np.broadcast_to(mu[:, :, None, None], r4.shape)
+    mu_s4 = np.broadcast_to(mu_s[None, None, :, None], r4.shape)
+    nu4 = np.broadcast_to(nu[None, None, None, :], r4.shape)
+    ground4 = np.broadcast_to(ground[None, :, None, None], r4.shape)
+    return r4, mu4, mu_s4, nu4, ground4
+
+
+def scattering_coordinates(shape: TableShape):
+    """(r, μ, μ_s, ν, hits_ground) at every texel centre of the 4D tables.
+
+    Bruneton's GetRMuMuSNuFromScatteringTextureFragCoord: the texel centres of
+    :func:`nominal_scattering_coordinates` with ν clamped into its valid band.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The tables' shape.
+
+    Returns
+    -------
+    r, mu, mu_s, nu, hits_ground : ndarray
+        Radius [m], cosines of the view zenith, sun zenith and view–sun angles
+        [unitless] and whether the ray hits the ground, each of shape
+        (n_r, n_μ, n_μs, n_ν).
+    """
+    r4, mu4, mu_s4, nu4, ground4 = nominal_scattering_coordinates(shape)
+    # ν is limited by μ and μ_s: cos(θ_v + θ_s) ≤ ν ≤ cos(θ_v − θ_s).
+    s = np.sqrt((1.0 - mu4 ** 2) * (1.0 - mu_s4 ** 2))
+    return r4, mu4, mu_s4, np.clip(nu4, mu4 * mu_s4 - s, mu4 * mu_s4 + s), ground4
 
 
 # --- the sun's disc at the horizon -------------------------------------------------------
