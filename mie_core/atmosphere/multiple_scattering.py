@@ -753,11 +753,15 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         ground = ground4[k, js, 0, 0][:, None, None, None]
         m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
         t_view, f = segment_transmittance(m.ell, atm.beta_ext)       # (m, 1, 1, S, L)
-        g = (m.length[..., None] * t_view * f)
+        # Each segment's ∫ σ_s e^{−τ} ds from its optical lengths (the log-mean density of
+        # its ends, exact for an exponential profile), spread onto its two ends, where J/σ_s
+        # (smooth along the ray) multiplies it — as the single scattering does. The
+        # trapezoid of σ_s at the ends overestimated the dust's (H ≈ 11 km, 3–4 km
+        # segments) by Δh²/(12 H²): the Martian second order 4–5 % high at the zenith.
+        g = (m.ell @ beta_sca) * t_view * f                          # (m, 1, 1, S, L)
         ends = np.zeros(g.shape[:-2] + (n_samples, n_lambda), np.float32)
         ends[..., 1:, :] += 0.5 * g
         ends[..., :-1, :] += 0.5 * g
-        ends = ends * sigma(m.rho).astype(np.float32)               # (m, 1, 1, S+1, L)
         # r filter of each sample (shared by all its (μ_s, ν)).
         _, _, _, u_r = geo.scattering_uvwz(shape, m.r, m.mu, 1.0, 1.0,
                                            np.broadcast_to(ground, m.r.shape))
