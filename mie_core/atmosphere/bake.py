@@ -396,7 +396,8 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
             **{f"particle_{i}": tuple(coarse_shape.scattering) + (n_lam,)
                for i in range(len(atm.particles))}},
         "multiple_scattering": lambda: {
-            "scattering": (tuple(coarse_shape.scattering) + (n_lam,)) if settings.orders >= 2
+            "scattering": (tuple(ms.result_shape(coarse_shape, settings).scattering) + (n_lam,))
+            if settings.orders >= 2
             else (0,),
             "irradiance": tuple(settings.irradiance_size[::-1]) + (n_lam,),
             "order_energy": None, "orders_run": ()},
@@ -502,7 +503,7 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
     if stages["multiple"] is None:
         return None
     atm = stages["atm"]
-    coarse_shape = ms.coarse_optics(atm, settings).shape
+    coarse_shape = ms.result_shape(ms.coarse_optics(atm, settings).shape, settings)
     # Near the sun each texel at its own coordinates, outside the valid (μ, ν) band too
     # (see :func:`~mie_core.atmosphere.multiple_scattering.resampling_coordinates`).
     coords = [a.reshape(-1) for a in ms.resampling_coordinates(atm.shape)]

@@ -429,7 +429,8 @@ class MultipleScatteringResult:
     shape : TableShape
         The coarse grid's shape.
     scattering : ndarray
-        (n_r, n_μ, n_μs, n_ν, L) radiance of orders 2..N, coarse grid.
+        (n_r, n_μ, n_μs, n_ν, L) radiance of orders 2..N on :func:`result_shape` (the coarse
+        grid with the full grid's ν axis).
     irradiance : ndarray
         (n_r, n_μs, L) indirect irradiance of orders 1..N−1 on the irradiance grid.
     order_energy : list
@@ -485,7 +486,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         return direct_irradiance(atm, optical_length, np.full_like(mu_s_g, R0), mu_s_g)
 
     ground_irradiance = ground_irradiance_direct
-    total_s = np.zeros(r4.shape + (n_lambda,))
+    J_total = None
     total_e = np.zeros(r_irr.shape + (n_lambda,))
     single_energy = float(np.mean(single_coarse[0] @ lum))
     energies = []
@@ -522,6 +523,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             j_quad = np.matmul(k, np.ascontiguousarray(incident.transpose(2, 1, 0), np.float32))
             j_quad = j_quad.transpose(2, 1, 0)                                     # (S, Q, L)
             J[i] = j_quad.reshape(J.shape[1:])
+        J_total = J.copy() if J_total is None else J_total + J
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
         # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
         # horizon, so the quadrature needs no node on it, and the aureole is resolved.
@@ -536,10 +538,10 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             delta_e[ps] = np.einsum("pq,pql->pl", quad.weight * np.maximum(mu_h[ps], 0.0), l_h)
         delta_e = delta_e.reshape(mu_s_irr.shape + (n_lambda,))
         total_e += delta_e
-        # 3. radiance of order n: integrate J along the view rays.
+        # 3. radiance of order n (the next order's incident light): integrate J along the
+        # view rays of the coarse grid.
         delta_s = _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4,
                                      settings.multiple_scattering_steps)
-        total_s += delta_s
         energies.append(float(np.mean(delta_s @ lum)))
         # The next order reflects this order's irradiance at the ground.
         ground_irradiance = _ground_lookup(shape, r_irr, mu_s_irr, delta_e)
@@ -549,7 +551,14 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         accumulated = single_energy + sum(energies)
         if settings.order_threshold > 0 and energies[-1] < settings.order_threshold * accumulated:
             break
-    return MultipleScatteringResult(shape, total_s, total_e, energies, order)
+    # The sum of orders ≥ 2 is the view-ray integral of the sum of their J (the integral is
+    # linear): done once, on the result grid, whose ν axis is as fine as the full grid's
+    # (:func:`result_shape`).
+    out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
+    total_s = _integrate_density(out_atm, J_total, t_nodes,
+                                 *scattering_coordinates(out_atm.shape),
+                                 settings.multiple_scattering_steps)
+    return MultipleScatteringResult(out_atm.shape, total_s, total_e, energies, order)
 
 
 def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, settings,
@@ -633,10 +642,12 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     sigma = np.einsum("cr,cl->rl", np.array([dens(h) for dens in atm.densities]), beta_sca)
     # Isotropic: one value per (r, μ_s), the sun's frame with one node in t and in ψ.
     J = (sigma[:, None, :] * psi)[:, :, None, None, :]
-    total_s = _integrate_density(atm, J, np.zeros(1), r4, mu4, mu_s4, nu4, ground4, steps)
+    out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
+    total_s = _integrate_density(out_atm, J, np.zeros(1), *scattering_coordinates(out_atm.shape),
+                                 steps)
     # Ground and sky irradiance: hemisphere of single + multiple scattering.
     single = OrderTables(shape, 1, single_coarse[0], tuple(single_coarse[1]), atm.particles)
-    multi = OrderTables(shape, 2, delta_scattering=total_s)
+    multi = OrderTables(out_atm.shape, 2, delta_scattering=total_s)
     hemi = sphere_quadrature(max(settings.directions[0] // 2, 2), settings.directions[1], True)
     r_irr, mu_s_irr = irradiance_coordinates(shape)
     s_irr = np.sqrt(1.0 - mu_s_irr ** 2)[..., None]
@@ -647,7 +658,7 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     irradiance = np.einsum("...q,...ql->...l", hemi.weight * hemi.mu, l_h)
     if progress is not None:
         progress(1.0)
-    return MultipleScatteringResult(shape, total_s, irradiance, [], 0)
+    return MultipleScatteringResult(out_atm.shape, total_s, irradiance, [], 0)
 
 
 def _ground_lookup(shape, r_irr, mu_s_irr, table):
@@ -890,6 +901,34 @@ def _extend_beyond_band(table, valid, passes: int = 2):
                 out[:, i][fill] = np.clip(2.0 * f1 - f2, 0.5 * f1, 2.0 * f1)
                 known[:, i] |= fill
     return out
+
+
+def result_shape(shape, settings):
+    """The grid of the multiple-scattering result: the coarse grid (``shape``) with as many
+    ν texels as the full grid (or the coarse grid, if it has more).
+
+    Why: the orders ≥ 2 of forward-peaked particles keep an aureole and the dust's
+    backscatter lobe, both sharper than the coarse ν axis; the full grid resampled from 16
+    coarse ν texels is piecewise linear between them whatever its own ν count (the horizon
+    away from a Martian sun 4° high, in the 157–180° texel: order 2 18 % low; 17° from a sun
+    30° high 6–16 % high, against the order-2 quadrature). The iteration itself stays on the
+    coarse grid (the next order's incident light is integrated over the sphere, which
+    smooths it); only the sum of J over the orders is integrated on this grid.
+
+    Parameters
+    ----------
+    shape : TableShape
+        The coarse grid's shape.
+    settings : BakeSettings
+        The bake's settings (``scattering_size``).
+
+    Returns
+    -------
+    TableShape
+    """
+    n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    n_nu = max(n_nu, int(settings.scattering_size[3]))
+    return dataclasses.replace(shape, scattering=(n_r, n_mu, n_mu_s, n_nu))
 
 
 def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
