@@ -36,13 +36,14 @@ def stage_cache(tmp_path_factory):
     return tmp_path_factory.mktemp("truth-stages")
 
 
-def _sky(preset, cache, orders):
+def _sky(preset, cache, orders, **overrides):
     from mie_core.atmosphere.settings import resolve_settings
     from mie_core.atmosphere.spec import load_preset
     from mie_core.runtime.spectral_sky import SpectralSky
 
     spec = load_preset(preset)
-    settings = resolve_settings("production", wavelengths_nm=WAVELENGTHS, orders=orders)
+    settings = resolve_settings("production", wavelengths_nm=WAVELENGTHS, orders=orders,
+                                **overrides)
     sky = SpectralSky(spec, settings, cache)
     R0 = spec.planet.bottom_radius
 
@@ -153,8 +154,11 @@ def test_mars_second_order_matches_the_quadrature(second_order_mars, direction):
     the deterministic order-2 quadrature (``truth.order2_quadrature``; itself checked
     against the Monte Carlo's order 2 in test_truth_monte_carlo.py). Before J stayed in
     the sun's frame (issue 13): 5° above the sun −15/−21/−27 % (R/G/B), 5° below
-    −15/−21/−27 %, antisolar +11/+12/+10 %; measured now +0.8/+1.4/+4.0 %, −0.8/−0.4/+1.9 %,
-    +4.0/+4.3/+3.4 %."""
+    −15/−21/−27 %, antisolar +11/+12/+10 %; then +0.8/+1.4/+4.0 %, −0.8/−0.4/+1.9 %,
+    +4.0/+4.3/+3.4 %; since the view-ray integral's segment weights are exact for the
+    dust's exponential profile (its trapezoid had hidden a few per cent of deficit here)
+    −3.5/−3.0/−0.5 %, −4.9/−4.5/−2.3 %, +1.1/+1.4/+0.6 % (the −3…−5 % near this sun does
+    not change with any table size or quadrature: a bias still to find)."""
     from tests.truth.order2_quadrature import order2
 
     truth = from_preset("mars-dust", WAVELENGTHS)
@@ -162,3 +166,36 @@ def test_mars_second_order_matches_the_quadrature(second_order_mars, direction):
     err = second_order_mars(*direction) / ref - 1.0
     print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
     assert np.all(np.abs(err) < 0.06), (direction, err)
+
+
+def test_mars_second_order_at_the_zenith(second_order_mars):
+    """The Martian second order at the zenith under a sun 60° high within 2 % of the
+    order-2 quadrature: the view-ray integral of J weights each segment by its exact
+    ∫σ_s e^{−τ} ds (log-mean density). With the trapezoid of σ_s at the segment ends it
+    was +4.6/+4.8/+4.8 % (R/G/B: the dust's exponential profile on 3–4 km segments);
+    measured now +0.2/+0.4/+0.7 %."""
+    from tests.truth.order2_quadrature import order2
+
+    direction = (0.0, 30.0, 0.0, 0.0)
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    err = second_order_mars(*direction) / order2(truth, *direction) - 1.0
+    print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.02), (direction, err)
+
+
+def test_mars_second_order_takes_the_full_grids_nu_axis(stage_cache):
+    """A full grid finer in ν than the coarse one gets orders ≥ 2 that fine: 10° above the
+    horizon away from a Martian sun 4° high (166° from it, the dust's backscatter), with
+    32 ν texels in the full grid and the coarse grid's 16, order 2 within 8 % of the
+    order-2 quadrature. When the full grid resampled the coarse one it was −18/−19/−15 %
+    (R/G/B) whatever its own ν count; measured now −5.8/−5.4/−3.7 %."""
+    from tests.truth.order2_quadrature import order2
+
+    nu32 = {"scattering_size": (16, 128, 48, 32)}
+    o2 = _sky("mars-dust", stage_cache, 2, **nu32)
+    o1 = _sky("mars-dust", stage_cache, 1, **nu32)
+    direction = (0.0, 86.0, 80.0, 180.0)
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    err = (o2(*direction) - o1(*direction)) / order2(truth, *direction) - 1.0
+    print(direction, "order 2 (ν 32): ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.08), (direction, err)
