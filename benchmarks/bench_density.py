@@ -1,0 +1,127 @@
+"""The second order's scattering density J against the truth's, point by point (issue 13).
+
+    python benchmarks/bench_density.py                      # mars-dust, production sizes
+    python benchmarks/bench_density.py --preset earth-clear --tier preview
+
+Where the second order's radiance differs from the truth (``bench_truth.py --orders 2``),
+this separates the two steps of the bake: J itself, or its integral along the view rays.
+The bake's J₂ (``multiple_scattering.compute_multiple_scattering``, captured as it is
+handed to the view-ray integral) is read at its own nodes — a coarse r and μ_s texel and a
+node (θ', ψ) of the sun-centred quadrature, so no interpolation is involved — and compared
+with the truth's J₂ = Σ_c β_sca,c ρ_c ∫ P_c(v·ω) L₁*(x, ω) dω at the same point and
+direction (``tests/truth/order2_quadrature``: its angular quadrature graded around the view
+and the sun and split at the horizon, L₁* by direct integrals along each ray, ground
+reflection included). Prints ours/truth − 1 per wavelength (680, 550, 440 nm); a table,
+not a test. Measured 2026-12-21 (mars-dust, production): within −2.3…+2.6 % at the nodes
+checked, except near-horizontal directions at the ground (elevation 0.3°: −5/−9/−15 %),
+where the ground/sky discontinuity of L₁* falls inside cells of the sun-centred
+quadrature, under the dust's forward peak.
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+WAVELENGTHS = (680.0, 550.0, 440.0)
+# (r texel, μ_s texel, t node, ψ node) of the production tier's coarse grid (8 × 24 μ_s)
+# and quadrature (24 t × 36 ψ): the sun 14.5° and 30.8° high, near it, far from it,
+# above the ground, and a direction along the horizon.
+NODES = [(0, 12, 10, 17), (0, 12, 16, 17), (0, 12, 20, 17), (1, 12, 10, 17), (0, 12, 16, 0),
+         (0, 12, 16, 9), (0, 16, 3, 17), (0, 16, 5, 17), (0, 16, 8, 17), (0, 16, 8, 9),
+         (4, 16, 8, 9), (0, 16, 12, 17)]
+
+
+def captured_density(preset: str, tier: str):
+    """The bake's J₂ (n_r, n_μs, n_t, n_ψ, L) [W·m⁻³·sr⁻¹·nm⁻¹], its t nodes, r [m] and μ_s
+    texels, from a bake with an empty stage cache."""
+    from mie_core.atmosphere import multiple_scattering as ms
+    from mie_core.atmosphere.bake import compute_stages
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
+
+    captured = {}
+    integrate = ms._integrate_density
+
+    def spy(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
+        if not captured:   # the first call is order 2's
+            captured.update(J=J.copy(), t=t_nodes.copy(), r=r4[:, 0, 0, 0].copy(),
+                            mu_s=mu_s4[0, 0, :, 0].copy())
+        return integrate(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps)
+
+    ms._integrate_density = spy
+    cache = tempfile.mkdtemp()
+    try:
+        compute_stages(load_preset(preset), resolve_settings(
+            tier, wavelengths_nm=WAVELENGTHS, orders=2, order_threshold=0.0), cache)
+    finally:
+        ms._integrate_density = integrate
+        shutil.rmtree(cache, ignore_errors=True)
+    return captured
+
+
+def truth_density(atm, table, r, mu_s, v):
+    """The truth's J₂ (L,) at radius r [m], sun zenith cosine μ_s, direction v (unit 3-vector
+    in the local frame: z up, the sun in the x–z plane)."""
+    from tests.truth import order2_quadrature as oq
+
+    x = np.array([0.0, 0.0, r])
+    theta_s = np.arccos(mu_s)
+    s = np.array([np.sin(theta_s), 0.0, mu_s])
+    theta_h = np.pi - np.arcsin(min(atm.bottom_radius / r, 1.0))
+    th, ph, wd = oq.angular_quadrature(np.arccos(np.clip(v[2], -1, 1)), np.arctan2(v[1], v[0]),
+                                       theta_s, theta_h, 3, oq.DEFAULT_DELTAS_DEG, 10.0, 20.0,
+                                       False)
+    omega = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1)
+    coef = atm.rho(np.array([r - atm.bottom_radius]))[:, 0][:, None] * atm.beta_sca
+    acc = np.zeros(atm.wavelengths_nm.size)
+    for k in range(0, th.size, 2000):
+        om = omega[k:k + 2000]
+        l1 = oq.incoming_order1(atm, x, om, s, table, True, 4)
+        acc += np.einsum("cl,clr,rl,r->l", coef, atm.phase_at(om @ v), l1, wd[k:k + 2000])
+    return acc
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="mars-dust")
+    ap.add_argument("--tier", default="production")
+    args = ap.parse_args(argv)
+    from tests.truth.atmosphere import from_preset
+    from tests.truth.order2_quadrature import SunTable
+
+    print(f"bench_density: {args.preset}, {args.tier}; machine: {platform.machine()}, "
+          f"Python {platform.python_version()}")
+    cap = captured_density(args.preset, args.tier)
+    J, t, rr, mus = cap["J"], cap["t"], cap["r"], cap["mu_s"]
+    n_psi = J.shape[3]
+    atm = from_preset(args.preset, WAVELENGTHS)
+    table = SunTable(atm)
+    print("  h km  sun elev  θ' deg  ψ deg  view elev   ours/truth − 1 (680, 550, 440 nm)")
+    for i_r, i_s, k_t, j_p in NODES:
+        if i_r >= J.shape[0] or i_s >= J.shape[1] or k_t >= J.shape[2] or j_p >= n_psi:
+            continue
+        theta_s = np.arccos(mus[i_s])
+        theta_p = np.pi * t[k_t] ** 2
+        psi = (j_p + 0.5) * 2.0 * np.pi / n_psi
+        # The sun-frame axes of multiple_scattering.sun_frame_directions.
+        s = np.array([np.sin(theta_s), 0.0, np.cos(theta_s)])
+        e1 = np.array([np.cos(theta_s), 0.0, -np.sin(theta_s)])
+        v = np.cos(theta_p) * s + np.sin(theta_p) * (np.cos(psi) * e1 + np.sin(psi) * np.cross(s, e1))
+        err = J[i_r, i_s, k_t, j_p] / truth_density(atm, table, rr[i_r], mus[i_s], v) - 1.0
+        print(f"{(rr[i_r] - atm.bottom_radius) / 1e3:6.2f} {90 - np.degrees(theta_s):9.1f} "
+              f"{np.degrees(theta_p):7.1f} {np.degrees(psi):6.1f} "
+              f"{90 - np.degrees(np.arccos(v[2])):10.1f}   "
+              + " ".join(f"{100 * e:+6.2f} %" for e in err))
+
+
+if __name__ == "__main__":
+    main()
