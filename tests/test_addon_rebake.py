@@ -150,5 +150,21 @@ def test_panel_shows_the_expected_time_before_bake(bpy_module, addon, cache_dir,
     def seconds(line):
         return float(line.split("about ")[1].split(" s")[0])
 
-    # Optics and single scattering are loaded now: well under half the first bake's time.
-    assert seconds(after[0]) < 0.5 * seconds(before[0])
+    # Optics and single scattering are loaded now: the estimate leaves out their share of a
+    # whole bake priced at the same rates (this machine's, measured by the bake above; the
+    # first estimate had the development machine's, so under load the two differ by the
+    # load: comparing them made the test fail on a busy machine).
+    from blender_addon.build import bake_plan
+    from blender_addon.cache import cache_dir
+    from mie_core.atmosphere import cost
+
+    plan = bake_plan(scene, world)   # the preview (new albedo) first, then the tier
+    bundles = [p for p in cache_dir().iterdir() if p.is_dir()]
+    whole = [cost.predict(spec, settings, rates=cost.measured_rates(bundles, spec.name))
+             for _, settings, _, spec in plan]
+    total = sum(w["total"] for w in whole)
+    rerun = sum(w["multiple_scattering"] + w["assemble"] for w in whole)
+    print("estimates [s]: whole", round(total, 2), "re-run stages", round(rerun, 2),
+          "panel", after[0])
+    assert seconds(after[0]) == pytest.approx(rerun, abs=0.06)   # the label rounds to 0.1 s
+    assert rerun < 0.5 * total
