@@ -68,35 +68,13 @@ def captured_density(preset: str, tier: str):
     return captured
 
 
-def truth_density(atm, table, r, mu_s, v):
-    """The truth's J₂ (L,) at radius r [m], sun zenith cosine μ_s, direction v (unit 3-vector
-    in the local frame: z up, the sun in the x–z plane)."""
-    from tests.truth import order2_quadrature as oq
-
-    x = np.array([0.0, 0.0, r])
-    theta_s = np.arccos(mu_s)
-    s = np.array([np.sin(theta_s), 0.0, mu_s])
-    theta_h = np.pi - np.arcsin(min(atm.bottom_radius / r, 1.0))
-    th, ph, wd = oq.angular_quadrature(np.arccos(np.clip(v[2], -1, 1)), np.arctan2(v[1], v[0]),
-                                       theta_s, theta_h, 3, oq.DEFAULT_DELTAS_DEG, 10.0, 20.0,
-                                       False)
-    omega = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1)
-    coef = atm.rho(np.array([r - atm.bottom_radius]))[:, 0][:, None] * atm.beta_sca
-    acc = np.zeros(atm.wavelengths_nm.size)
-    for k in range(0, th.size, 2000):
-        om = omega[k:k + 2000]
-        l1 = oq.incoming_order1(atm, x, om, s, table, True, 4)
-        acc += np.einsum("cl,clr,rl,r->l", coef, atm.phase_at(om @ v), l1, wd[k:k + 2000])
-    return acc
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="mars-dust")
     ap.add_argument("--tier", default="production")
     args = ap.parse_args(argv)
     from tests.truth.atmosphere import from_preset
-    from tests.truth.order2_quadrature import SunTable
+    from tests.truth.order2_quadrature import SunTable, scattering_density
 
     print(f"bench_density: {args.preset}, {args.tier}; machine: {platform.machine()}, "
           f"Python {platform.python_version()}")
@@ -116,7 +94,8 @@ def main(argv=None):
         s = np.array([np.sin(theta_s), 0.0, np.cos(theta_s)])
         e1 = np.array([np.cos(theta_s), 0.0, -np.sin(theta_s)])
         v = np.cos(theta_p) * s + np.sin(theta_p) * (np.cos(psi) * e1 + np.sin(psi) * np.cross(s, e1))
-        err = J[i_r, i_s, k_t, j_p] / truth_density(atm, table, rr[i_r], mus[i_s], v) - 1.0
+        truth, _ = scattering_density(atm, np.array([0.0, 0.0, rr[i_r]]), v, s, table)
+        err = J[i_r, i_s, k_t, j_p] / truth - 1.0
         print(f"{(rr[i_r] - atm.bottom_radius) / 1e3:6.2f} {90 - np.degrees(theta_s):9.1f} "
               f"{np.degrees(theta_p):7.1f} {np.degrees(psi):6.1f} "
               f"{90 - np.degrees(np.arccos(v[2])):10.1f}   "

@@ -235,6 +235,39 @@ def incoming_order1(atm, x, omega, s, sun_table, ground=True, n_inner=4, levels=
     return L1
 
 
+def scattering_density(atm, x, v, s, sun_table: SunTable, *, ground: bool = True,
+                       n_angle: int = 3, n_inner: int = 4, deltas_deg=DEFAULT_DELTAS_DEG,
+                       max_dtheta_deg: float = 10.0, max_dphi_deg: float = 20.0,
+                       chunk: int = 2000, symmetric: bool = False):
+    """J₂(x, v) (L,) [W·m⁻³·sr⁻¹·nm⁻¹] = Σ_c β_sca,c ρ_c(x) ∫ P_c(v·ω) L₁*(x, ω) dω at the
+    point x [m] (planet-centred) for the unit view and sun directions v and s, with the
+    angular quadrature of the module doc in the local frame at x; and its number of
+    directions. ``symmetric``: v lies in the sun's vertical plane (half the azimuths)."""
+    r = np.linalg.norm(x)
+    up = x / r
+    sh = s - (s @ up) * up
+    if np.linalg.norm(sh) < 1e-12:
+        sh = np.array([1.0, 0.0, 0.0]) - up[0] * up
+    ex = sh / np.linalg.norm(sh)
+    ey = np.cross(up, ex)
+    theta_s = np.arccos(np.clip(s @ up, -1, 1))
+    theta_v = np.arccos(np.clip(v @ up, -1, 1))
+    phi_v = np.arctan2(v @ ey, v @ ex) if theta_v > 1e-9 else 0.0
+    theta_h = np.pi - np.arcsin(min(atm.bottom_radius / r, 1.0))
+    th, ph, wd = angular_quadrature(theta_v, phi_v, theta_s, theta_h, n_angle, deltas_deg,
+                                    max_dtheta_deg, max_dphi_deg, symmetric)
+    omega = ((np.sin(th) * np.cos(ph))[:, None] * ex + (np.sin(th) * np.sin(ph))[:, None] * ey
+             + np.cos(th)[:, None] * up)
+    omega /= np.linalg.norm(omega, axis=1, keepdims=True)
+    coef = atm.rho(np.array([r - atm.bottom_radius]))[:, 0][:, None] * atm.beta_sca  # (C, L)
+    acc = np.zeros(atm.wavelengths_nm.size)
+    for k in range(0, th.size, chunk):
+        om = omega[k:k + chunk]
+        L1 = incoming_order1(atm, x, om, s, sun_table, ground, n_inner)     # (R, L)
+        acc += np.einsum("cl,clr,rl,r->l", coef, atm.phase_at(om @ v), L1, wd[k:k + chunk])
+    return acc, th.size
+
+
 def order2(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: float,
            azimuth_deg: float, *, ground: bool = True, n_outer: int = 2, n_angle: int = 3,
            n_inner: int = 4, deltas_deg=DEFAULT_DELTAS_DEG, max_dtheta_deg: float = 10.0,
@@ -255,31 +288,11 @@ def order2(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: float
     symmetric = abs(v[1]) < 1e-12
     n_dirs = 0
     for i, ti in enumerate(ray.t):
-        x = x0 + ti * v
-        r = np.linalg.norm(x)
-        up = x / r
-        sh = s - (s @ up) * up
-        if np.linalg.norm(sh) < 1e-12:
-            sh = np.array([1.0, 0.0, 0.0]) - up[0] * up
-        ex = sh / np.linalg.norm(sh)
-        ey = np.cross(up, ex)
-        theta_s = np.arccos(np.clip(s @ up, -1, 1))
-        theta_v = np.arccos(np.clip(v @ up, -1, 1))
-        phi_v = np.arctan2(v @ ey, v @ ex) if theta_v > 1e-9 else 0.0
-        theta_h = np.pi - np.arcsin(min(atm.bottom_radius / r, 1.0))
-        th, ph, wd = angular_quadrature(theta_v, phi_v, theta_s, theta_h, n_angle, deltas_deg,
-                                        max_dtheta_deg, max_dphi_deg, symmetric)
-        n_dirs = th.size
-        omega = ((np.sin(th) * np.cos(ph))[:, None] * ex + (np.sin(th) * np.sin(ph))[:, None] * ey
-                 + np.cos(th)[:, None] * up)
-        omega /= np.linalg.norm(omega, axis=1, keepdims=True)
-        coef = atm.rho(np.array([r - atm.bottom_radius]))[:, 0][:, None] * atm.beta_sca  # (C, L)
-        acc = np.zeros(atm.wavelengths_nm.size)
-        for k in range(0, th.size, chunk):
-            om = omega[k:k + chunk]
-            L1 = incoming_order1(atm, x, om, s, table, ground, n_inner)     # (R, L)
-            acc += np.einsum("cl,clr,rl,r->l", coef, atm.phase_at(om @ v), L1, wd[k:k + chunk])
-        J[i] = acc
+        J[i], n_dirs = scattering_density(atm, x0 + ti * v, v, s, table, ground=ground,
+                                          n_angle=n_angle, n_inner=n_inner,
+                                          deltas_deg=deltas_deg, max_dtheta_deg=max_dtheta_deg,
+                                          max_dphi_deg=max_dphi_deg, chunk=chunk,
+                                          symmetric=symmetric)
     L2 = (ray.weight[:, None] * np.exp(-ray.tau) * J).sum(0)
     if return_details:
         return L2, {"outer_nodes": int(ray.t.size), "directions": int(n_dirs),
