@@ -427,7 +427,7 @@ class MultipleScatteringResult:
     Attributes
     ----------
     shape : TableShape
-        The coarse grid's shape.
+        The shape of ``scattering``: :func:`result_shape`.
     scattering : ndarray
         (n_r, n_μ, n_μs, n_ν, L) radiance of orders 2..N on :func:`result_shape` (the coarse
         grid with the full grid's ν axis).
@@ -486,7 +486,8 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         return direct_irradiance(atm, optical_length, np.full_like(mu_s_g, R0), mu_s_g)
 
     ground_irradiance = ground_irradiance_direct
-    J_total = None
+    J_total = np.zeros((n_r, mu_s4.shape[2]) + tuple(settings.directions) + (n_lambda,),
+                       np.float32)
     total_e = np.zeros(r_irr.shape + (n_lambda,))
     single_energy = float(np.mean(single_coarse[0] @ lum))
     energies = []
@@ -523,7 +524,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             j_quad = np.matmul(k, np.ascontiguousarray(incident.transpose(2, 1, 0), np.float32))
             j_quad = j_quad.transpose(2, 1, 0)                                     # (S, Q, L)
             J[i] = j_quad.reshape(J.shape[1:])
-        J_total = J.copy() if J_total is None else J_total + J
+        J_total += J
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
         # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
         # horizon, so the quadrature needs no node on it, and the aureole is resolved.
@@ -600,7 +601,7 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     albedo = atm.spec.planet.ground_albedo
     n_lambda = atm.wavelengths_nm.size
     beta_sca = np.array([o.beta_sca for o in atm.optics])
-    r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
+    r4, _, mu_s4, _, _ = scattering_coordinates(shape)
     r_axis = r4[:, 0, 0, 0]
     mu_s_axis = mu_s4[0, 0, :, 0]
     quad = sphere_quadrature(*settings.directions)
