@@ -73,23 +73,31 @@ def test_optically_thin_single_scattering():
     assert single[0, k, -1, 0, 0] == pytest.approx(1e-9 * d, rel=1e-3)
 
 
-@pytest.fixture(scope="module")
-def conservative():
-    """Rayleigh-only Earth, black ground, no absorption, 10 orders."""
+def _conservative_stages(**overrides):
+    """Rayleigh-only Earth, black ground, no absorption."""
     spec = load_preset("earth-rayleigh")
     spec = dataclasses.replace(spec, planet=dataclasses.replace(spec.planet, ground_albedo=0.0))
-    settings = resolve_settings("preview", orders=10, order_threshold=0.0,
-                                multiple_scattering_size=(8, 64, 16, 8), directions=(16, 24))
+    settings = resolve_settings("preview", order_threshold=0.0,
+                                multiple_scattering_size=(8, 64, 16, 8), directions=(16, 24),
+                                **overrides)
     return settings, compute_stages(spec, settings, None)
 
 
-def test_energy_is_conserved(conservative):
-    settings, stages = conservative
+@pytest.fixture(scope="module")
+def conservative():
+    """10 orders, no geometric tail."""
+    return _conservative_stages(orders=10, geometric_tail=False)
+
+
+def _energy_balance(settings, stages):
+    """(light leaving the top + absorbed by the black ground) / sunlight in, at μ_s = 1, 0.5:
+    1 for a conservative atmosphere (no absorption anywhere but the ground)."""
     atm = stages["atm"]
     shape = atm.shape
     multiple = OrderTables(shape, 2, delta_scattering=fine_multiple_scattering(stages, settings))
     single = OrderTables(shape, 1, stages["single_molecular"], (), ())
     q = sphere_quadrature(32, 48, hemisphere=True)
+    out = []
     for mu_s in (1.0, 0.5):
         r = np.full(q.mu.shape, shape.top_radius - 1.0)
         mu = -q.mu
@@ -100,8 +108,23 @@ def test_energy_is_conserved(conservative):
         diffuse = sample_bilinear(stages["irradiance"], u, v)
         direct = direct_irradiance(atm, stages["optical_length"], np.array(shape.bottom_radius),
                                    np.array(mu_s))
-        balance = (up + direct + diffuse) / (atm.solar * mu_s)
-        assert np.all(np.abs(balance - 1.0) < 0.01), balance
+        out.append((up + direct + diffuse) / (atm.solar * mu_s))
+    return np.array(out)
+
+
+def test_energy_is_conserved(conservative):
+    balance = _energy_balance(*conservative)
+    assert np.all(np.abs(balance - 1.0) < 0.01), balance
+
+
+def test_geometric_tail_conserves_energy_with_three_orders():
+    """Orders 4, 5, … as the geometric continuation of order 3: the same balance within 1 %
+    (measured: 0.54 % at 440 nm, 10 orders 0.39 %), which order 3 alone misses (1.5 % at
+    μ_s = 1, 3.0 % at 0.5, 440 nm)."""
+    with_tail = _energy_balance(*_conservative_stages(orders=3, geometric_tail=True))
+    without = _energy_balance(*_conservative_stages(orders=3, geometric_tail=False))
+    assert np.all(np.abs(with_tail - 1.0) < 0.01), with_tail
+    assert np.max(np.abs(without - 1.0)) > 0.01, without
 
 
 def test_each_order_is_smaller_than_the_last(conservative):

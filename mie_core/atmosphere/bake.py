@@ -155,7 +155,7 @@ def _stage_keys(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
                    s["min_sun_elevation"])
     coarse = _hash("coarse_single", single, s["multiple_scattering_size"])
     multiple = _hash("multiple", coarse, planet["ground_albedo"], s["orders"],
-                     s["multiple_scattering_steps"],
+                     s["geometric_tail"], s["multiple_scattering_steps"],
                      s["directions"], s["order_threshold"], s["irradiance_size"],
                      s["multiple_scattering"])
     return {"optics": per_constituent,

@@ -19,7 +19,8 @@ optics                     L × θ samples per Mie constituent computed (the oth
 transmittance              texels × (steps + 1) × C
 single_scattering          4D texels × (steps + 1) × (G·L + C)
 coarse_single_scattering   the same on the grid of orders ≥ 2
-multiple_scattering        coarse texels × L × (orders − 1) × (directions + steps)
+multiple_scattering        L × (coarse texels × (orders − 1) × directions + steps ×
+                           (coarse texels × max(orders − 2, 1) + result grid texels))
 assemble                   4D texels × G × L (colour weighting, packing, writing)
 =========================  =================================================================
 
@@ -58,10 +59,10 @@ COST_STAGES = ("optics", "transmittance", "single_scattering", "coarse_single_sc
 DEFAULT_RATES = {
     "optics": 6.5e-5,
     "transmittance": 2.8e-8,
-    "single_scattering": 4.7e-9,
-    "coarse_single_scattering": 5.0e-9,
-    "multiple_scattering": 9.8e-10,
-    "multiple_scattering:hillaire": 9.8e-10,
+    "single_scattering": 3.0e-9,
+    "coarse_single_scattering": 3.2e-9,
+    "multiple_scattering": 1.2e-9,
+    "multiple_scattering:hillaire": 1.2e-9,
     "assemble": 3.0e-8,
 }
 FIXED_S = {
@@ -117,9 +118,15 @@ def work_units(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
         coarse = _texels(ms.coarse_optics(base, settings).shape.scattering)
         units["coarse_single_scattering"] = float(
             coarse * (settings.single_scattering_steps + 1) * (groups * n_lam + n_c))
-        units["multiple_scattering"] = float(
-            coarse * n_lam * (settings.orders - 1)
-            * (int(np.prod(settings.directions)) + settings.multiple_scattering_steps))
+        # J of each order over the directions; view-ray integrals of J: each order's own
+        # radiance but the last's (order 2's where it is the last) and the sum's, once, on
+        # the result grid.
+        result = _texels(ms.result_shape(ms.coarse_optics(base, settings).shape,
+                                         settings).scattering)
+        n_delta = max(settings.orders - 2, 1)
+        units["multiple_scattering"] = float(n_lam * (
+            coarse * (settings.orders - 1) * int(np.prod(settings.directions))
+            + settings.multiple_scattering_steps * (coarse * n_delta + result)))
     return units
 
 

@@ -434,7 +434,9 @@ class MultipleScatteringResult:
     irradiance : ndarray
         (n_r, n_μs, L) indirect irradiance of orders 1..N−1 on the irradiance grid.
     order_energy : list
-        The mean radiance added by each order n ≥ 2 (all wavelengths).
+        The mean radiance added by each order n ≥ 2 (all wavelengths); the last order's is
+        estimated from the ratio of its J to the previous order's (its own radiance is not
+        computed: nothing needs it).
     orders : int
         The last order computed.
     """
@@ -446,9 +448,15 @@ class MultipleScatteringResult:
     orders: int
 
 
+#: Largest ratio of successive orders the geometric tail assumes, per texel (its sum is
+#: then 0.54× the last order): see :func:`compute_multiple_scattering`.
+MAX_TAIL_RATIO = 0.35
+
+
 def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_coarse,
                                 settings, luminance_weights=None, progress=None):
-    """Iterate scattering orders 2..``settings.orders`` on the coarse grid.
+    """Iterate scattering orders 2..``settings.orders`` on the coarse grid, then add the
+    orders beyond as a geometric tail (``settings.geometric_tail``).
 
     Parameters
     ----------
@@ -491,6 +499,8 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     total_e = np.zeros(r_irr.shape + (n_lambda,))
     single_energy = float(np.mean(single_coarse[0] @ lum))
     energies = []
+    j_mean = []                  # mean J of each order over directions, (n_r, n_μs, L)
+    e_prev = e_last = None       # the last two orders' irradiance, for the tail's ratio
     n_orders = settings.orders
     steps_total = max(n_orders - 1, 1)
     order = 1
@@ -525,6 +535,8 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             j_quad = j_quad.transpose(2, 1, 0)                                     # (S, Q, L)
             J[i] = j_quad.reshape(J.shape[1:])
         J_total += J
+        J_prev, J_last = (None, J) if order == 2 else (J_last, J)
+        j_mean.append(J.mean(axis=(2, 3), dtype=np.float64))                # (R, S, L)
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
         # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
         # horizon, so the quadrature needs no node on it, and the aureole is resolved.
@@ -539,8 +551,18 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             delta_e[ps] = np.einsum("pq,pql->pl", quad.weight * np.maximum(mu_h[ps], 0.0), l_h)
         delta_e = delta_e.reshape(mu_s_irr.shape + (n_lambda,))
         total_e += delta_e
+        e_prev, e_last = (None, delta_e) if order == 2 else (e_last, delta_e)
         # 3. radiance of order n (the next order's incident light): integrate J along the
-        # view rays of the coarse grid.
+        # view rays of the coarse grid. The last order's own radiance feeds no further order
+        # and the result integrates the sum of the J once (below), so it is not computed: its
+        # energy is the previous order's scaled by the ratio of their J (an estimate, for
+        # ``order_energy`` only).
+        if order == n_orders and order > 2:
+            energies.append(energies[-1] * float(np.sum(j_mean[-1] @ lum))
+                            / float(np.sum(j_mean[-2] @ lum)))
+            if progress is not None:
+                progress(1.0)
+            break
         delta_s = _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4,
                                      settings.multiple_scattering_steps)
         energies.append(float(np.mean(delta_s @ lum)))
@@ -552,6 +574,24 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         accumulated = single_energy + sum(energies)
         if settings.order_threshold > 0 and energies[-1] < settings.order_threshold * accumulated:
             break
+    if settings.geometric_tail and len(j_mean) >= 2:
+        # The orders beyond the last one, n, as a geometric series: each order's scattering
+        # density takes the shape of the previous one ever more closely (it converges to the
+        # dominant eigenfunction of the scattering operator) and shrinks by a nearly
+        # constant ratio (in the mean over the grid 0.21 → 0.25 over orders 2–6 for Earth,
+        # 0.23 → 0.27 for the Martian dust, production tier), so Σ_{k≥1} J_n q^k = J_n q/(1 − q),
+        # and the same for the irradiance of orders ≥ n. The same idea as Hillaire's (2020)
+        # 1/(1 − f_ms), applied to the last computed order instead of an isotropic second one.
+        # q is the ratio of the last two orders per texel (the horizon and the aureole keep
+        # their own), capped at MAX_TAIL_RATIO: where it is larger the light is still
+        # diffusing into the texel (the planet's shadow at twilight) and the ratio falls with
+        # later orders. Measured against 14 orders without tail (53 directions, 3 λ,
+        # production): 5 orders + tail within 0.51 % (0.10 % in daylight), 6 orders without
+        # it (the former production) within 1.9 %, 4 orders + tail within 3.2 %.
+        q = np.minimum(J_last / np.maximum(J_prev, 1e-30), MAX_TAIL_RATIO)
+        J_total += J_last * (q / (1.0 - q))
+        q_e = np.minimum(e_last / np.maximum(e_prev, 1e-30), MAX_TAIL_RATIO)
+        total_e += e_last * (q_e / (1.0 - q_e))
     # The sum of orders ≥ 2 is the view-ray integral of the sum of their J (the integral is
     # linear): done once, on the result grid, whose ν axis is as fine as the full grid's
     # (:func:`result_shape`).

@@ -36,7 +36,11 @@ class BakeSettings:
     theta_samples : int
         Phase-function samples from 0 to π.
     orders : int
-        Scattering orders (1 = single scattering only).
+        Scattering orders computed one by one (1 = single scattering only).
+    geometric_tail : bool
+        Add the orders beyond ``orders`` as the geometric continuation of the last one
+        (:func:`mie_core.atmosphere.multiple_scattering.compute_multiple_scattering`); needs
+        ``orders`` >= 3, ignored below.
     transmittance_steps, single_scattering_steps : int
         Integration steps along a ray for optical length and single scattering.
     multiple_scattering_size : (int, int, int, int)
@@ -68,7 +72,8 @@ class BakeSettings:
     scattering_size: tuple[int, int, int, int] = (16, 128, 48, 16)
     irradiance_size: tuple[int, int] = (64, 16)
     theta_samples: int = 1024
-    orders: int = 6
+    orders: int = 5
+    geometric_tail: bool = True
     transmittance_steps: int = 500
     single_scattering_steps: int = 50
     multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 24, 16)
@@ -207,6 +212,8 @@ def validate_settings(s: BakeSettings) -> None:
         raise MieSkyError(f"order_threshold = {s.order_threshold}: allowed 0 <= threshold < 1")
     _positive_ints("theta_samples", (s.theta_samples,), 2)
     _positive_ints("orders", (s.orders,), 1)
+    if not isinstance(s.geometric_tail, (bool, np.bool_)):
+        raise MieSkyError(f"geometric_tail = {s.geometric_tail!r}: allowed True or False")
     _positive_ints("transmittance_steps", (s.transmittance_steps,), 2)
     _positive_ints("single_scattering_steps", (s.single_scattering_steps,), 2)
     _check_bounds(s)
