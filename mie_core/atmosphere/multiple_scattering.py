@@ -837,15 +837,23 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         j1 = (j0 + 1) % n_psi
         j0 %= n_psi
         fr = f_r.astype(np.float32)[..., None]
+        up = n_mu_s * n_theta * n_psi                                         # the next r texel
+
+        def lerp(a, b, w):
+            """a + (b − a) w, in the place of b (a gathered temporary): this loop is most
+            of the bake's multiple-scattering time, and each temporary costs a pass."""
+            b -= a
+            b *= w
+            b += a
+            return b
+
         sides = []
         for ds in (0, 1):
             row = ((i_r * n_mu_s + i_s + ds) * n_theta + k_nu) * n_psi
-            up = n_mu_s * n_theta * n_psi                                     # the next r texel
-            v = ((np.take(flat, row + j0, axis=0) * (1.0 - f_p)
-                  + np.take(flat, row + j1, axis=0) * f_p) * (1.0 - fr)
-                 + (np.take(flat, row + up + j0, axis=0) * (1.0 - f_p)
-                    + np.take(flat, row + up + j1, axis=0) * f_p) * fr)
-            sides.append(v)
+            lo = lerp(np.take(flat, row + j0, axis=0), np.take(flat, row + j1, axis=0), f_p)
+            hi = lerp(np.take(flat, row + up + j0, axis=0),
+                      np.take(flat, row + up + j1, axis=0), f_p)
+            sides.append(lerp(lo, hi, fr))
         value = lerp_geometric(sides[0], sides[1], f_s.astype(np.float32)[..., None])
         out[k, js] = np.einsum("...il,...il->...l", value, ends)
 

@@ -473,7 +473,10 @@ def _sun_transmittance(shape, ol32, beta_ext32, r, mu_s, sun_radius):
     flat = rows.reshape(-1, n_c)
     ell = (np.take(flat, row + np.clip(x0, 0, width - 1), axis=0) * (1 - fx)
            + np.take(flat, row + np.clip(x0 + 1, 0, width - 1), axis=0) * fx)
-    t_sun = np.exp(-(ell @ beta_ext32))
+    # exp in place of the product with −β: a negation and a temporary fewer over the
+    # bake's largest array (the exp is most of the single scattering's time).
+    t_sun = ell @ -beta_ext32
+    np.exp(t_sun, out=t_sun)
     t_sun *= sun_visibility(shape, r, mu_s, sun_radius)[..., None].astype(np.float32)
     return t_sun
 

@@ -71,11 +71,22 @@ def lerp_geometric(lo, hi, w):
     ndarray
         The interpolated values, in the unit of ``lo`` and ``hi``.
     """
+    lo, hi = np.asarray(lo), np.asarray(hi)
     ok = (lo > 0) & (hi > 0)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ratio = np.where(ok, hi / np.where(ok, lo, 1), 1)
-        geometric = lo * np.exp(np.log(ratio) * w)
-    return np.where(ok, geometric, lo * (1 - w) + hi * w)
+        out = np.asarray(hi / lo)
+        if out.ndim and out.shape == np.broadcast_shapes(out.shape, np.shape(w)):
+            # In place: this runs over the bake's multiple-scattering samples (tens of
+            # millions of values per order), where each temporary costs a pass.
+            np.log(out, out=out)
+            out *= w
+            np.exp(out, out=out)
+            out *= lo
+        else:
+            out = lo * np.exp(np.log(out) * w)
+    if ok.all():
+        return out
+    return np.where(ok, out, lo * (1 - w) + hi * w)
 
 
 def sample_4d_directions(table: np.ndarray, uvwz, chunk: int = 64) -> np.ndarray:
