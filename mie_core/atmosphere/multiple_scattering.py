@@ -276,6 +276,12 @@ def sun_frame_directions(quad: SphereQuadrature, mu_s):
     return np.clip(mu, -1.0, 1.0), np.broadcast_to(quad.mu[None, :], mu.shape)
 
 
+def _quadrature_theta_count(quad: SphereQuadrature) -> int:
+    """The number of θ' nodes of a :func:`sun_quadrature` (its ``mu`` repeats each cos θ'
+    over the azimuths)."""
+    return int(np.unique(quad.mu).size)
+
+
 def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.ndarray:
     """K[c, λ, p, q]: the share of light scattered at ω_p that comes from the cell of ω_q.
 
@@ -289,7 +295,8 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.nd
     atm : AtmosphereOptics
         The atmosphere's optics (phase functions on the bake's θ grid).
     quad : SphereQuadrature
-        The quadrature directions.
+        The quadrature directions: a :func:`sun_quadrature` (its symmetry under a rotation
+        by one azimuth step about the sun is used).
     cells : (ndarray, ndarray)
         Sub-sample vectors (Q, sub², 3) and weights (Q, sub²) of each cell
         (:func:`_sun_cell_subsamples`).
@@ -310,11 +317,17 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.nd
     tables = [None if not np.any(o.beta_sca > 0) else
               (o.phase[:1] if np.allclose(o.phase, o.phase[:1]) else o.phase).astype(np.float32)
               for o in atm.optics]
-    kernels = np.zeros((len(tables), n_lambda, n, n), np.float32)   # 4 bytes: Q² is large
+    # The quadrature and its cells are invariant under a rotation about the sun by one
+    # azimuth step (sun_quadrature's ψ are even), so K[(a, j), (b, k)] = K[(a, 0), (b, k − j)]
+    # (a, b: θ' nodes; j, k: ψ indices, mod n_ψ): compute the rows of the first azimuth and
+    # rotate them (n_ψ times less work; the kernels were 1.5 s of a production bake).
+    n_psi = n // _quadrature_theta_count(quad)
+    first = np.arange(0, n, n_psi)                                   # rows (a, 0)
+    base = np.zeros((len(tables), n_lambda, first.size, n), np.float32)
     rows = max(1, 2_000_000 // (n * sub.shape[1]))
-    for i in range(0, n, rows):
+    for i in range(0, first.size, rows):
         # Where each (p, sub-sample of q) angle falls on the θ grid: shared by all constituents.
-        cos = np.clip(np.einsum("pk,qsk->pqs", vec[i:i + rows], sub), -1.0, 1.0)
+        cos = np.clip(np.einsum("pk,qsk->pqs", vec[first[i:i + rows]], sub), -1.0, 1.0)
         t = np.arccos(cos) * ((n_theta - 1) / np.pi)
         i0 = np.minimum(t.astype(np.intp), n_theta - 2)
         w = (t - i0).astype(np.float32)
@@ -322,7 +335,16 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.nd
             if table is None:
                 continue
             p = np.take(table, i0, axis=1) * (1 - w) + np.take(table, i0 + 1, axis=1) * w
-            kernels[c, :, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
+            base[c, :, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
+    a, j = np.divmod(np.arange(n), n_psi)                            # row p = (a, j)
+    b, k = np.divmod(np.arange(n), n_psi)                            # column q = (b, k)
+    cols = b[None, :] * n_psi + (k[None, :] - j[:, None]) % n_psi     # (Q, Q)
+    kernels = np.empty((len(tables), n_lambda, n, n), np.float32)     # 4 bytes: Q² is large
+    for p0 in range(0, n, n_psi):
+        # By blocks of rows: the fancy-indexed block is not C-ordered, and the J product
+        # needs a contiguous kernel (BLAS: 13× faster than numpy's strided loop).
+        kernels[:, :, p0:p0 + n_psi] = base[:, :, a[p0:p0 + n_psi, None], cols[p0:p0 + n_psi]]
+    del base
     norm = kernels.sum(axis=-1, keepdims=True)
     # In place (rows that sum to 0 are 0 already): no second copy of the largest array.
     np.divide(kernels, norm, out=kernels, where=norm > 0)
@@ -507,7 +529,8 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     for order in range(2, n_orders + 1):
         # 1. scattering density J_n on the coarse grid.
         J = np.zeros((n_r, mu_s4.shape[2]) + tuple(settings.directions) + (n_lambda,), np.float32)
-        for i in range(n_r):
+        def density(i, prev=prev, ground_irradiance=ground_irradiance):
+            # J at the r texel i, one per thread (lookups and BLAS release the GIL).
             r = r4[i, 0, 0, 0]
             mu_s_axis = mu_s4[i, 0, :, 0]                                  # (S,)
             mu_q, nu_q = sun_frame_directions(quad, mu_s_axis)             # (S, Q)
@@ -534,6 +557,8 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             j_quad = np.matmul(k, np.ascontiguousarray(incident.transpose(2, 1, 0), np.float32))
             j_quad = j_quad.transpose(2, 1, 0)                                     # (S, Q, L)
             J[i] = j_quad.reshape(J.shape[1:])
+
+        run_chunks(density, range(n_r))
         J_total += J
         J_prev, J_last = (None, J) if order == 2 else (J_last, J)
         j_mean.append(J.mean(axis=(2, 3), dtype=np.float64))                # (R, S, L)
