@@ -163,3 +163,23 @@ def test_bad_settings_are_named():
         resolve_settings("preview", scattering_size=(8, 0, 16, 8))
     with pytest.raises(MieSkyError, match="within 360–830 nm"):
         resolve_settings("preview", wavelengths_nm=(300.0,))
+
+
+def test_pchip_is_scipys_monotone_cubic():
+    """mie_core's PCHIP (used on ln J in the multiple scattering) against the independent
+    scipy.interpolate.PchipInterpolator (Fritsch & Carlson 1980): monotone data with
+    plateaus and sign changes of the slope, unequal node spacing, the end intervals."""
+    from scipy.interpolate import PchipInterpolator
+
+    from mie_core.atmosphere.multiple_scattering import pchip
+
+    rng = np.random.default_rng(7)
+    x = np.sort(rng.random(12)) * 3.0
+    y = np.cumsum(rng.normal(size=(12, 5, 3)), axis=0)
+    y[4:6] = y[4]                                        # a plateau: derivative 0 there
+    xi = np.linspace(x[0], x[-1], 101)
+    np.testing.assert_allclose(pchip(x, y, xi), PchipInterpolator(x, y, axis=0)(xi),
+                               rtol=0, atol=1e-12)
+    two = rng.normal(size=(2, 4))                        # two nodes: a straight line
+    np.testing.assert_allclose(pchip(x[:2], two, xi[:5] * 0 + x[:2].mean()),
+                               np.broadcast_to(two.mean(axis=0), (5, 4)), atol=1e-12)

@@ -917,7 +917,7 @@ def resampling_coordinates(shape):
 
 def _interpolate_t(J, t_nodes, t):
     """J (n_r, n_μs, n_t, n_ψ, L) at t = √(θ'/π) (axis 2): a monotone cubic (PCHIP,
-    Fritsch & Carlson 1980, :class:`scipy.interpolate.PchipInterpolator`) of ln J.
+    Fritsch & Carlson 1980, :func:`pchip`) of ln J.
 
     Between the quadrature's t nodes the Martian dust's J is strongly convex (its forward
     peak convolved with the aureole): 17.5° from the sun, between nodes 14° and 21°, a
@@ -927,10 +927,72 @@ def _interpolate_t(J, t_nodes, t):
     beyond the end nodes; J ≤ 0 (no light) is floored at 1e-300 first."""
     if J.shape[2] == 1:
         return np.repeat(J, t.size, axis=2)
-    from scipy.interpolate import PchipInterpolator
+    log_j = np.moveaxis(np.log(np.maximum(J.astype(np.float64), 1e-300)), 2, 0)
+    out = pchip(t_nodes, log_j, np.clip(t, t_nodes[0], t_nodes[-1]))
+    return np.moveaxis(np.exp(out, out=out), 0, 2)
 
-    log_j = np.log(np.maximum(J.astype(np.float64), 1e-300))
-    return np.exp(PchipInterpolator(t_nodes, log_j, axis=2)(np.clip(t, t_nodes[0], t_nodes[-1])))
+
+def pchip(x, y, xi):
+    """The monotone piecewise cubic Hermite interpolant of y(x) along axis 0 at xi
+    (Fritsch & Carlson 1980; the derivatives of
+    :class:`scipy.interpolate.PchipInterpolator`: weighted harmonic means of the adjacent
+    slopes, 0 at a local extremum, one-sided three-point estimates at the ends, shape
+    preserving).
+
+    Written out (numpy) because scipy's generic spline object cost 0.3 s per call of the
+    bake's view-ray integral, serial, for what is one small stencil at fixed abscissae.
+
+    Parameters
+    ----------
+    x : ndarray
+        (n,) increasing abscissae, n >= 2.
+    y : ndarray
+        (n, ...) values.
+    xi : ndarray
+        (m,) where to interpolate, within [x[0], x[-1]].
+
+    Returns
+    -------
+    ndarray
+        (m, ...) float64 values.
+    """
+    x = np.asarray(x, float)
+    h = np.diff(x)
+    hb = h.reshape((-1,) + (1,) * (y.ndim - 1))
+    m = np.diff(y, axis=0) / hb                                           # slopes (n−1, ...)
+    d = np.empty(y.shape, float)
+    if x.size == 2:
+        d[:] = m
+    else:
+        w1 = (2.0 * hb[1:] + hb[:-1])
+        w2 = (hb[1:] + 2.0 * hb[:-1])
+        flat = (np.sign(m[1:]) != np.sign(m[:-1])) | (m[1:] == 0) | (m[:-1] == 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inner = (w1 + w2) / (w1 / m[:-1] + w2 / m[1:])
+        d[1:-1] = np.where(flat, 0.0, inner)
+        for end, (h0, h1, m0, m1) in ((0, (h[0], h[1], m[0], m[1])),
+                                      (-1, (h[-1], h[-2], m[-1], m[-2]))):
+            e = ((2.0 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+            e = np.where(np.sign(e) != np.sign(m0), 0.0,
+                         np.where((np.sign(m0) != np.sign(m1)) & (np.abs(e) > 3.0 * np.abs(m0)),
+                                  3.0 * m0, e))
+            d[end] = e
+    # The Hermite basis at each xi as two (m, n) matrices on the values and derivatives:
+    # the evaluation is then two matrix products (BLAS) over the trailing axes.
+    xi = np.asarray(xi, float)
+    k = np.clip(np.searchsorted(x, xi, side="right") - 1, 0, x.size - 2)
+    s = (xi - x[k]) / h[k]
+    s2, s3 = s * s, s * s * s
+    rows = np.arange(xi.size)
+    on_y = np.zeros((xi.size, x.size))
+    on_d = np.zeros((xi.size, x.size))
+    on_y[rows, k] = 2.0 * s3 - 3.0 * s2 + 1.0
+    on_y[rows, k + 1] = 3.0 * s2 - 2.0 * s3
+    on_d[rows, k] = (s3 - 2.0 * s2 + s) * h[k]
+    on_d[rows, k + 1] = (s3 - s2) * h[k]
+    n = x.size
+    out = on_y @ np.reshape(y, (n, -1)) + on_d @ d.reshape(n, -1)
+    return out.reshape((xi.size,) + y.shape[1:])
 
 
 def _extend_beyond_band(table, valid, passes: int = 2):
