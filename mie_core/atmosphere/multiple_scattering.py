@@ -570,10 +570,12 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         mu_h, nu_h = sun_frame_directions(quad, mu_s_irr.ravel())          # (P, Q)
         r_p, mu_s_p = r_irr.ravel(), mu_s_irr.ravel()
         delta_e = np.empty((r_p.size, n_lambda))
-        for p0 in range(0, r_p.size, 128):
-            ps = slice(p0, p0 + 128)
+
+        def irradiance(ps, prev=prev):
             l_h = order_radiance_directions(prev, r_p[ps], mu_s_p[ps], mu_h[ps], nu_h[ps])
             delta_e[ps] = np.einsum("pq,pql->pl", quad.weight * np.maximum(mu_h[ps], 0.0), l_h)
+
+        run_chunks(irradiance, [slice(p0, p0 + 128) for p0 in range(0, r_p.size, 128)])
         delta_e = delta_e.reshape(mu_s_irr.shape + (n_lambda,))
         total_e += delta_e
         e_prev, e_last = (None, delta_e) if order == 2 else (e_last, delta_e)
