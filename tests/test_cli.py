@@ -38,3 +38,20 @@ def test_bad_input_is_one_line_without_traceback(tmp_path):
     out = run("bake", "--tier", "preview", "--wavelengths", "680,abc", "-o", str(tmp_path / "y"))
     assert out.returncode == 2 and "--wavelengths '680,abc'" in out.stderr
     assert not (tmp_path / "y").exists()
+
+
+def test_no_geometric_tail_flag_reaches_the_settings():
+    """`--no-geometric-tail` (bake and sky) turns the tail off; without it the tier's."""
+    import argparse
+
+    from mie_core.commands import bake, sky
+    from mie_core.commands._atmosphere import spec_and_settings
+
+    for command, extra in ((bake, []), (sky, ["--altitude", "0", "--sun-zenith", "30",
+                                              "--view-zenith", "0", "--azimuth", "0"])):
+        parser = argparse.ArgumentParser()
+        command.add_arguments(parser)
+        args = ["--preset", "earth-rayleigh", "--tier", "preview"] + extra
+        assert spec_and_settings(parser.parse_args(args))[1].geometric_tail is True
+        off = parser.parse_args(args + ["--no-geometric-tail"])
+        assert spec_and_settings(off)[1].geometric_tail is False

@@ -24,6 +24,8 @@ def spec_and_settings(args):
     if args.optical_depth is not None:
         spec = apply_overrides(spec, {"optical_depth": args.optical_depth})
     wavelengths = parse_wavelengths(args.wavelengths) if args.wavelengths else None
+    tail = False if getattr(args, "no_geometric_tail", False) else None   # None: the tier's
     settings = resolve_settings(args.tier, wavelengths_nm=wavelengths, orders=args.orders,
-                                multiple_scattering=args.multiple_scattering)
+                                multiple_scattering=args.multiple_scattering,
+                                geometric_tail=tail)
     return spec, settings

@@ -24,7 +24,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--multiple-scattering", default=None, choices=["bruneton", "hillaire"],
                         help="orders >= 2: full iteration (bruneton) or Hillaire 2020's isotropic "
                              "approximation (default: the tier's)")
-    parser.add_argument("--orders", type=int, default=None, help="scattering orders (default: the tier's)")
+    parser.add_argument("--orders", type=int, default=None,
+                        help="scattering orders computed one by one (default: the tier's)")
+    parser.add_argument("--no-geometric-tail", action="store_true",
+                        help="only the orders asked for: without the geometric tail that otherwise adds "
+                             "the orders beyond them (from 3 orders on)")
     parser.add_argument("--optical-depth", type=float, default=None, metavar="TAU",
                         help="vertical optical depth of the preset's dust or aerosol: at 880 nm "
                              "on Mars (as Pancam/Mastcam report it), at 550 nm on Earth (AOD); "

@@ -26,7 +26,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--multiple-scattering", default=None, choices=["bruneton", "hillaire"],
                         help="orders >= 2: full iteration (bruneton) or Hillaire 2020's isotropic "
                              "approximation (default: the tier's)")
-    parser.add_argument("--orders", type=int, default=None, help="scattering orders")
+    parser.add_argument("--orders", type=int, default=None, help="scattering orders computed one by one")
+    parser.add_argument("--no-geometric-tail", action="store_true",
+                        help="only the orders asked for: without the geometric tail that otherwise adds "
+                             "the orders beyond them (from 3 orders on)")
     parser.add_argument("--wavelengths", default=None, help="comma-separated nm, e.g. 680,550,440")
     parser.add_argument("--cache", default=None,
                         help="stage cache folder (default: $MIE_SKY_CACHE/stages or out/cache)")
