@@ -1,6 +1,6 @@
 """The bake's worker threads (mie_core.atmosphere.workers): every chunk computed once, the
 same tables on 1 or 2 threads, a cancel that stops the work, a clear error for a bad
-MIE_SKY_THREADS."""
+MIE_SKY_THREADS, the bake's allocator thresholds set and restored."""
 import threading
 import time
 
@@ -82,3 +82,45 @@ def test_single_scattering_is_the_same_on_one_and_two_threads(monkeypatch):
         results.append([mol] + parts)
     for a, b in zip(*results):
         np.testing.assert_array_equal(a, b)
+
+
+class _FakeLibc:
+    """Records the allocator calls bake_heap makes (glibc's mallopt and malloc_trim)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def mallopt(self, param, value):
+        self.calls.append(("mallopt", param, value.value))
+        return 1
+
+    def malloc_trim(self, pad):
+        self.calls.append(("malloc_trim", pad.value))
+        return 1
+
+
+def test_bake_heap_raises_the_thresholds_once_and_restores_them_after_an_error(monkeypatch):
+    """Nested bakes raise glibc's thresholds once; leaving the outer one — even by an
+    exception, a cancelled bake — sets them back and trims the heap, so the host process
+    (Blender) neither keeps the bake's memory nor the bake's allocator settings."""
+    from mie_core.atmosphere import workers
+    libc = _FakeLibc()
+    monkeypatch.setattr(workers, "_glibc", lambda: libc)
+    with pytest.raises(RuntimeError):
+        with workers.bake_heap():
+            with workers.bake_heap():
+                pass
+            assert libc.calls == [("mallopt", -3, workers.BAKE_MMAP_THRESHOLD),
+                                  ("mallopt", -1, workers.BAKE_TRIM_THRESHOLD)]
+            raise RuntimeError("cancelled")
+    assert libc.calls[2:] == [("mallopt", -3, workers.AFTER_MMAP_THRESHOLD),
+                              ("mallopt", -1, workers.AFTER_TRIM_THRESHOLD),
+                              ("malloc_trim", 0)]
+    assert workers._heap_users == 0
+
+
+def test_bake_heap_is_a_no_op_without_glibc(monkeypatch):
+    from mie_core.atmosphere import workers
+    monkeypatch.setattr(workers, "_glibc", lambda: None)
+    with workers.bake_heap():
+        assert workers._heap_users == 0

@@ -58,6 +58,7 @@ from mie_core.atmosphere import multiple_scattering as ms
 from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere import precompute
 from mie_core.atmosphere.settings import BakeSettings
+from mie_core.atmosphere.workers import bake_heap
 from mie_core.atmosphere.spec import AtmosphereSpec
 from mie_core.color.spectrum import spectral_to_rgb_weights, spectral_to_xyz_weights
 from mie_core.errors import MieSkyError
@@ -351,6 +352,7 @@ def _scaled_optics(c, settings: BakeSettings, arrays: dict) -> ConstituentOptics
                              MODELS[c.model].molecular)
 
 
+@bake_heap()   # the chunks' temporaries reuse their pages (workers.bake_heap: 2× faster)
 def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path | None = None,
                    progress: ProgressFn | None = None, _cache: StageCache | None = None) -> dict:
     """Run (or load from the cache) every stage; returns the arrays and per-stage facts.

@@ -444,41 +444,52 @@ def texel_chunks(n_texels: int, steps: int, n_lambda: int, budget: int = 4_000_0
 
 # --- single scattering -------------------------------------------------------------------
 
-def _sun_transmittance(shape, ol32, beta_ext32, r, mu_s, sun_radius):
+def _sun_transmittance(shape, ol_c, beta_ext32, r, mu_s, sun_radius):
     """Transmittance to the sun times the visible fraction of its disc, at the samples of
     view rays.
 
-    ``r`` (m, 1, 1, S+1) holds the samples' radii, ``mu_s`` (m, A, B, S+1) the sun's cosine
-    there for every (μ_s, ν) of the ray; returns (m, A, B, S+1, L) float32. The value is
-    exp(−β · :func:`~mie_core.lut.texture.sample_bilinear`(ℓ at
+    ``ol_c`` (C, H, W) holds the transmittance table's optical lengths constituent-major,
+    ``r`` (m, 1, 1, S+1) the samples' radii, ``mu_s`` (m, A, B, S+1) the sun's cosine there
+    for every (μ_s, ν) of the ray; returns (L, m, A, B, S+1) float32, wavelength-major. The
+    value is exp(−β · :func:`~mie_core.lut.texture.sample_bilinear`(ℓ at
     :func:`~mie_core.atmosphere.parametrisation.transmittance_uv`)), with the table's filter
     over r (its v axis) done once per sample and shared by all (μ_s, ν): only the filter
     over μ_s (u) is per sun direction.
+
+    Why constituent- and wavelength-major: this is the bake's largest array (≈ 1.2e9
+    values at the production tier) and every step over it — the lerp of the gathered
+    optical lengths, the visibility, the sum along the ray — then runs over long contiguous
+    rows with a per-row factor; with the C or L axis innermost (2–15 values) numpy's
+    broadcasting loops were as slow as the exp itself.
     """
-    height, width, n_c = ol32.shape
+    n_c, height, width = ol_c.shape
     # v depends on r alone: transmittance_uv returns it at the samples' shape (m, 1, 1, S+1).
     u, v = geo.transmittance_uv(shape, r, mu_s)
     y = v[:, 0, 0, :] * height - 0.5                                        # (m, S+1)
     y0 = np.floor(y)
-    fy = (y - y0).astype(np.float32)[..., None, None]
+    fy = (y - y0).astype(np.float32)[..., None]
     y0 = y0.astype(np.intp)
-    rows = (ol32[np.clip(y0, 0, height - 1)] * (1 - fy)
-            + ol32[np.clip(y0 + 1, 0, height - 1)] * fy)                   # (m, S+1, W, C)
+    rows = (ol_c[:, np.clip(y0, 0, height - 1)] * (1 - fy)
+            + ol_c[:, np.clip(y0 + 1, 0, height - 1)] * fy)                # (C, m, S+1, W)
     x = u * width - 0.5
     x0 = np.floor(x)
-    fx = (x - x0).astype(np.float32)[..., None]
+    fx = (x - x0).astype(np.float32)
     x0 = x0.astype(np.intp)
     n_s = r.shape[-1]
     row = (np.arange(r.shape[0])[:, None, None, None] * n_s + np.arange(n_s)) * width
-    flat = rows.reshape(-1, n_c)
-    ell = (np.take(flat, row + np.clip(x0, 0, width - 1), axis=0) * (1 - fx)
-           + np.take(flat, row + np.clip(x0 + 1, 0, width - 1), axis=0) * fx)
-    # exp in place of the product with −β: a negation and a temporary fewer over the
-    # bake's largest array (the exp is most of the single scattering's time).
-    t_sun = ell @ -beta_ext32
+    flat = rows.reshape(n_c, -1)
+    ell = np.take(flat, row + np.clip(x0, 0, width - 1), axis=1)           # (C, m, A, B, S+1)
+    ell1 = np.take(flat, row + np.clip(x0 + 1, 0, width - 1), axis=1)
+    ell1 -= ell
+    ell1 *= fx
+    ell += ell1                                                             # a + (b − a) f_x
+    del ell1
+    t_sun = -beta_ext32.T @ ell.reshape(n_c, -1)                            # (L, N): −τ
+    # exp in place: a temporary fewer over the bake's largest array (the exp is the
+    # single scattering's largest single cost).
     np.exp(t_sun, out=t_sun)
-    t_sun *= sun_visibility(shape, r, mu_s, sun_radius)[..., None].astype(np.float32)
-    return t_sun
+    t_sun *= sun_visibility(shape, r, mu_s, sun_radius).astype(np.float32).reshape(-1)
+    return t_sun.reshape((-1,) + mu_s.shape)
 
 
 def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray, steps: int,
@@ -515,6 +526,7 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
     molecular_idx = [i for i, o in enumerate(atm.optics) if o.molecular]
     particle_idx = [i for i, o in enumerate(atm.optics) if any(o is p for p in atm.particles)]
     groups = [molecular_idx] + [[i] for i in particle_idx]
+    present = [i for i, idx in enumerate(groups) if idx]     # the groups with constituents
     n_lambda = atm.wavelengths_nm.size
     # float32: the sums are float32 already (the sun's transmittance is), and the tables
     # end as float32 images; float64 would double the bake's largest arrays.
@@ -523,7 +535,7 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
     sun_radius = atm.spec.planet.sun_angular_radius
     # The sun path: optical lengths (one channel per constituent) are filtered, then turned
     # into spectral transmittance: fewer values to gather than a spectral table.
-    ol32 = optical_length.astype(np.float32)
+    ol_c = np.ascontiguousarray(np.moveaxis(optical_length, -1, 0), np.float32)   # (C, H, W)
     beta_ext32 = beta_ext.astype(np.float32)
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]           # (n_μs, 1, 1)
     nu_all = nu4[:, :, :, :, None]                          # ν is clamped per (μ, μ_s)
@@ -537,24 +549,25 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
         m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
         t_view, f = segment_transmittance(m.ell, beta_ext)   # (m, 1, 1, S, L)
         # Each group's per-segment weight Σ_c β_sca,c ℓ_c,seg T_a f depends on (r, μ)
-        # only; spread it onto the segment ends (the sun term is averaged over them).
-        ends = []
-        for idx in groups:
-            if idx:
-                g = (m.ell[..., idx] @ beta_sca[idx]) * t_view * f
-                e = np.zeros(g.shape[:-2] + (steps + 1, n_lambda))
-                e[..., 1:, :] += 0.5 * g
-                e[..., :-1, :] += 0.5 * g
-                ends.append(e.astype(np.float32))
-            else:
-                ends.append(None)
+        # only; spread it onto the segment ends (the sun term is averaged over them):
+        # (L, m, S+1, G), the right-hand side of the sum along the ray below.
+        ends = np.zeros((n_lambda, r.shape[0], steps + 1, len(present)), np.float32)
+        for g, i in enumerate(present):
+            idx = groups[i]
+            w = np.moveaxis(((m.ell[..., idx] @ beta_sca[idx]) * t_view * f)[:, 0, 0], -1, 0)
+            ends[:, :, 1:, g] += 0.5 * w                    # w: (L, m, S)
+            ends[:, :, :-1, g] += 0.5 * w
         # Sun cosine at every sample of every (μ_s, ν) ray.
         nu = nu_all[k, js]                                 # (m, n_μs, n_ν, 1)
         mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)   # (m, n_μs, n_ν, S+1)
-        t_sun = _sun_transmittance(shape, ol32, beta_ext32, m.r, mu_s, sun_radius)
-        for out, e in zip(outputs, ends):
-            if e is not None:
-                out[k, js] = np.einsum("...il,...il->...l", t_sun, e) * atm.solar
+        t_sun = _sun_transmittance(shape, ol_c, beta_ext32, m.r, mu_s, sun_radius)
+        # The sum along the ray of every group at once, as one batched matrix product over
+        # (λ, texel row): (L, m, n_μs·n_ν, S+1) @ (L, m, S+1, G).
+        n_m = t_sun.shape[1]
+        sums = np.matmul(t_sun.reshape(n_lambda, n_m, -1, steps + 1), ends)
+        sums = sums.transpose(1, 2, 3, 0).reshape(n_m, n_mu_s, n_nu, -1, n_lambda)  # (m, A, B, G, L)
+        for g, i in enumerate(present):
+            outputs[i][k, js] = sums[..., g, :] * atm.solar
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)], progress)

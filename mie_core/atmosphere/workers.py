@@ -4,11 +4,15 @@ numpy releases the interpreter lock inside its array loops (ufuncs, ``take``, ``
 BLAS), so the chunks of a table — disjoint slices of one output array — can be computed
 on every core by plain threads, without copying the inputs into processes. The number of
 threads is :func:`thread_count`; each holds one chunk's temporaries (tens of MB), so it is
-capped.
+capped. :func:`bake_heap` keeps those temporaries' memory mapped between chunks.
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import os
+import sys
+import threading
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 
 from mie_core.errors import MieSkyError
@@ -77,3 +81,69 @@ def run_chunks(work, chunks, progress=None) -> None:
         finally:
             for future in pending:
                 future.cancel()
+
+
+# --- the heap of the chunks' temporaries ---------------------------------------------------
+
+# glibc's mallopt parameters (malloc.h).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+#: After a bake: the mmap threshold glibc's own dynamic adjustment rises to at most
+#: (DEFAULT_MMAP_THRESHOLD_MAX on 64-bit) and the trim threshold it pairs with it (twice
+#: that) [bytes]. Setting either turns that adjustment off, so these stand in for it.
+AFTER_MMAP_THRESHOLD = 32 << 20
+AFTER_TRIM_THRESHOLD = 64 << 20
+#: During a bake: arrays below this come from the heap, not from mmap [bytes].
+BAKE_MMAP_THRESHOLD = 1 << 30
+#: During a bake: free memory at the heap's top above this goes back to the system [bytes]
+#: (mallopt takes a C int: at most 2 GiB − 1).
+BAKE_TRIM_THRESHOLD = (1 << 31) - 1
+_heap_lock = threading.Lock()
+_heap_users = 0
+
+
+def _glibc():
+    """The process's C library if it is glibc (has mallopt and malloc_trim), else None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(None)
+        return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
+    except OSError:
+        return None
+
+
+@contextlib.contextmanager
+def bake_heap():
+    """Keep the memory of freed temporaries in the process while a bake runs (glibc only).
+
+    Every chunk of a 4D stage allocates and frees tens of arrays of 1–30 MB. glibc serves
+    such arrays by mmap and gives them back at free, or trims its heap when the top is
+    free, so the next chunk's arrays start on fresh pages, each zero-filled by the kernel
+    at its first touch: measured on this project's 2-core machine, page faults took half
+    the single scattering's time (earth-haze, 2.2 s → 1.1 s per 2 r texels). Raising the
+    mmap and trim thresholds (``mallopt``, Linux's malloc(3)) lets the chunks reuse the
+    same pages. On leaving the last of nested uses the thresholds drop to what glibc's own
+    dynamic adjustment reaches (:data:`AFTER_MMAP_THRESHOLD`, :data:`AFTER_TRIM_THRESHOLD`:
+    setting them turned it off) and ``malloc_trim(0)`` returns the free memory, so the
+    host — Blender — does not keep the bake's peak. Elsewhere (macOS, Windows, musl) it
+    does nothing.
+    """
+    global _heap_users
+    libc = _glibc()
+    if libc is None:
+        yield
+        return
+    with _heap_lock:
+        _heap_users += 1
+        if _heap_users == 1:
+            libc.mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(BAKE_MMAP_THRESHOLD))
+            libc.mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(BAKE_TRIM_THRESHOLD))
+    try:
+        yield
+    finally:
+        with _heap_lock:
+            _heap_users -= 1
+            if _heap_users == 0:
+                libc.mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(AFTER_MMAP_THRESHOLD))
+                libc.mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(AFTER_TRIM_THRESHOLD))
+                libc.malloc_trim(ctypes.c_size_t(0))
