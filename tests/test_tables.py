@@ -16,7 +16,8 @@ from mie_core.lut.bundle import load_bundle, write_bundle
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.atmosphere.settings import resolve_settings
 from mie_core.atmosphere.spec import load_preset
-from mie_core.lut.texture import lerp_geometric, pack_4d, sample_4d, sample_bilinear, unpack_4d
+from mie_core.lut.texture import (lerp_geometric, pack_4d, sample_4d, sample_4d_directions,
+                                  sample_bilinear, unpack_4d)
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +105,22 @@ def test_geometric_mu_s_is_exact_for_an_exponential_and_linear_elsewhere():
     # Where an end is zero or negative the filter is the linear one (no log of 0).
     assert np.allclose(lerp_geometric(np.array([0.0, -1.0, 2.0]), np.array([4.0, 3.0, 8.0]), 0.5),
                        [2.0, 1.0, 4.0])
+
+
+def test_sample_4d_directions_is_sample_4d():
+    # The multiple scattering's lookup of an order over the directions of each point
+    # (its (r, μ_s) filter shared, the in-place lerps) against the plain quadrilinear
+    # filter at every (point, direction), edges and clamping included.
+    rng = np.random.default_rng(7)
+    table = rng.random((5, 7, 6, 9, 4)).astype(np.float32)
+    n_p, n_q = 70, 11                                # more points than one chunk (64)
+    u_r, u_s = rng.uniform(-0.1, 1.1, (2, n_p, 1))
+    u_nu, u_mu = rng.uniform(-0.1, 1.1, (2, n_p, n_q))
+    got = sample_4d_directions(table, (u_nu, u_s, u_mu, u_r))
+    want = sample_4d(table.astype(float), (u_nu, np.broadcast_to(u_s, (n_p, n_q)), u_mu,
+                                           np.broadcast_to(u_r, (n_p, n_q))))
+    assert got.shape == (n_p, n_q, 4)
+    np.testing.assert_allclose(got, want, rtol=2e-6, atol=2e-7)
 
 
 def test_pack_unpack_round_trip():

@@ -860,10 +860,13 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         cos_psi = NUMPY.div(nu * mu_s - m.mu, sin_theta * sin_s)
         y = np.arccos(np.clip(cos_psi, -1.0, 1.0)) / dpsi - 0.5
         j0 = np.floor(y).astype(np.intp)
-        f_p = (y - j0).astype(np.float32)[..., None]
+        # The weights repeated over λ: a product with a weight broadcast along the
+        # innermost axis runs numpy's loop 15 values at a time, 2.6× slower than with
+        # a full array; each weight serves several lerps (same values).
+        f_p = np.repeat((y - j0).astype(np.float32)[..., None], n_lambda, axis=-1)
         j1 = (j0 + 1) % n_psi
         j0 %= n_psi
-        fr = f_r.astype(np.float32)[..., None]
+        fr = np.repeat(f_r.astype(np.float32)[..., None], n_lambda, axis=-1)
         up = n_mu_s * n_theta * n_psi                                         # the next r texel
 
         def lerp(a, b, w):
@@ -881,7 +884,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
             hi = lerp(np.take(flat, row + up + j0, axis=0),
                       np.take(flat, row + up + j1, axis=0), f_p)
             sides.append(lerp(lo, hi, fr))
-        value = lerp_geometric(sides[0], sides[1], f_s.astype(np.float32)[..., None])
+        value = lerp_geometric(sides[0], sides[1],
+                               np.repeat(f_s.astype(np.float32)[..., None], n_lambda, axis=-1))
         out[k, js] = np.einsum("...il,...il->...l", value, ends)
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))

@@ -119,24 +119,34 @@ def sample_4d_directions(table: np.ndarray, uvwz, chunk: int = 64) -> np.ndarray
     i_s, f_s = axis_index(u_mu_s.reshape(n_p), n_mu_s)
     i_m, f_m = axis_index(u_mu, n_mu)
     i_n, f_n = axis_index(u_nu, n_nu, centred=False)
-    f_m = f_m.astype(table.dtype)[..., None]
-    f_n = f_n.astype(table.dtype)[..., None]
+    f_m = f_m.astype(table.dtype)
+    f_n = f_n.astype(table.dtype)
     by_r_mu_s = np.moveaxis(table, 2, 1)                     # (n_r, n_μs, n_μ, n_ν, C)
     out = np.empty(u_mu.shape + (c,), table.dtype)
+
+    def lerp(a, b, w):
+        """a + (b − a) w in the place of b, a gathered temporary (a pass fewer each)."""
+        b -= a
+        b *= w
+        b += a
+        return b
+
     for p0 in range(0, n_p, chunk):
         ps = slice(p0, min(p0 + chunk, n_p))
         a, b = i_r[ps], i_s[ps]
         wr = f_r[ps].astype(table.dtype)[:, None, None, None]
         ws = f_s[ps].astype(table.dtype)[:, None, None, None]
-        slab = ((by_r_mu_s[a, b] * (1 - ws) + by_r_mu_s[a, b + 1] * ws) * (1 - wr)
-                + (by_r_mu_s[a + 1, b] * (1 - ws) + by_r_mu_s[a + 1, b + 1] * ws) * wr)
+        slab = lerp(lerp(by_r_mu_s[a, b], by_r_mu_s[a, b + 1], ws),
+                    lerp(by_r_mu_s[a + 1, b], by_r_mu_s[a + 1, b + 1], ws), wr)
         flat = slab.reshape(-1, c)
         base = (np.arange(slab.shape[0])[:, None] * n_mu + i_m[ps]) * n_nu + i_n[ps]
-        fm, fn = f_m[ps], f_n[ps]
-        out[ps] = ((np.take(flat, base, axis=0) * (1 - fn) + np.take(flat, base + 1, axis=0) * fn)
-                   * (1 - fm)
-                   + (np.take(flat, base + n_nu, axis=0) * (1 - fn)
-                      + np.take(flat, base + n_nu + 1, axis=0) * fn) * fm)
+        # The weights repeated over C: a product with a weight broadcast along the
+        # innermost axis runs numpy's loop C values at a time, 2.6× slower (C = 15).
+        fm = np.repeat(f_m[ps][..., None], c, axis=-1)
+        fn = np.repeat(f_n[ps][..., None], c, axis=-1)
+        out[ps] = lerp(lerp(np.take(flat, base, axis=0), np.take(flat, base + 1, axis=0), fn),
+                       lerp(np.take(flat, base + n_nu, axis=0),
+                            np.take(flat, base + n_nu + 1, axis=0), fn), fm)
     return out
 
 
