@@ -52,17 +52,18 @@ COST_STAGES = ("optics", "transmittance", "single_scattering", "coarse_single_sc
 #: Seconds per work unit and fixed seconds per stage run (set-up, per-call overheads: they
 #: dominate the preview tier), fitted through production bakes of earth-bruneton,
 #: earth-haze and mars-dust and a preview bake of earth-clear with an empty stage cache on
-#: the development machine (2 cores, load about 1, Python 3.11.7, numpy 1.26; the bakes'
-#: own ``timings_s`` and ``work_units``): ``benchmarks/bench_cost_model.py`` prints the
+#: the development machine (2 cores, load about 1.7, Python 3.11.7, numpy 1.26; the bakes'
+#: own ``timings_s`` and ``work_units``; refitted 2026-12-22 after the single scattering's
+#: wavelength-major sun transmittance and the bake's heap settings): ``benchmarks/bench_cost_model.py`` prints the
 #: figures. Hillaire's approximation was not measured: priced as Bruneton's iteration until
 #: this machine's own Hillaire bakes refine it (:func:`measured_rates` keeps them apart).
 DEFAULT_RATES = {
     "optics": 6.5e-5,
-    "transmittance": 2.8e-8,
-    "single_scattering": 3.0e-9,
-    "coarse_single_scattering": 3.2e-9,
-    "multiple_scattering": 1.2e-9,
-    "multiple_scattering:hillaire": 1.2e-9,
+    "transmittance": 2.0e-8,
+    "single_scattering": 1.85e-9,
+    "coarse_single_scattering": 1.7e-9,
+    "multiple_scattering": 5.9e-10,
+    "multiple_scattering:hillaire": 5.9e-10,
     "assemble": 3.0e-8,
 }
 FIXED_S = {

@@ -488,7 +488,11 @@ def _sun_transmittance(shape, ol_c, beta_ext32, r, mu_s, sun_radius):
     # exp in place: a temporary fewer over the bake's largest array (the exp is the
     # single scattering's largest single cost).
     np.exp(t_sun, out=t_sun)
-    t_sun *= sun_visibility(shape, r, mu_s, sun_radius).astype(np.float32).reshape(-1)
+    # The sun's disc is whole above the horizon at nearly every sample: scale only the
+    # samples that see part of it (or none).
+    vis = sun_visibility(shape, r, mu_s, sun_radius).reshape(-1)
+    part = np.flatnonzero(vis < 1.0)
+    t_sun[:, part] *= vis[part].astype(np.float32)
     return t_sun.reshape((-1,) + mu_s.shape)
 
 
