@@ -58,8 +58,8 @@ from mie_core.atmosphere import multiple_scattering as ms
 from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere import precompute
 from mie_core.atmosphere.settings import BakeSettings
-from mie_core.atmosphere.workers import bake_heap
 from mie_core.atmosphere.spec import AtmosphereSpec
+from mie_core.atmosphere.workers import bake_heap
 from mie_core.color.spectrum import spectral_to_rgb_weights, spectral_to_xyz_weights
 from mie_core.errors import MieSkyError
 from mie_core.lut.bundle import (bundle_lock, check_bundle_target, is_stale_temp,

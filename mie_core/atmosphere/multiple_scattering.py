@@ -42,8 +42,8 @@ from mie_core.atmosphere.parametrisation import (TableShape, irradiance_coordina
                                                  scattering_coordinates, sun_visibility)
 from mie_core.atmosphere.precompute import AtmosphereOptics
 from mie_core.atmosphere.workers import run_chunks
-from mie_core.lut.texture import (axis_index, lerp_geometric, sample_4d, sample_4d_directions,
-                                  sample_bilinear)
+from mie_core.lut.texture import (axis_index, lerp_geometric, lerp_in_place, sample_4d,
+                                  sample_4d_directions, sample_bilinear)
 from mie_core.ops import NUMPY
 
 
@@ -868,22 +868,15 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         j0 %= n_psi
         fr = np.repeat(f_r.astype(np.float32)[..., None], n_lambda, axis=-1)
         up = n_mu_s * n_theta * n_psi                                         # the next r texel
-
-        def lerp(a, b, w):
-            """a + (b − a) w, in the place of b (a gathered temporary): this loop is most
-            of the bake's multiple-scattering time, and each temporary costs a pass."""
-            b -= a
-            b *= w
-            b += a
-            return b
-
+        # This loop is most of the multiple-scattering time: each temporary costs a pass.
         sides = []
         for ds in (0, 1):
             row = ((i_r * n_mu_s + i_s + ds) * n_theta + k_nu) * n_psi
-            lo = lerp(np.take(flat, row + j0, axis=0), np.take(flat, row + j1, axis=0), f_p)
-            hi = lerp(np.take(flat, row + up + j0, axis=0),
-                      np.take(flat, row + up + j1, axis=0), f_p)
-            sides.append(lerp(lo, hi, fr))
+            lo = lerp_in_place(np.take(flat, row + j0, axis=0),
+                               np.take(flat, row + j1, axis=0), f_p)
+            hi = lerp_in_place(np.take(flat, row + up + j0, axis=0),
+                               np.take(flat, row + up + j1, axis=0), f_p)
+            sides.append(lerp_in_place(lo, hi, fr))
         value = lerp_geometric(sides[0], sides[1],
                                np.repeat(f_s.astype(np.float32)[..., None], n_lambda, axis=-1))
         out[k, js] = np.einsum("...il,...il->...l", value, ends)

@@ -46,6 +46,32 @@ def sample_bilinear(image: np.ndarray, u, v) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
+def lerp_in_place(a, b, w):
+    """a + (b − a) w, written into ``b`` (a temporary of the caller's: a gathered corner).
+
+    The bake's filters run over tens of millions of values per call, where every
+    temporary array costs a pass over memory; this one allocates none.
+
+    Parameters
+    ----------
+    a : ndarray
+        The values at the lower texel.
+    b : ndarray
+        The values at the upper texel, overwritten.
+    w : ndarray
+        The weight of ``b``, in [0, 1] (broadcast to ``b``'s shape).
+
+    Returns
+    -------
+    ndarray
+        ``b``, now the interpolated values.
+    """
+    b -= a
+    b *= w
+    b += a
+    return b
+
+
 def lerp_geometric(lo, hi, w):
     """Log-linear interpolation lo^(1−w) · hi^w where both ends are positive, linear where
     either is not.
@@ -123,30 +149,23 @@ def sample_4d_directions(table: np.ndarray, uvwz, chunk: int = 64) -> np.ndarray
     f_n = f_n.astype(table.dtype)
     by_r_mu_s = np.moveaxis(table, 2, 1)                     # (n_r, n_μs, n_μ, n_ν, C)
     out = np.empty(u_mu.shape + (c,), table.dtype)
-
-    def lerp(a, b, w):
-        """a + (b − a) w in the place of b, a gathered temporary (a pass fewer each)."""
-        b -= a
-        b *= w
-        b += a
-        return b
-
     for p0 in range(0, n_p, chunk):
         ps = slice(p0, min(p0 + chunk, n_p))
         a, b = i_r[ps], i_s[ps]
         wr = f_r[ps].astype(table.dtype)[:, None, None, None]
         ws = f_s[ps].astype(table.dtype)[:, None, None, None]
-        slab = lerp(lerp(by_r_mu_s[a, b], by_r_mu_s[a, b + 1], ws),
-                    lerp(by_r_mu_s[a + 1, b], by_r_mu_s[a + 1, b + 1], ws), wr)
+        slab = lerp_in_place(lerp_in_place(by_r_mu_s[a, b], by_r_mu_s[a, b + 1], ws),
+                             lerp_in_place(by_r_mu_s[a + 1, b], by_r_mu_s[a + 1, b + 1], ws), wr)
         flat = slab.reshape(-1, c)
         base = (np.arange(slab.shape[0])[:, None] * n_mu + i_m[ps]) * n_nu + i_n[ps]
         # The weights repeated over C: a product with a weight broadcast along the
         # innermost axis runs numpy's loop C values at a time, 2.6× slower (C = 15).
         fm = np.repeat(f_m[ps][..., None], c, axis=-1)
         fn = np.repeat(f_n[ps][..., None], c, axis=-1)
-        out[ps] = lerp(lerp(np.take(flat, base, axis=0), np.take(flat, base + 1, axis=0), fn),
-                       lerp(np.take(flat, base + n_nu, axis=0),
-                            np.take(flat, base + n_nu + 1, axis=0), fn), fm)
+        lo = lerp_in_place(np.take(flat, base, axis=0), np.take(flat, base + 1, axis=0), fn)
+        hi = lerp_in_place(np.take(flat, base + n_nu, axis=0),
+                           np.take(flat, base + n_nu + 1, axis=0), fn)
+        out[ps] = lerp_in_place(lo, hi, fm)
     return out
 
 
