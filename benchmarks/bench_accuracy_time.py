@@ -15,8 +15,9 @@ cache (nothing reused):
 - **error**: ``python -m mie_core sky --tier T --wavelengths 680,550,440`` (the tier's table
   sizes, orders and steps at the truth's three wavelengths; ``bench_truth.project_radiance``)
   against the truth of ``bench_truth`` at its 53 directions: order 1 from the direct
-  single-scattering integral, orders ≥ 2 from the Monte Carlo (cached in ``out/truth-cache``;
-  same sampling settings, so the same cache entries). Its wall time (bake of the three
+  single-scattering integral, orders ≥ 2 from the Monte Carlo (cached in
+  ``benchmarks/truth-cache``, committed: 1.3 MB, ~20 min of Monte Carlo to regenerate; same
+  sampling settings, so the same cache entries). Its wall time (bake of the three
   wavelengths plus evaluation) is printed as "3-λ s".
 
 Per direction: r(λ) = ours/truth − 1 at 680/550/440 nm; "mean" is the mean over directions
@@ -193,8 +194,9 @@ def main(argv=None) -> int:
     ap.add_argument("--tiers", default="preview,production")
     ap.add_argument("--reference", default="",
                     help="comma-separated presets that also get the reference tier")
-    ap.add_argument("--max-paths", type=int, default=2 ** 20,
-                    help="Monte Carlo paths per wavelength at most (the cached truth's setting)")
+    ap.add_argument("--max-paths", type=int, default=2 ** 19,
+                    help="Monte Carlo paths per wavelength at most (the committed truth "
+                         "cache's setting, as bench_truth's default)")
     ap.add_argument("--json", default=str(ROOT / "out" / "accuracy_time.json"))
     ap.add_argument("--plot", default=str(ROOT / "docs" / "accuracy_time.png"))
     ap.add_argument("--plot-only", action="store_true", help="redraw table and plot from --json")
@@ -234,7 +236,7 @@ def main(argv=None) -> int:
         for preset in [p for p in args.presets.split(",") if p]:
             t0 = time.time()
             truth = truth_values(from_preset(preset, WAVELENGTHS), dirs, "all", targs,
-                                 ROOT / "out" / "truth-cache")
+                                 ROOT / "benchmarks" / "truth-cache")
             print(f"{preset}: truth {time.time() - t0:.0f} s", flush=True)
             tiers = [t for t in args.tiers.split(",") if t]
             if preset in reference and "reference" not in tiers:

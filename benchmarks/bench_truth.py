@@ -12,7 +12,9 @@ Truth (``tests/truth``, nothing of the project's precompute):
 - ``--orders all`` (default): order 1 from that integral plus orders ≥ 2 from the Monte
   Carlo path tracer, run in batches of 2^16 paths per wavelength until the 1σ standard
   error is below ``--target`` of the total or ``--max-paths`` is reached; cached in
-  ``out/truth-cache/`` (key: preset content, direction, sampling settings, truth version);
+  ``benchmarks/truth-cache/`` (committed, so that a fresh checkout re-measures without
+  ~20 min of Monte Carlo; key: preset content, direction, sampling settings, truth version:
+  an entry of a changed preset or truth is simply not found);
 - ``--orders 2``: the Monte Carlo's order 2 alone (and, with ``--o2-quadrature``, the
   deterministic order-2 quadrature at the zenith directions).
 
@@ -228,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--o2-quadrature", action="store_true",
                     help="with --orders 2: add the deterministic order-2 quadrature at the zenith")
-    ap.add_argument("--cache-dir", default=str(ROOT / "out" / "truth-cache"))
+    ap.add_argument("--cache-dir", default=str(ROOT / "benchmarks" / "truth-cache"))
     ap.add_argument("--json", default=None, help="write the rows and summaries to this file")
     ap.add_argument("--verbose", action="store_true")
     return ap
