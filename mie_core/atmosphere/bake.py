@@ -59,7 +59,7 @@ from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere import precompute
 from mie_core.atmosphere.settings import BakeSettings
 from mie_core.atmosphere.spec import AtmosphereSpec
-from mie_core.atmosphere.workers import bake_heap
+from mie_core.atmosphere.workers import bake_heap, run_chunks
 from mie_core.color.spectrum import spectral_to_rgb_weights, spectral_to_xyz_weights
 from mie_core.errors import MieSkyError
 from mie_core.lut.bundle import (bundle_lock, check_bundle_target, is_stale_temp,
@@ -512,13 +512,16 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
     n_lambda = stages["multiple"].shape[-1]
     out = np.empty((coords[0].size, n_lambda), np.float32)   # as the images: float32
     coarse = stages["multiple"].astype(np.float32)
-    for sl in precompute.texel_chunks(coords[0].size, 16, n_lambda):
+
+    def chunk(sl):
         r, mu, mu_s, nu, ground = (a[sl] for a in coords)
         # Geometric in μ_s, as the coarse grid's own integration of J: its twilight falls
         # exponentially between its texels (linear overestimated it, issue 13).
         out[sl] = sample_4d(coarse,
                             geo.scattering_uvwz(coarse_shape, r, mu, mu_s, nu, ground.astype(float)),
                             geometric_mu_s=True)
+
+    run_chunks(chunk, precompute.texel_chunks(coords[0].size, 16, n_lambda))
     return out.reshape(atm.shape.scattering + (n_lambda,))
 
 
