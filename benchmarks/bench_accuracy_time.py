@@ -236,7 +236,7 @@ def main(argv=None) -> int:
         for preset in [p for p in args.presets.split(",") if p]:
             t0 = time.time()
             truth = truth_values(from_preset(preset, WAVELENGTHS), dirs, "all", targs,
-                                 ROOT / "benchmarks" / "truth-cache")
+                                 Path(targs.cache_dir))
             print(f"{preset}: truth {time.time() - t0:.0f} s", flush=True)
             tiers = [t for t in args.tiers.split(",") if t]
             if preset in reference and "reference" not in tiers:

@@ -55,8 +55,9 @@ COST_STAGES = ("optics", "transmittance", "single_scattering", "coarse_single_sc
 #: the development machine (2 cores, load about 1.7, Python 3.11.7, numpy 1.26; the bakes'
 #: own ``timings_s`` and ``work_units``; refitted 2026-12-22 after the single scattering's
 #: wavelength-major sun transmittance and the bake's heap settings):
-#: ``benchmarks/bench_cost_model.py`` prints the figures. Hillaire's approximation was not measured: priced as Bruneton's iteration until
-#: this machine's own Hillaire bakes refine it (:func:`measured_rates` keeps them apart).
+#: ``benchmarks/bench_cost_model.py`` prints the figures. Hillaire's approximation was not
+#: measured: priced as Bruneton's iteration until this machine's own Hillaire bakes refine
+#: it (:func:`measured_rates` keeps them apart).
 DEFAULT_RATES = {
     "optics": 6.5e-5,
     "transmittance": 2.0e-8,

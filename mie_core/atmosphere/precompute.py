@@ -569,7 +569,8 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
         # (λ, texel row): (L, m, n_μs·n_ν, S+1) @ (L, m, S+1, G).
         n_m = t_sun.shape[1]
         sums = np.matmul(t_sun.reshape(n_lambda, n_m, -1, steps + 1), ends)
-        sums = sums.transpose(1, 2, 3, 0).reshape(n_m, n_mu_s, n_nu, -1, n_lambda)  # (m, A, B, G, L)
+        # (m, A, B, G, L)
+        sums = sums.transpose(1, 2, 3, 0).reshape(n_m, n_mu_s, n_nu, -1, n_lambda)
         for g, i in enumerate(present):
             outputs[i][k, js] = sums[..., g, :] * atm.solar
 
