@@ -97,6 +97,17 @@ def directions(quick: bool = False):
         add(f"twilight {elev}°, vz 60° away", 0, elev, 60, 180)
         add(f"twilight {elev}°, horizon +1° toward", 0, elev, 89, 0)
         add(f"twilight {elev}°, horizon +1° away", 0, elev, 89, 180)
+    # Suns between the production tier's μ_s texels (Earth's lie at −6.1, −5.0, −4.0, −3.1,
+    # −2.2, −1.35, −0.53, 0.25, 0.96, 1.67° …, Mars's at −5.3, −4.0, −2.8, −1.6, −0.4, 0.6,
+    # 1.6° …): 0° and −4° fall on or next to texels, where an interpolation error vanishes.
+    add("sunset 1.2°, zenith", 0, 1.2, 0, 0)
+    add("sunset 1.2°, horizon +1° toward", 0, 1.2, 89, 0)
+    add("sunset 1.2°, horizon +1° away", 0, 1.2, 89, 180)
+    for elev in (-1, -2.5, -4.7):
+        add(f"twilight {elev}°, zenith", 0, elev, 0, 0)
+        add(f"twilight {elev}°, vz 60° toward", 0, elev, 60, 0)
+        add(f"twilight {elev}°, vz 60° away", 0, elev, 60, 180)
+        add(f"twilight {elev}°, horizon +1° toward", 0, elev, 89, 0)
     add("10 km, zenith (30°)", 10000, main, 0, 0)
     add("10 km, aureole 5° (30°)", 10000, main, sz - 5, 0)
     add("10 km, horizon +1° toward (30°)", 10000, main, 89, 0)

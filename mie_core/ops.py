@@ -20,7 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from mie_core.lut.texture import sample_bilinear
+from mie_core.lut.texture import log_cubic_blend, sample_bilinear
 
 __all__ = ["Ops", "OpsValue", "NumpyOps", "NUMPY"]
 
@@ -191,6 +191,13 @@ class NumpyOps:
         """a (1 − f) + b f, per channel."""
         f = f[..., None] if isinstance(f, np.ndarray) else f
         return a * (1.0 - f) + b * f
+
+    @staticmethod
+    def cblend_log_cubic(a, b, c, d, f):
+        """The monotone cubic of ln(x + ε) between b (f = 0) and c (f = 1) from four colours
+        at equally spaced texels, per channel (numpy only:
+        :func:`mie_core.lut.texture.log_cubic_blend`)."""
+        return log_cubic_blend((a, b, c, d), np.asarray(f, float)[..., None])
 
     @staticmethod
     def cmul(a, b):

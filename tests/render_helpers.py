@@ -64,3 +64,24 @@ def skip_osl_renders_on_old_bpy(bpy) -> None:
 
     if bpy.app.version < (4, 4, 0):
         pytest.skip(f"bpy {bpy.app.version_string}: Cycles segfaults rendering OSL in the module")
+
+
+def tile_blend_reference(bundle, layout, view_dirs, sun, ground: str = "lit") -> np.ndarray:
+    """What a sky view shows at a sun off its anchor, from the evaluator: the renderer
+    blends the two tiles around the sun linearly (``sky_view.tile_blend``), each tile the
+    evaluator's light at its own μ_s (the tables' μ_s texels blended by the cubic of the
+    log, as the tiles are made) for the rays' own μ and ν. The sky view may differ from
+    this only by resampling the tiles over (μ, ν)."""
+    from mie_core.ops import NUMPY, NumpyOps
+    from mie_core.runtime import sky_view as sv
+    from mie_core.runtime.evaluate import SkyModel, sky_radiance
+
+    model = SkyModel.from_bundle(bundle)
+    ops = NumpyOps({n: bundle.image(n) for n in model.table_names()})
+    v, s = np.asarray(view_dirs, float), np.asarray(sun, float)
+    mu, nu = v[..., 2], np.clip(v @ s, -1.0, 1.0)
+    i, f = sv.tile_blend(layout, NUMPY, float(s[2]))
+    tiles = layout.tile_mu_s()[int(i):int(i) + 2]
+    a, b = (sky_radiance(model, ops, layout.radius, mu, np.full_like(mu, m), nu, ground, True)
+            for m in tiles)
+    return a * (1.0 - f) + b * f

@@ -63,10 +63,20 @@ def test_sky_matches_evaluator(bpy_module, panorama, bundles, tmp_path, preset, 
         sun = sun_direction(elevation - 0.4, 30.0)
         set_sun_direction(scene.world, sun)
     rendered = render_exr(bpy_module, scene, tmp_path / "sky.exr")
-    expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit")
+    # The sky view's images blend the tables' μ_s texels log-linearly, the 4D worlds linearly.
+    expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
+                       log_mu_s=variant.startswith("sky_view"))
     keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
     keep &= dirs @ sun < math.cos(math.radians(10))
     assert np.all(np.isfinite(rendered)) and rendered.min() >= 0
+    if variant == "sky_view_moved":
+        # Two tiles blended linearly (see test_sky_view.test_sky_view_matches_the_tables).
+        from mie_core.runtime.sky_view import plan_layout
+        from tests.render_helpers import tile_blend_reference
+
+        # The world's layout (the tiles do not depend on its anchor sun).
+        layout = plan_layout(bundle, ALTITUDE, "lit", sun)
+        expected = tile_blend_reference(bundle, layout, dirs, sun)
     rel = np.abs(rendered - expected)[keep] / np.maximum(expected[keep], 1e-12)
     assert rel.max() < 0.02, f"{variant} {preset} at {elevation}°: max relative error {rel.max():.4f}"
     below = dirs[..., 2] < -0.2
@@ -100,7 +110,8 @@ def test_sun_narrowed_bundle_renders_as_the_evaluator_says(bpy_module, panorama,
         sun = sun_direction(elevation, 30.0)
         scene.world = build(bundle, altitude=ALTITUDE, sun_direction=sun, ground="lit")
         rendered = render_exr(bpy_module, scene, tmp_path / "sky.exr")
-        expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit")
+        expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
+                           log_mu_s=variant == "sky_view")
         keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
         keep &= dirs @ sun < math.cos(math.radians(10))
         rel = np.abs(rendered - expected)[keep] / np.maximum(expected[keep], 1e-12)
@@ -203,7 +214,8 @@ def test_world_lights_a_diffuse_plane_as_the_tables_say(bpy_module, bundles, tmp
     z = 1.0 - k / 40000  # the upper hemisphere, 2π / 40000 sr each
     a = np.pi * (1.0 + math.sqrt(5.0)) * k
     dirs = np.stack([np.sqrt(1 - z * z) * np.cos(a), np.sqrt(1 - z * z) * np.sin(a), z], -1)
-    irradiance = (sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit") * z[:, None]).sum(0) * (
+    irradiance = (sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
+                          log_mu_s=variant == "sky_view") * z[:, None]).sum(0) * (
         2.0 * np.pi / len(z))
     expected = albedo * irradiance / np.pi
     got = img.reshape(-1, 3).mean(0)
@@ -251,7 +263,7 @@ def test_a_mirror_shows_the_sharp_sky(bpy_module, bundles, tmp_path):
     scene.cycles.filter_width = 0.01
     dirs = pixel_directions(bpy, scene, tmp_path)  # the reflected directions
     rendered = render_exr(bpy, scene, tmp_path / "mirror.exr")
-    expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit")
+    expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit", log_mu_s=True)
     gamma = np.degrees(np.arccos(np.clip(dirs @ sun, -1.0, 1.0)))
     ring = (gamma > 0.7) & (gamma < 4.0)
     assert ring.sum() > 300

@@ -1,7 +1,8 @@
 """The sky view (issue 5's fast world): the sky pre-sliced at one altitude.
 
-Reference: the numpy evaluator (mie_core.runtime.evaluate.sky_rgb), which reads the 4D tables the
-sky view is resampled from; the sky view may differ from it only by its resampling. The
+Reference: the numpy evaluator (mie_core.runtime.evaluate.sky_rgb, with the μ_s texels blended
+log-linearly as the sky view's images are made), which reads the 4D tables the sky view is
+resampled from; the sky view may differ from it only by its resampling. The
 render test (Cycles vs this numpy reference) is in test_render_sky.py.
 """
 from __future__ import annotations
@@ -41,9 +42,14 @@ def _sun_mu(mu_s):
 @pytest.mark.parametrize("elevation", [60.0, 10.0, 1.0, -4.0])
 def test_sky_view_matches_the_tables(bundles, preset, elevation):
     """At the anchor sun (the anchor images) and at suns moved off it (an animation: two
-    tiles blended), every direction away from the horizon (±6°) and the sun (10°) is within
-    2 % of the evaluator, and the whole sphere's 99th percentile too; the anchor images
-    within 1 %."""
+    tiles blended), every direction away from the horizon (±6°) and the sun (10°) is
+    within 2 % of the evaluator, and the whole sphere's 99th percentile too; the anchor
+    images within 1 %. The evaluator blends the tables' μ_s texels by the cubic of the log,
+    as the images are made; at a moved sun it is the renderer's linear blend of the
+    evaluator at the two tiles' suns (``tile_blend_reference``), so that only the
+    resampling over (μ, ν) is tested, not the tiles' spacing in μ_s."""
+    from tests.render_helpers import tile_blend_reference
+
     bundle = bundles[preset]
     sun = _sun(elevation)
     layout = sv.plan_layout(bundle, ALTITUDE, "lit", sun)
@@ -51,7 +57,8 @@ def test_sky_view_matches_the_tables(bundles, preset, elevation):
     dirs = _sphere()
     for s in (sun, _sun(elevation - 0.37), _sun(elevation + 2.9)):
         got = sv.sky_view_rgb(bundle, layout, images, dirs, s)
-        ref = sky_rgb(bundle, dirs, s, ALTITUDE, ground="lit")
+        ref = (sky_rgb(bundle, dirs, s, ALTITUDE, ground="lit", log_mu_s=True) if s is sun
+               else tile_blend_reference(bundle, layout, dirs, s))
         assert np.all(np.isfinite(got)) and got.min() >= 0
         rel = np.abs(got - ref) / np.maximum(ref, 1e-12)
         keep = (np.abs(dirs[:, 2]) > math.sin(math.radians(6))) & (dirs @ s < math.cos(math.radians(10)))
@@ -68,7 +75,7 @@ def test_transparent_ground_and_the_ground_observer(bundles):
     for altitude, ground in ((ALTITUDE, "transparent"), (0.0, "lit")):
         layout = sv.plan_layout(bundle, altitude, ground, sun)
         got = sv.sky_view_rgb(bundle, layout, sv.compute_sky_view(bundle, layout), dirs, sun)
-        ref = sky_rgb(bundle, dirs, sun, altitude, ground=ground)
+        ref = sky_rgb(bundle, dirs, sun, altitude, ground=ground, log_mu_s=True)
         keep = (np.abs(dirs[:, 2]) > math.sin(math.radians(6))) & (dirs @ sun < math.cos(math.radians(10)))
         rel = np.abs(got - ref)[keep] / np.maximum(ref[keep], 1e-12)
         assert rel.max() < 0.02, (altitude, ground, rel.max())
@@ -193,7 +200,7 @@ def test_lighting_image_lights_the_scene_as_the_tables_do(bundles, preset, eleva
     assert sv.ANCHOR + sv.LIGHTING in images
     dirs = _fibonacci_sphere()
     got = sv.sky_view_rgb(bundle, layout, images, dirs, sun, lighting=True)
-    ref = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit")
+    ref = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit", log_mu_s=True)
     toward = np.array([sun[0], sun[1], 0.0]) / math.hypot(sun[0], sun[1])
     for normal in ((0.0, 0.0, 1.0), tuple(toward), tuple(-toward)):
         w = np.maximum(dirs @ np.asarray(normal), 0.0)[:, None]

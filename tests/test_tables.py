@@ -107,6 +107,42 @@ def test_geometric_mu_s_is_exact_for_an_exponential_and_linear_elsewhere():
                        [2.0, 1.0, 4.0])
 
 
+def test_log_cubic_mu_s_follows_the_twilight_fall():
+    # Analytic limits for the run time's μ_s blend (sample_4d_log_mu_s, log_cubic_blend):
+    # an exponential in the μ_s texel index, e^{-a i}, is exact (ln is linear, so every
+    # PCHIP slope is the common difference); a Gaussian fall, e^{-b i²} (ln concave, as the
+    # twilight sky's once the planet's shadow rises), within 2 % where the linear blend is
+    # 31 % off and the log-linear one 3.7 %.
+    from mie_core.lut.texture import log_cubic_blend, sample_4d_log_mu_s
+
+    n_r, n_mu, n_mu_s, n_nu = 2, 3, 8, 4
+    x = np.array([1.25, 2.5, 4.75, 5.5])              # μ_s in texel units
+    uvwz = (np.full_like(x, 0.3), (x + 0.5) / n_mu_s, np.full_like(x, 0.5),
+            np.full_like(x, 0.25))
+    i_s = np.arange(n_mu_s, dtype=float)
+    ones = np.ones((n_r, n_mu, n_mu_s, n_nu, 1))
+    exp_table = np.exp(-1.5 * i_s)[None, None, :, None, None] * ones
+    got = sample_4d_log_mu_s(exp_table, uvwz)[:, 0]
+    assert np.allclose(got, np.exp(-1.5 * x), rtol=0.02)   # ε = 1 % of the largest texel
+    exact = log_cubic_blend([np.exp(-1.5 * (np.floor(x) + k)) for k in (-1, 0, 1, 2)],
+                            x - np.floor(x), floor=0.0)
+    assert np.allclose(exact, np.exp(-1.5 * x), rtol=1e-12)
+    gauss = np.exp(-0.15 * i_s ** 2)[None, None, :, None, None] * ones
+    want = np.exp(-0.15 * x ** 2)
+    cubic = sample_4d_log_mu_s(gauss, uvwz)[:, 0] / want - 1
+    linear = sample_4d(gauss, uvwz)[:, 0] / want - 1
+    loglin = sample_4d(gauss, uvwz, geometric_mu_s=True)[:, 0] / want - 1
+    assert np.abs(cubic).max() < 0.02 < 0.1 < np.abs(linear).max()
+    assert np.abs(cubic).max() < 0.5 * np.abs(loglin).max()   # 1.5 % against 3.7 %
+    # Continuous as a texel goes to 0 (a shadow edge), between the middle two, linear on a
+    # negative channel.
+    lows = np.array([0.0, 1e-300, 1e-30, 1e-12])
+    near = log_cubic_blend([lows, lows, np.full(4, 0.4), np.full(4, 0.5)], 0.55)
+    assert np.allclose(near, near[0], rtol=1e-9) and 0 < near[0] < 0.55 * 0.4
+    assert log_cubic_blend([-1.0, -1.0, 3.0, 3.0], 0.25) == pytest.approx(0.0)
+    assert log_cubic_blend([0.0, 0.0, 0.0, 0.0], 0.5) == 0.0
+
+
 def test_sample_4d_directions_is_sample_4d():
     # The multiple scattering's lookup of an order over the directions of each point
     # (its (r, μ_s) filter shared, the in-place lerps) against the plain quadrilinear

@@ -115,6 +115,86 @@ def lerp_geometric(lo, hi, w):
     return np.where(ok, out, lo * (1 - w) + hi * w)
 
 
+#: ε of :func:`log_cubic_blend`, as a fraction of the largest of its four values.
+LOG_FLOOR = 0.01
+
+
+def log_cubic_blend(values, w, floor: float = LOG_FLOOR):
+    """Monotone cubic interpolation of ln(x + ε) between the middle two of four values at
+    equally spaced texels (PCHIP: Fritsch & Carlson 1980, the slopes the harmonic mean of
+    the neighbouring differences, 0 at an extremum), clipped to the middle two.
+
+    The run time's blend of the 4D tables' μ_s texels (:func:`sample_4d_log_mu_s`,
+    :func:`mie_core.runtime.evaluate.lookup_4d`). The twilight sky falls exponentially as
+    the sun sinks, and ever faster (the planet's shadow rises under the sunlit layer): ln L
+    is smooth and concave in μ_s. Against the direct single-scattering integral between the
+    production tier's μ_s texels (Earth 5.5° after sunset, zenith / 60° away from the sun;
+    Mars 4.7°): the linear blend +23 % / +52 %, Mars +12 % / +29 %; log-linear −4 % / −8 %,
+    Mars −5 % / −8 %; this −0.3 % / −3 %, Mars +0.6 % / −0.8 %. ε = ``floor`` × the
+    largest value keeps it continuous where a texel is 0 (a point in the shadow at one
+    texel, lit at the next: a pure log jumps there, by 30 % between neighbouring directions
+    of a Martian twilight sky); values with x + ε ≤ 0 (a negative RGB channel) blend
+    linearly.
+
+    Parameters
+    ----------
+    values : sequence of 4 ndarray
+        The values at texels i − 1, i, i + 1, i + 2 (broadcast together), any unit.
+    w : ndarray
+        The weight of texel i + 1, in [0, 1] (broadcast with the values).
+    floor : float, optional
+        ε as a fraction of the largest |value|.
+
+    Returns
+    -------
+    ndarray
+        The interpolated values, in the unit of ``values``.
+    """
+    v = [np.asarray(x, float) for x in values]
+    eps = floor * np.maximum.reduce([np.abs(x) for x in v])
+    ok = np.logical_and.reduce([x + eps > 0 for x in v])
+    y = [np.log(np.where(ok, x + eps, 1.0)) for x in v]
+    d0, d1, d2 = y[1] - y[0], y[2] - y[1], y[3] - y[2]
+
+    def slope(a, b):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(a * b > 0, 2.0 * a * b / (a + b), 0.0)
+
+    t = np.asarray(w, float)
+    t2 = t * t
+    t3 = t2 * t
+    # Cubic Hermite basis on [i, i + 1], unit spacing.
+    ln = ((2 * t3 - 3 * t2 + 1) * y[1] + (t3 - 2 * t2 + t) * slope(d0, d1)
+          + (3 * t2 - 2 * t3) * y[2] + (t3 - t2) * slope(d1, d2))
+    out = np.clip(np.exp(ln) - eps, np.minimum(v[1], v[2]), np.maximum(v[1], v[2]))
+    return np.where(ok, out, v[1] * (1 - t) + v[2] * t)
+
+
+def sample_4d_log_mu_s(table: np.ndarray, uvwz) -> np.ndarray:
+    """:func:`sample_4d` with the μ_s axis blended by :func:`log_cubic_blend` of the four
+    texels around the coordinate (the others linear).
+
+    Parameters
+    ----------
+    table : ndarray, shape (n_r, n_μ, n_μs, n_ν, C)
+        The unpacked 4D table.
+    uvwz : sequence of 4 array_like
+        ``(u_ν, u_μs, u_μ, u_r)`` as for :func:`sample_4d`.
+
+    Returns
+    -------
+    ndarray, shape (..., C)
+        The interpolated values.
+    """
+    u_nu, u_mu_s, u_mu, u_r = uvwz
+    n = table.shape[2]
+    i, w = axis_index(np.asarray(u_mu_s, float), n)
+    # At a texel centre the μ_s filter returns that texel alone.
+    values = [sample_4d(table, (u_nu, (np.clip(i + k, 0, n - 1) + 0.5) / n, u_mu, u_r))
+              for k in (-1, 0, 1, 2)]
+    return log_cubic_blend(values, w[..., None])
+
+
 def sample_4d_directions(table: np.ndarray, uvwz, chunk: int = 64) -> np.ndarray:
     """:func:`sample_4d` at many directions (μ, ν) from each of a set of points (r, μ_s).
 

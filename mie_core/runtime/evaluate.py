@@ -98,9 +98,19 @@ def observer_radius(shape: TableShape, altitude: float) -> float:
     return shape.bottom_radius + float(altitude)
 
 
-def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits):
+def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits,
+              log_mu_s: bool = False):
     """A 2D-packed 4D table at rays (r, μ, μ_s, ν): four filtered lookups blended in ν and r
     (see :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords`).
+
+    With ``log_mu_s`` (numpy only: ``ops`` must have ``cblend_log_cubic``) the four μ_s
+    texels around the sun are looked up apart (sixteen lookups) and blended by the monotone
+    cubic of the log (:func:`mie_core.lut.texture.log_cubic_blend`): the twilight sky falls
+    exponentially, and ever faster, as the sun sinks, and the image filter's linear blend
+    overestimated it between the texels (Earth's zenith 5.5° after sunset +23 %, 60° away
+    from the sun +52 %, against the direct single-scattering integral; this −0.3 % and
+    −3 %). The sky view's images and the spectral reference are made this way; the 4D node
+    and OSL worlds keep the filter's linear blend.
 
     Parameters
     ----------
@@ -116,6 +126,8 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits):
         Cosines of the view zenith, sun zenith and view–sun angles [unitless].
     hits : ops value
         1 where the ray hits the ground, else 0.
+    log_mu_s : bool, optional
+        Blend μ_s by the monotone cubic of the log (numpy only).
 
     Returns
     -------
@@ -123,6 +135,25 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits):
         The table's RGB value (radiance per unit phase function, Blender units).
     """
     uvwz = geo.scattering_uvwz(shape, r, mu, mu_s, nu, hits, ops)
+    if log_mu_s:
+        if not hasattr(ops, "cblend_log_cubic"):
+            raise MieSkyError(f"{type(ops).__name__} has no log-cubic blend: "
+                              "log_mu_s needs the numpy back end")
+        u_nu, u_mu_s, u_mu, u_r = uvwz
+        n_mu_s = shape.scattering[2]
+        x = geo.unit_range(u_mu_s, n_mu_s) * (n_mu_s - 1)
+        i = ops.clamp(ops.floor(x), 0.0, n_mu_s - 2)
+        f = ops.clamp(x - i, 0.0, 1.0)
+        # At a texel centre the image filter returns that texel alone.
+        texels = [_lookup_packed(ops, shape, name, (
+            u_nu, (ops.clamp(i + k, 0.0, n_mu_s - 1.0) + 0.5) / n_mu_s, u_mu, u_r))
+            for k in (-1, 0, 1, 2)]
+        return ops.cblend_log_cubic(*texels, f)
+    return _lookup_packed(ops, shape, name, uvwz)
+
+
+def _lookup_packed(ops, shape: TableShape, name: str, uvwz):
+    """:func:`lookup_4d` (linear) at texture coordinates ``uvwz``."""
     u0, u1, f_nu, v0, v1, f_r = geo.packed_scattering_coords(shape, uvwz, ops)
 
     blend = ops.cblend
@@ -160,7 +191,8 @@ def transmittance_to_top(ops, shape: TableShape, r, mu):
     return ops.texture("transmittance", u, v)
 
 
-def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "lit"):
+def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "lit",
+                 log_mu_s: bool = False):
     """Radiance arriving at an observer from view rays.
 
     Molecular and multiple scattering × Rayleigh phase, each particle constituent's single
@@ -181,6 +213,9 @@ def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "li
         Cosines of the view zenith, sun zenith and view–sun angles [unitless].
     ground : str, optional
         One of :data:`GROUND_MODES`.
+    log_mu_s : bool, optional
+        Blend the 4D tables' μ_s texels by the monotone cubic of the log (numpy only; see
+        :func:`lookup_4d`).
 
     Returns
     -------
@@ -202,7 +237,7 @@ def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "li
         mu_s = ops.clamp(ops.div(r * mu_s + d_in * nu, R1), -1.0, 1.0)
         r = R1
     hits = geo.ray_hits_ground(shape, r, mu, ops)
-    color = _inscatter(model, ops, r, mu, mu_s, nu, hits)
+    color = _inscatter(model, ops, r, mu, mu_s, nu, hits, log_mu_s)
     if ground == "lit" and model.ground_albedo > 0:
         ground_color = ops.cadd(color, ground_light(model, ops, r, mu, mu_s, nu))
         # Only rays that hit the planet need the ground's light; the node back end makes this
@@ -273,16 +308,17 @@ def particle_phase(ops, phase: str, samples: int, theta):
     return ops.texture(phase, geo.tex_coord(theta / np.pi, samples), 0.5)
 
 
-def _inscatter(model: SkyModel, ops, r, mu, mu_s, nu, hits):
+def _inscatter(model: SkyModel, ops, r, mu, mu_s, nu, hits, log_mu_s=False):
     """Light scattered towards an observer at r along (μ, μ_s, ν), up to the ray's end."""
     shape = model.shape
-    color = ops.cscale(lookup_4d(ops, shape, "scattering", r, mu, mu_s, nu, hits),
-                       geo.rayleigh_phase(nu, ops))
+    color = ops.cscale(lookup_4d(ops, shape, "scattering", r, mu, mu_s, nu, hits,
+                                 log_mu_s), geo.rayleigh_phase(nu, ops))
     if model.particles:
         theta = ops.arccos(nu)
         for single, phase, samples in model.particles:
             p = particle_phase(ops, phase, samples, theta)
-            color = ops.cadd(color, ops.cmul(lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits), p))
+            color = ops.cadd(color, ops.cmul(
+                lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits, log_mu_s), p))
     return color
 
 
@@ -368,7 +404,7 @@ def _rays(bundle: Bundle, view_dirs, sun_dir, altitude):
 
 
 def sky_rgb(bundle: Bundle, view_dirs, sun_dir, altitude: float = 0.0,
-            ground: str = "lit") -> np.ndarray:
+            ground: str = "lit", log_mu_s: bool = False) -> np.ndarray:
     """Sky radiance (RGB, Blender units) seen along ``view_dirs`` (..., 3).
 
     Parameters
@@ -383,6 +419,9 @@ def sky_rgb(bundle: Bundle, view_dirs, sun_dir, altitude: float = 0.0,
         Observer altitude above the ground [m].
     ground : str
         One of :data:`GROUND_MODES`.
+    log_mu_s : bool
+        Blend the μ_s texels by the monotone cubic of the log, as the sky view's images are
+        made (see :func:`lookup_4d`); False: linearly, as the 4D node world does.
 
     Returns
     -------
@@ -390,7 +429,7 @@ def sky_rgb(bundle: Bundle, view_dirs, sun_dir, altitude: float = 0.0,
         Radiance without the sun's disc (the sun is a lamp).
     """
     model, ops, r, mu, mu_s, nu = _rays(bundle, view_dirs, sun_dir, altitude)
-    return sky_radiance(model, ops, r, mu, mu_s, nu, ground)
+    return sky_radiance(model, ops, r, mu, mu_s, nu, ground, log_mu_s)
 
 
 def sun_irradiance_rgb(bundle: Bundle, sun_dir, altitude: float = 0.0) -> np.ndarray:

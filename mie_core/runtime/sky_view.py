@@ -9,8 +9,7 @@ resamples the bundle's tables, through the numpy evaluator, onto
 - the cosine ν of the angle between the view ray and the sun, linear over [−1, 1] as in
   Bruneton's tables (values beyond what a ray at that μ, μ_s can have are the tables' own,
   or the analytic continuation of the ground's light, and only ever blended in at the
-  edge of the possible range); at a fixed ν the light is linear between the tables' μ_s
-  texels, so blending two tiles reproduces the tables' interpolation over μ_s;
+  edge of the possible range);
 - the view-zenith angle θ, measured from the horizon's angle θ_h at r and square-rooted
   (Hillaire 2020's sky-view mapping: dense at the horizon, where the sky changes fastest,
   yet a third of the texels for the upper sky, which Bruneton's distance mapping squeezes
@@ -26,8 +25,11 @@ is applied at render time from the bundle's phase table (resampled finely): the 
 stays as sharp as the phase table, whatever the sky-view resolution (the reason Bruneton
 stores Rayleigh and Mie single scattering apart).
 
-Tiles lie on the bundle's μ_s texels (and at two points between each two), so blending two of them
-reproduces the tables' own interpolation over μ_s. The blend factor depends on the sun
+Tiles lie on the bundle's μ_s texels and at two points between each two. Every image
+blends the tables' μ_s texels by the monotone cubic of the log
+(:func:`~mie_core.runtime.evaluate.lookup_4d` with ``log_mu_s``), which the twilight
+sky's exponential fall with the sinking sun needs; the renderer's linear blend of two tiles
+then follows that curve on thirds of each texel interval. The blend factor depends on the sun
 alone, so Cycles folds it to a constant. A moving sun (an animation) blends two tiles.
 The tiles do not depend on the sun, so one set serves every anchor (files keyed apart).
 
@@ -99,7 +101,9 @@ KEEP = 8
 #: The layout's fields that only the anchor images depend on.
 ANCHOR_FIELDS = ("anchor_sun", "anchor_size", "flip_y")
 #: Changing how the images are computed changes this, so old files are never reused.
-FORMAT = 5  # 5: the tables' μ axis with a zenith-angle term (4: ν crowded towards the sun)
+#: 6: μ_s blended by a cubic of the log; 5: the μ axis with a zenith-angle term; 4: ν crowded
+#: towards the sun.
+FORMAT = 6
 
 
 @dataclass(frozen=True)
@@ -332,10 +336,11 @@ def tile_blend(layout: SkyViewLayout, ops, mu_s):
     """(tile index i, blend factor f towards tile i + 1) for a sun of zenith cosine μ_s.
 
     Tiles lie on a regular grid over the μ_s coordinate, ``steps`` per texel of the
-    bundle. The bundle's tables are linear in the μ_s coordinate between texels, so
-    blending the two tiles around the sun reproduces them (the finer grid serves the lit
-    ground, whose light is computed per ray, not interpolated, and changes fast at
-    twilight). Both depend on the sun alone: Cycles folds them per frame.
+    bundle; each holds the tables' light at its own μ_s (their texels blended by the cubic
+    of the log), and the renderer blends the two around the sun linearly: the twilight's
+    exponential fall followed on thirds of each texel interval (and the lit ground, whose
+    light is computed per ray and changes fast at twilight). Both depend on the sun alone:
+    Cycles folds them per frame.
 
     Parameters
     ----------
@@ -581,15 +586,18 @@ def anchor_directions(layout: SkyViewLayout) -> np.ndarray:
 
 
 def _light(model, ops, layout, mu, mu_s, nu, hits) -> dict:
-    """The sky-view images' content at rays (μ, μ_s, ν) from the layout's observer."""
+    """The sky-view images' content at rays (μ, μ_s, ν) from the layout's observer; the
+    tables' μ_s texels blended by the monotone cubic of the log
+    (:func:`~mie_core.runtime.evaluate.lookup_4d`: the twilight sky falls exponentially
+    between them)."""
     shape, r = layout.shape, layout.radius
-    base = ops.cscale(lookup_4d(ops, shape, "scattering", r, mu, mu_s, nu, hits),
+    base = ops.cscale(lookup_4d(ops, shape, "scattering", r, mu, mu_s, nu, hits, True),
                       geo.rayleigh_phase(nu))
     if layout.ground == "lit" and model.ground_albedo > 0:
         base = base + hits[..., None] * ground_light(model, ops, r, mu, mu_s, nu)
     out = {BASE: base}
     for (image, _, _), (single, _, _) in zip(layout.particles, model.particles):
-        out[image] = lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits)
+        out[image] = lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits, True)
     return out
 
 
