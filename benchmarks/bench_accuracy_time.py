@@ -14,9 +14,9 @@ cache (nothing reused):
   machine the wall time grows with the load, the CPU time much less);
 - **error**: ``python -m mie_core sky --tier T --wavelengths 680,550,440`` (the tier's table
   sizes, orders and steps at the truth's three wavelengths; ``bench_truth.project_radiance``)
-  against the truth of ``bench_truth`` at its 53 directions: order 1 from the direct
+  against the truth of ``bench_truth`` at its 68 directions: order 1 from the direct
   single-scattering integral, orders ≥ 2 from the Monte Carlo (cached in
-  ``benchmarks/truth-cache``, committed: 1.3 MB, ~20 min of Monte Carlo to regenerate; same
+  ``benchmarks/truth-cache``, committed: 1.7 MB, ~33 min of Monte Carlo to regenerate; same
   sampling settings, so the same cache entries). Its wall time (bake of the three
   wavelengths plus evaluation) is printed as "3-λ s".
 
@@ -24,8 +24,9 @@ Per direction: r(λ) = ours/truth − 1 at 680/550/440 nm; "mean" is the mean ov
 of mean_λ |r|, "max" the largest max_λ |r|; ΔE2000: both spectra → Blender RGB with
 ``spectral_to_rgb_weights`` for the three wavelengths → XYZ, normalised by the truth's
 luminance, → CIELAB (D65) → CIEDE2000 (colour-science). Daytime: sun above the horizon
-(elevations 60°, 30°, 15°, 4°) and view above the horizon (41 directions); twilight: sun at
-0° and −4° (10 directions). The two 10 km rays below the horizon count in neither.
+(elevations 60°, 30°, 15°, 4°, 1.2°) and view above the horizon (44 directions); twilight:
+sun at 0°, −1°, −2.5°, −4° and −4.7° (22 directions, the −1°, −2.5° and −4.7° suns
+between the production tier's μ_s texels). The two 10 km rays below the horizon count in neither.
 The Monte Carlo's own 1σ (target 0.3 %) is the floor under these errors.
 """
 from __future__ import annotations
@@ -171,7 +172,7 @@ def plot(results, path, machine):
         ax.set_yscale("log")
         ax.set_xlabel("bake time, own wavelengths [s] (log)")
         ax.set_title({"daytime": "daytime (sun and view above the horizon)",
-                      "twilight": "twilight (sun 0° and −4°)"}[group], fontsize=10)
+                      "twilight": "twilight (sun 0° to −4.7°)"}[group], fontsize=10)
         ax.grid(True, which="both", alpha=0.25)
     axes[0].set_ylabel("|ours / truth − 1| at 680/550/440 nm [%]")
     handles = [plt.Line2D([], [], color="k", ls="-", label="mean over directions"),

@@ -13,7 +13,7 @@ Truth (``tests/truth``, nothing of the project's precompute):
   Carlo path tracer, run in batches of 2^16 paths per wavelength until the 1σ standard
   error is below ``--target`` of the total or ``--max-paths`` is reached; cached in
   ``benchmarks/truth-cache/`` (committed, so that a fresh checkout re-measures without
-  ~20 min of Monte Carlo; key: preset content, direction, sampling settings, truth version:
+  ~33 min of Monte Carlo, 408 entries, 1.7 MB; key: preset content, direction, sampling settings, truth version:
   an entry of a changed preset or truth is simply not found);
 - ``--orders 2``: the Monte Carlo's order 2 alone (and, with ``--o2-quadrature``, the
   deterministic order-2 quadrature at the zenith directions).
@@ -234,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--presets", default=",".join(PRESETS))
     ap.add_argument("--tiers", default="production", help="comma-separated quality tiers")
     ap.add_argument("--orders", default="all", choices=["1", "2", "all"])
-    ap.add_argument("--quick", action="store_true", help="8 directions instead of 53")
+    ap.add_argument("--quick", action="store_true", help="8 directions instead of 68")
     ap.add_argument("--target", type=float, default=0.003,
                     help="MC: stop when the 1σ error of the total is below this fraction")
     ap.add_argument("--max-paths", type=int, default=2 ** 19, help="MC paths per wavelength, at most")

@@ -283,8 +283,10 @@ class MieSkyWorldSettings(bpy.types.PropertyGroup):
     sky_variant: EnumProperty(
         name="Shader", description="How the world looks the tables up",
         items=[("SKY_VIEW", "Sky View", "Built-in nodes on the sky pre-sliced at the camera's "
-                "altitude (default): the fastest, within 1 % of the full tables; Cycles CPU and "
-                "GPU, EEVEE, renders without the add-on; observers inside the atmosphere", 2),
+                "altitude (default): the fastest, within 1 % of the full tables and closer to "
+                "the truth in twilight (the sun between their texels blended by a cubic of the "
+                "log); Cycles CPU and GPU, EEVEE, renders without the add-on; observers inside "
+                "the atmosphere", 2),
                ("NODES", "Nodes", "Built-in nodes on the full 4D tables: any observer altitude, "
                 "from the ground to space; Cycles CPU and GPU, EEVEE, renders without the "
                 "add-on", 0),

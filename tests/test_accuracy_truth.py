@@ -95,6 +95,30 @@ def test_tables_single_scattering_matches_the_direct_integral(preset, request):
     print(f"{preset}: worst single-scattering error {100 * worst:.2f} %")
 
 
+# Twilight suns between the production tier's μ_s texels (Earth's lie at −5.0, −4.0, −3.1,
+# −2.2, −1.35, −0.53°, Mars's at −5.3, −4.0, −2.8, −1.6, −0.4°), the zenith and 60° towards
+# and away from the sun.
+TWILIGHT = [(0.0, 90.0 - e, vz, az) for e in (-1.0, -2.5, -4.7)
+            for vz, az in ((0.0, 0.0), (60.0, 0.0), (60.0, 180.0))]
+
+
+@pytest.mark.parametrize("preset", ["mars-dust", "earth-clear"])
+def test_twilight_single_scattering_between_the_sun_texels(preset, request):
+    """Single scattering of the twilight sky between the tables' μ_s texels, where it falls
+    by up to ~4× per texel as the sun sinks: within 3 % of the direct integral with the
+    run time's cubic of the log over μ_s (the linear blend was +12 % at the Martian zenith
+    4.7° after sunset, +29 % 60° away from the sun)."""
+    ours = request.getfixturevalue("single_mars" if preset == "mars-dust" else "single_earth")
+    truth = from_preset(preset, WAVELENGTHS)
+    worst = 0.0
+    for d in TWILIGHT:
+        ref = single_scattering(truth, *d, n=16, n_sun=16)
+        err = np.abs(ours(*d) / ref - 1.0)
+        worst = max(worst, float(err.max()))
+        assert np.all(err < 0.03), (preset, d, err)
+    print(f"{preset}: worst twilight single-scattering error {100 * worst:.2f} %")
+
+
 @pytest.mark.parametrize("altitude,tolerance", [(1000.0, 0.025), (10000.0, 0.01)])
 def test_single_scattering_from_above_the_ground(single_mars, altitude, tolerance):
     """Observers at 1 and 10 km looking at the zenith, 45° towards and away from a sun 30°
