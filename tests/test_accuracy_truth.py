@@ -84,14 +84,20 @@ def test_tables_single_scattering_matches_the_direct_integral(preset, request):
     """Single scattering of the production tables, daytime sky from the ground (incl. the
     aureole 1–10° from the sun and the horizon + 1°): within 1 % of the direct integral
     (measured: Mars 0.12 % max; Earth with haze 0.7 % max, near the horizon)."""
+    _check_single_scattering(preset, request, DAYTIME, 0.01)
+
+
+def _check_single_scattering(preset, request, directions, tolerance):
+    """The production tables' single scattering against the direct integral at
+    ``directions`` (altitude, sun zenith, view zenith, azimuth), each within ``tolerance``."""
     ours = request.getfixturevalue("single_mars" if preset == "mars-dust" else "single_earth")
     truth = from_preset(preset, WAVELENGTHS)
     worst = 0.0
-    for d in DAYTIME:
+    for d in directions:
         ref = single_scattering(truth, *d, n=16, n_sun=16)
         err = np.abs(ours(*d) / ref - 1.0)
         worst = max(worst, float(err.max()))
-        assert np.all(err < 0.01), (preset, d, err)
+        assert np.all(err < tolerance), (preset, d, err)
     print(f"{preset}: worst single-scattering error {100 * worst:.2f} %")
 
 
@@ -108,15 +114,7 @@ def test_twilight_single_scattering_between_the_sun_texels(preset, request):
     by up to ~4× per texel as the sun sinks: within 3 % of the direct integral with the
     run time's cubic of the log over μ_s (the linear blend was +12 % at the Martian zenith
     4.7° after sunset, +29 % 60° away from the sun)."""
-    ours = request.getfixturevalue("single_mars" if preset == "mars-dust" else "single_earth")
-    truth = from_preset(preset, WAVELENGTHS)
-    worst = 0.0
-    for d in TWILIGHT:
-        ref = single_scattering(truth, *d, n=16, n_sun=16)
-        err = np.abs(ours(*d) / ref - 1.0)
-        worst = max(worst, float(err.max()))
-        assert np.all(err < 0.03), (preset, d, err)
-    print(f"{preset}: worst twilight single-scattering error {100 * worst:.2f} %")
+    _check_single_scattering(preset, request, TWILIGHT, 0.03)
 
 
 @pytest.mark.parametrize("altitude,tolerance", [(1000.0, 0.025), (10000.0, 0.01)])
