@@ -71,6 +71,7 @@ import numpy as np
 from mie_core.atmosphere import parametrisation as geo
 from mie_core.lut.atlas import AtlasLayout, AtlasOps
 from mie_core.lut.bundle import Bundle, read_exr, sha256_file, write_exr
+from mie_core.lut.texture import log_cubic_blend
 from mie_core.errors import BundleError, MieSkyError
 from mie_core.runtime.evaluate import (GROUND_MODES, SkyModel, bundle_shape, ground_light, lookup_4d,
                                observer_radius, particle_phase)
@@ -585,19 +586,48 @@ def anchor_directions(layout: SkyViewLayout) -> np.ndarray:
     return d / np.linalg.norm(d, axis=-1, keepdims=True)  # unit already, up to rounding
 
 
-def _light(model, ops, layout, mu, mu_s, nu, hits) -> dict:
-    """The sky-view images' content at rays (μ, μ_s, ν) from the layout's observer; the
-    tables' μ_s texels blended by the monotone cubic of the log
-    (:func:`~mie_core.runtime.evaluate.lookup_4d`: the twilight sky falls exponentially
-    between them)."""
+def _table_light(model, ops, layout, mu, mu_s, nu, hits, log_mu_s: bool = True) -> dict:
+    """The 4D tables' light (per unit phase function) at rays (μ, μ_s, ν) from the layout's
+    observer, by table name; ``log_mu_s``: their μ_s texels blended by the monotone cubic
+    of the log (:func:`~mie_core.runtime.evaluate.lookup_4d`: the twilight sky falls
+    exponentially between them)."""
     shape, r = layout.shape, layout.radius
-    base = ops.cscale(lookup_4d(ops, shape, "scattering", r, mu, mu_s, nu, hits, True),
-                      geo.rayleigh_phase(nu))
+    names = ["scattering"] + [single for single, _, _ in model.particles]
+    return {name: lookup_4d(ops, shape, name, r, mu, mu_s, nu, hits, log_mu_s)
+            for name in names}
+
+
+def _light(model, ops, layout, mu, mu_s, nu, hits, tables=None) -> dict:
+    """The sky-view images' content at rays (μ, μ_s, ν) from the layout's observer;
+    ``tables``: their :func:`_table_light`, when already known."""
+    if tables is None:
+        tables = _table_light(model, ops, layout, mu, mu_s, nu, hits)
+    base = ops.cscale(tables["scattering"], geo.rayleigh_phase(nu))
     if layout.ground == "lit" and model.ground_albedo > 0:
-        base = base + hits[..., None] * ground_light(model, ops, r, mu, mu_s, nu)
+        base = base + hits[..., None] * ground_light(model, ops, layout.radius, mu, mu_s, nu)
     out = {BASE: base}
     for (image, _, _), (single, _, _) in zip(layout.particles, model.particles):
-        out[image] = lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits, True)
+        out[image] = tables[single]
+    return out
+
+
+def _tile_tables(model, ops, layout, mu, nu, hits) -> list:
+    """:func:`_table_light` at every tile's μ_s: the tables' own texels (one lookup each),
+    and between them (``steps`` − 1 tiles per interval) the monotone cubic of the log of
+    the four texels around — what :func:`~mie_core.runtime.evaluate.lookup_4d` gives there,
+    for a quarter of the lookups of the linear tiles and a twelfth of the cubic ones."""
+    n_mu_s, steps = layout.shape.scattering[2], layout.steps
+    at_texels = [_table_light(model, ops, layout, mu, np.full_like(mu, m), nu, hits, False)
+                 for m in geo.mu_s_from_unit(layout.shape, np.arange(n_mu_s) / (n_mu_s - 1))]
+    out = []
+    for j in range(layout.n_tiles):
+        i, k = divmod(j, steps)
+        if k == 0:
+            out.append(at_texels[i])
+            continue
+        around = [at_texels[min(max(i + d, 0), n_mu_s - 1)] for d in (-1, 0, 1, 2)]
+        out.append({name: log_cubic_blend([t[name] for t in around], k / steps)
+                    for name in around[0]})
     return out
 
 
@@ -630,8 +660,9 @@ def compute_sky_view(bundle: Bundle, layout: SkyViewLayout, part: str = "all") -
         mu, hits = view_mu(layout, (np.arange(layout.n_view) + 0.5) / layout.n_view)
         mu, nu = np.meshgrid(mu, nu, indexing="ij")  # (n_view, n_nu)
         hits = np.broadcast_to(hits[:, None], mu.shape).astype(float)
-        tiles = [_light(model, ops, layout, mu, np.full_like(mu, mu_s), nu, hits)
-                 for mu_s in layout.tile_mu_s()]
+        tiles = [_light(model, ops, layout, mu, np.full_like(mu, mu_s), nu, hits, tables)
+                 for mu_s, tables in zip(layout.tile_mu_s(),
+                                         _tile_tables(model, ops, layout, mu, nu, hits))]
         columns, rows = layout.tile_grid
         for name in tiles[0]:
             image = np.zeros((rows * layout.n_view, columns * layout.n_nu, 3))
