@@ -150,10 +150,13 @@ def test_tau_10_renders_as_the_evaluator_says(bpy_module, tmp_path):
     bundle = load_bundle(bake(spec, resolve_settings("preview"), tmp_path / "storm"))
     for elevation in (30.0, 5.0):
         sun = sun_direction(elevation, 30.0)
-        expected = sky_rgb(bundle, dirs, sun, 2.0, ground="lit")
         keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
         keep &= dirs @ sun < math.cos(math.radians(10))
         for build in (build_sky_view_world, build_world):
+            # The sky view blends the tables' μ_s texels by the cubic of the log, the Nodes
+            # world linearly (the image filter).
+            expected = sky_rgb(bundle, dirs, sun, 2.0, ground="lit",
+                               log_mu_s=build is build_sky_view_world)
             scene.world = build(bundle, altitude=2.0, sun_direction=sun, ground="lit")
             rendered = render_exr(bpy, scene, tmp_path / "sky.exr")
             assert np.all(np.isfinite(rendered)) and rendered.min() >= 0
