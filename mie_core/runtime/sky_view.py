@@ -615,7 +615,7 @@ def _tile_tables(model, ops, layout, mu, nu, hits) -> list:
     """:func:`_table_light` at every tile's μ_s: the tables' own texels (one lookup each),
     and between them (``steps`` − 1 tiles per interval) the monotone cubic of the log of
     the four texels around — what :func:`~mie_core.runtime.evaluate.lookup_4d` gives there,
-    for a quarter of the lookups of the linear tiles and a twelfth of the cubic ones."""
+    for a third of the lookups of the linear tiles and a twelfth of the cubic ones."""
     n_mu_s, steps = layout.shape.scattering[2], layout.steps
     at_texels = [_table_light(model, ops, layout, mu, np.full_like(mu, m), nu, hits, False)
                  for m in geo.mu_s_from_unit(layout.shape, np.arange(n_mu_s) / (n_mu_s - 1))]
