@@ -63,12 +63,6 @@ def test_sky_matches_evaluator(bpy_module, panorama, bundles, tmp_path, preset, 
         sun = sun_direction(elevation - 0.4, 30.0)
         set_sun_direction(scene.world, sun)
     rendered = render_exr(bpy_module, scene, tmp_path / "sky.exr")
-    # The sky view's images blend the tables' μ_s texels log-linearly, the 4D worlds linearly.
-    expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
-                       log_mu_s=variant.startswith("sky_view"))
-    keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
-    keep &= dirs @ sun < math.cos(math.radians(10))
-    assert np.all(np.isfinite(rendered)) and rendered.min() >= 0
     if variant == "sky_view_moved":
         # Two tiles blended linearly (see test_sky_view.test_sky_view_matches_the_tables).
         from mie_core.runtime.sky_view import plan_layout
@@ -77,6 +71,14 @@ def test_sky_matches_evaluator(bpy_module, panorama, bundles, tmp_path, preset, 
         # The world's layout (the tiles do not depend on its anchor sun).
         layout = plan_layout(bundle, ALTITUDE, "lit", sun)
         expected = tile_blend_reference(bundle, layout, dirs, sun)
+    else:
+        # The sky view's images blend the tables' μ_s texels by the cubic of the log, the
+        # 4D worlds linearly.
+        expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
+                           log_mu_s=variant == "sky_view")
+    keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
+    keep &= dirs @ sun < math.cos(math.radians(10))
+    assert np.all(np.isfinite(rendered)) and rendered.min() >= 0
     rel = np.abs(rendered - expected)[keep] / np.maximum(expected[keep], 1e-12)
     assert rel.max() < 0.02, f"{variant} {preset} at {elevation}°: max relative error {rel.max():.4f}"
     below = dirs[..., 2] < -0.2

@@ -1,7 +1,7 @@
 """The sky view (issue 5's fast world): the sky pre-sliced at one altitude.
 
 Reference: the numpy evaluator (mie_core.runtime.evaluate.sky_rgb, with the μ_s texels blended
-log-linearly as the sky view's images are made), which reads the 4D tables the sky view is
+by the cubic of the log as the sky view's images are made), which reads the 4D tables the sky view is
 resampled from; the sky view may differ from it only by its resampling. The
 render test (Cycles vs this numpy reference) is in test_render_sky.py.
 """

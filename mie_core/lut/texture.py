@@ -170,6 +170,30 @@ def log_cubic_blend(values, w, floor: float = LOG_FLOOR):
     return np.where(ok, out, v[1] * (1 - t) + v[2] * t)
 
 
+def cubic_stencil(u, n: int):
+    """The four texel-centre coordinates around texel-centred coordinate u on an axis of n
+    texels (texels i − 1 … i + 2, clamped to the axis) and the weight of texel i + 1: the
+    stencil of :func:`log_cubic_blend`, shared by :func:`sample_4d_log_mu_s` and
+    :func:`mie_core.runtime.evaluate.lookup_4d`.
+
+    Parameters
+    ----------
+    u : array_like
+        Texture coordinate in [0, 1].
+    n : int
+        Texels on the axis (at least 2).
+
+    Returns
+    -------
+    coords : list of 4 ndarray
+        Texel-centre coordinates (at each the axis filter returns that texel alone).
+    w : ndarray
+        The weight of the third, in [0, 1].
+    """
+    i, w = axis_index(u, n)
+    return [(np.clip(i + k, 0, n - 1) + 0.5) / n for k in (-1, 0, 1, 2)], w
+
+
 def sample_4d_log_mu_s(table: np.ndarray, uvwz) -> np.ndarray:
     """:func:`sample_4d` with the μ_s axis blended by :func:`log_cubic_blend` of the four
     texels around the coordinate (the others linear).
@@ -187,11 +211,8 @@ def sample_4d_log_mu_s(table: np.ndarray, uvwz) -> np.ndarray:
         The interpolated values.
     """
     u_nu, u_mu_s, u_mu, u_r = uvwz
-    n = table.shape[2]
-    i, w = axis_index(np.asarray(u_mu_s, float), n)
-    # At a texel centre the μ_s filter returns that texel alone.
-    values = [sample_4d(table, (u_nu, (np.clip(i + k, 0, n - 1) + 0.5) / n, u_mu, u_r))
-              for k in (-1, 0, 1, 2)]
+    coords, w = cubic_stencil(u_mu_s, table.shape[2])
+    values = [sample_4d(table, (u_nu, c, u_mu, u_r)) for c in coords]
     return log_cubic_blend(values, w[..., None])
 
 

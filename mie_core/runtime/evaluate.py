@@ -22,6 +22,7 @@ from mie_core.atmosphere.parametrisation import TableShape
 from mie_core.errors import MieSkyError
 from mie_core.frames import direction_from_angles  # noqa: F401  (its home; kept importable here)
 from mie_core.lut.bundle import Bundle
+from mie_core.lut.texture import cubic_stencil
 from mie_core.ops import NumpyOps
 
 #: Ground modes of :func:`sky_radiance`: "lit" shades rays that hit the planet with the sun
@@ -140,14 +141,8 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits,
             raise MieSkyError(f"{type(ops).__name__} has no log-cubic blend: "
                               "log_mu_s needs the numpy back end")
         u_nu, u_mu_s, u_mu, u_r = uvwz
-        n_mu_s = shape.scattering[2]
-        x = geo.unit_range(u_mu_s, n_mu_s) * (n_mu_s - 1)
-        i = ops.clamp(ops.floor(x), 0.0, n_mu_s - 2)
-        f = ops.clamp(x - i, 0.0, 1.0)
-        # At a texel centre the image filter returns that texel alone.
-        texels = [_lookup_packed(ops, shape, name, (
-            u_nu, (ops.clamp(i + k, 0.0, n_mu_s - 1.0) + 0.5) / n_mu_s, u_mu, u_r))
-            for k in (-1, 0, 1, 2)]
+        coords, f = cubic_stencil(u_mu_s, shape.scattering[2])
+        texels = [_lookup_packed(ops, shape, name, (u_nu, c, u_mu, u_r)) for c in coords]
         return ops.cblend_log_cubic(*texels, f)
     return _lookup_packed(ops, shape, name, uvwz)
 
