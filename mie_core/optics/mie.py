@@ -41,13 +41,16 @@ Numerics (what keeps it exact and stable from x = 1e-6 to 2e4 and m up to 10+10i
   Then Re a_n = (1 + Im u_n)|a_n|², |a_n|² = 1/|1 − iu_n|² and the absorbed part
   Re a_n − |a_n|² = Im u_n |a_n|² come out without cancellation: tiny particles keep full
   relative precision in Q_ext (≈ x⁴ for real m, where Re a_1 ≈ |a_1|² ≈ x⁶) and Q_abs is
-  summed directly instead of as a difference Q_ext − Q_sca.
+  summed directly instead of as a difference Q_ext − Q_sca. They are formed in real
+  arithmetic as a = Q/R, R = Q − iP (Q = Aψ_n − ψ_{n−1}, P = Aχ_n − χ_{n−1}), in blocks
+  of term rows that stay in cache: the same quantities without a complex division.
 - Amplitudes S1, S2 by matrix products of the coefficient table with the angular
   functions π_n(cos θ), τ_n(cos θ) (BH eqs. 4.46–4.47); sums/differences
   S1 ± S2 = Σ c_n (a_n ± b_n)(π_n ± τ_n) halve the work. The angular functions are made
-  once per call and shared by all spheres (:class:`_AngularTable`); the spheres go through
-  in groups of similar term count, each reduced to its results before the next is made,
-  so memory stays bounded (rain's 30 000 drops at 1500 angles: ~260 MB) whatever the count.
+  once per call, or once for several calls on the same angles, and shared by all spheres
+  (:class:`AngularFunctions`); the spheres go through in groups of similar term count,
+  each reduced to its results before the next is made, so memory stays bounded (rain's
+  30 000 drops at 1 270 angles: ~330 MB) whatever the count.
 """
 from __future__ import annotations
 
@@ -65,6 +68,7 @@ __all__ = [
     "mie_amplitudes",
     "mie_sphere",
     "mie_batch",
+    "AngularFunctions",
 ]
 
 #: Largest size parameter accepted (the validated range ends at 2e4; a little headroom).
@@ -81,11 +85,15 @@ MX_MAX = 1.0e6
 _X_SERIES = 1.0
 #: Terms per block of the angular functions π_n, τ_n.
 _BLOCK = 1024
-#: Bytes of angular functions kept for reuse by every group of one call (see _AngularTable).
-_TABLE_BYTES = 128_000_000
+#: Bytes of angular functions kept for reuse by every group (see AngularFunctions): rain's
+#: 7 200 terms at ~1 270 angles fit.
+_TABLE_BYTES = 160_000_000
 #: Upper bound on (elements × terms) in one coefficient group: a group's working arrays are
 #: about 100 bytes per cell, so this bounds them to ~80 MB, small enough to stay cached.
 _GROUP_CELLS = 800_000
+#: Elements per block of term rows in which a group's coefficients are formed (~256 KB
+#: per temporary array).
+_ROW_CELLS = 32_768
 
 
 @dataclass(frozen=True)
@@ -228,10 +236,14 @@ def _e_downward(z: np.ndarray, nstart: int, nmax: int) -> np.ndarray:
     t = np.empty(K, dtype=complex)
     e = np.zeros(K, dtype=complex)
     # in place, three array operations a step: the loop runs ~1.4 N times per group, on
-    # rows of a few hundred spheres, so it costs its per-call overhead more than arithmetic
-    for n in range(max(nstart, nmax + 1), 0, -1):
+    # rows of a few hundred spheres, so it costs its per-call overhead more than
+    # arithmetic; 2n + 1 is added as a one-element array (numpy's scalar path costs a
+    # microsecond more per call)
+    top = max(nstart, nmax + 1)
+    odd = list((2.0 * np.arange(top + 1) + 1.0).astype(complex).reshape(-1, 1))
+    for n in range(top, 0, -1):
         np.multiply(z, e, out=t)
-        t += 2 * n + 1
+        t += odd[n]
         e = out[n - 1] if n - 1 <= nmax else e
         np.divide(mz, t, out=e)
     return out[1:]
@@ -263,70 +275,105 @@ def _coefficient_group(m: np.ndarray, x: np.ndarray, nmax: int):
     n_col = np.arange(1, nmax + 1)[:, None].astype(float)
     D += (n_col + 1) * (1.0 / mx)[None, :]            # now D_n(mx)
 
-    # ψ_n(x), χ_n(x), n = 0..nmax (BH 4.92 recurrences; χ_n = -x y_n).
+    # ψ_n(x), χ_n(x), n = 0..nmax (BH 4.92 recurrences; χ_n = -x y_n), side by side in one
+    # array (the same recurrence: three array operations a step instead of five).
     # rows n = -1..nmax (row 0 holds n = -1), filled in place
-    psi_ = np.empty((nmax + 2, K))
-    chi_ = np.empty((nmax + 2, K))
+    pc = np.empty((nmax + 2, 2 * K))
     with np.errstate(over="ignore", invalid="ignore"):
-        psi_[0], psi_[1] = np.cos(x), np.sin(x)    # ψ_{-1}, ψ_0
-        chi_[0], chi_[1] = -np.sin(x), np.cos(x)   # χ_{-1}, χ_0
+        pc[0, :K], pc[1, :K] = np.cos(x), np.sin(x)    # ψ_{-1}, ψ_0
+        pc[0, K:], pc[1, K:] = -np.sin(x), np.cos(x)   # χ_{-1}, χ_0
         xinv = 1.0 / x
-        f = np.empty(K)
+        xinv2 = np.concatenate([xinv, xinv])
+        f = np.empty(2 * K)
+        odd = list((2.0 * np.arange(nmax + 1) - 1.0).reshape(-1, 1))   # 2n − 1 (see above)
         for n in range(1, nmax + 1):
-            np.multiply(xinv, 2 * n - 1, out=f)
-            np.multiply(f, psi_[n], out=psi_[n + 1])
-            psi_[n + 1] -= psi_[n - 1]
-            np.multiply(f, chi_[n], out=chi_[n + 1])
-            chi_[n + 1] -= chi_[n - 1]
-    psi, chi = psi_[1:], chi_[1:]
+            np.multiply(xinv2, odd[n], out=f)
+            np.multiply(f, pc[n], out=pc[n + 1])
+            pc[n + 1] -= pc[n - 1]
+    psi, chi = pc[1:, :K], pc[1:, K:]
     if Em is not None:
         psi[:, small] = _psi_series(x[small], nmax)
 
-    nx = n_col * xinv[None, :]
-    keep = n_col <= nst[None, :]
+    if Em is not None:
+        xs, ms = x[small], m[small]
+        Ex = _e_downward(xs.astype(complex), int(np.max(term_count(xs))) + 40, nmax)
+    a = np.empty((nmax, K), dtype=complex)
+    b = np.empty((nmax, K), dtype=complex)
+    sca = np.empty((nmax, K))
+    absn = np.empty((nmax, K))
+    # rows of terms in blocks of ~_ROW_CELLS elements: the dozen temporaries of one block
+    # stay in cache instead of each streaming the whole (nmax, K) table through memory
+    rows = max(1, _ROW_CELLS // K)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        if Em is not None:
-            xs, ms = x[small], m[small]
-            Ex = _e_downward(xs.astype(complex), int(np.max(term_count(xs))) + 40, nmax)
-            ps = psi[1:, small]
-        out = []
-        for factor in (1.0 / m, m):       # a_n, then b_n (BH 4.88)
-            A = D * factor[None, :]
-            A += nx
-            # numerator (BH 4.88): A ψ_n - ψ_{n-1} = ψ_n (D_n(mx)/m - D_n(x)) for a_n
-            # (m D_n(mx) - D_n(x) for b_n), because ψ_{n-1} = ψ_n (D_n(x) + n/x).
-            num = A * psi[1:]
-            num -= psi[:-1]
-            if Em is not None:
+        for n0 in range(0, nmax, rows):
+            n1 = min(nmax, n0 + rows)
+            nc = n_col[n0:n1]
+            Dr, Di = D.real[n0:n1], D.imag[n0:n1]
+            ps, ps1 = psi[n0 + 1:n1 + 1], psi[n0:n1]      # ψ_n, ψ_{n−1}
+            ch, ch1 = chi[n0 + 1:n1 + 1], chi[n0:n1]      # χ_n, χ_{n−1}
+            keep = nc <= nst[None, :]
+            for factor, out in ((1.0 / m, a), (m, b)):
+                # A = D_n(mx)/m + n/x for a_n, m D_n(mx) + n/x for b_n (BH 4.88)
+                Ar = Dr * factor.real
+                Ar -= Di * factor.imag
+                Ar += nc * xinv
+                Ai = Dr * factor.imag
+                Ai += Di * factor.real
+                # numerator Q = A ψ_n − ψ_{n−1} and P = A χ_n − χ_{n−1}, real and imaginary
+                # parts apart (ψ, χ are real): u = P/Q and a = 1/(1 − iu) = Q/R with
+                # R = Q − iP, so no complex division is formed
+                Qr = Ar * ps
+                Qr -= ps1
+                Qi = Ai * ps
+                if Em is not None:
+                    # small x: Q = ψ_n (m E_n(mx) − E_n(x)) for b_n,
+                    # ψ_n ((n+1)(1−m²)/(m² x) + E_n(mx)/m − E_n(x)) for a_n, formed without
+                    # the cancellation of two ~n/x terms
+                    pss, Ems, Exs = ps[:, small], Em[n0:n1], Ex[n0:n1]
+                    if factor is m:
+                        qs = pss * (ms * Ems - Exs)
+                    else:
+                        qs = pss * ((nc + 1) * (1 - ms * ms) / (ms * ms * xs) + Ems / ms - Exs)
+                    Qr[:, small] = qs.real
+                    Qi[:, small] = qs.imag
+                Pr = Ar * ch
+                Pr -= ch1
+                Pi = Ai * ch
+                Rr = Qr + Pi
+                Ri = Qi - Pr
+                inv = Rr * Rr
+                inv += Ri * Ri
+                np.divide(1.0, inv, out=inv)
+                # a = Q conj(R)/|R|²; |a|² = |Q|²/|R|²; the absorbed part
+                # Re a − |a|² = Im u |a|² = (P_i Q_r − P_r Q_i)/|R|², formed directly
+                re = Qr * Rr
+                re += Qi * Ri
+                re *= inv
+                im = Qi * Rr
+                im -= Qr * Ri
+                im *= inv
+                a2 = Qr * Qr
+                a2 += Qi * Qi
+                a2 *= inv
+                ab = Pi * Qr
+                ab -= Pr * Qi
+                ab *= inv
+                # terms beyond the sphere's count, and non-finite ones (overflowed ψ, χ
+                # far beyond x; their a, b are 0 to round-off), give exact zeros
+                bad = re + im
+                bad += a2
+                bad += ab
+                bad = ~(keep & np.isfinite(bad))
+                for arr in (re, im, a2, ab):
+                    arr[bad] = 0.0
+                out.real[n0:n1] = re
+                out.imag[n0:n1] = im
                 if factor is m:
-                    num[:, small] = ps * (ms * Em - Ex)
+                    sca[n0:n1] += a2
+                    absn[n0:n1] = ab_a + ab
                 else:
-                    num[:, small] = ps * ((n_col + 1) * (1 - ms * ms) / (ms * ms * xs)
-                                          + Em / ms - Ex)
-            u = A
-            u *= chi[1:]
-            u -= chi[:-1]
-            u /= num
-            del num
-            # a = 1/(1 - iu) = (1 + Im u + i Re u) |a|²,  |a|² = 1/((1 + Im u)² + (Re u)²)
-            # terms beyond the sphere's count, and non-finite u (overflowed ψ, χ far
-            # beyond x; their a, b are 0 to round-off), give exact zeros
-            drop = ~(keep & np.isfinite(u))
-            u[drop] = -1j                      # a = 1/(1 - iu) = 1/2, zeroed below
-            ur1 = 1.0 + u.imag
-            a2 = ur1 * ur1
-            a2 += u.real * u.real
-            np.divide(1.0, a2, out=a2)
-            a2[drop] = 0.0
-            absn = u.imag * a2
-            a = np.empty_like(u)
-            np.multiply(ur1, a2, out=a.real)
-            np.multiply(u.real, a2, out=a.imag)
-            del u
-            out.append((a, a2, absn))
-    (a, a2, abs_a), (b, b2, abs_b) = out
-    sca = a2 + b2
-    absn = abs_a + abs_b
+                    sca[n0:n1] = a2
+                    ab_a = ab
     return a, b, sca + absn, sca, absn
 
 
@@ -412,27 +459,43 @@ def _efficiencies_from(a, b, ext, sca, absn, x):
     qback = np.abs(back) ** 2 / x2
     # asymmetry (BH 4.80 / Wiscombe 1980 eq. 11)
     c1 = n[:-1] * (n[:-1] + 2) / (n[:-1] + 1)
-    cross = np.ascontiguousarray((a[:-1] * np.conj(a[1:]) + b[:-1] * np.conj(b[1:])).real.T) @ c1
-    self_ = np.ascontiguousarray((a * np.conj(b)).real.T) @ (w / (n * (n + 1)))
+    # Re(a_n a*_{n+1}) = Re a_n Re a_{n+1} + Im a_n Im a_{n+1}: real products, no complex
+    # temporaries
+    ar, ai, br, bi = a.real, a.imag, b.real, b.imag
+    cr = ar[:-1] * ar[1:]
+    cr += ai[:-1] * ai[1:]
+    cr += br[:-1] * br[1:]
+    cr += bi[:-1] * bi[1:]
+    cross = np.ascontiguousarray(cr.T) @ c1
+    ab = ar * br
+    ab += ai * bi
+    self_ = np.ascontiguousarray(ab.T) @ (w / (n * (n + 1)))
     with np.errstate(invalid="ignore", divide="ignore"):
         g = 4.0 / (x2 * qsca) * (cross + self_)
     g = np.where(qsca > 0, g, 0.0)
     return qext, qsca, qabs, qback, g
 
 
-class _AngularTable:
-    """p_n = π_n + τ_n and q_n = π_n − τ_n (BH 4.46–4.47) at fixed μ = cos θ, n = 1..nmax.
+class AngularFunctions:
+    """p_n = π_n + τ_n and q_n = π_n − τ_n (BH 4.46–4.47) at fixed angles, n = 1, 2, ...
 
-    Computed once per :func:`mie_batch` call, in blocks of :data:`_BLOCK` terms, and kept
-    while they fit in :data:`_TABLE_BYTES` (every group of spheres reuses them: the upward
-    recurrence costs about as much per (n, θ) as 80 spheres' share of the angular sums);
-    blocks beyond that budget are recomputed per group from the recurrence state saved at
-    their start.
+    Made in blocks of :data:`_BLOCK` terms as the spheres need them and kept while they fit
+    in :data:`_TABLE_BYTES` (every group of spheres reuses them: the upward recurrence
+    costs about as much per (n, θ) as 80 spheres' share of the angular sums); blocks
+    beyond that budget are recomputed per group from the recurrence state saved at their
+    start. One instance may serve several :func:`mie_batch` calls on the same angles
+    (``angular=``): a size distribution's refinement levels share it.
+
+    Parameters
+    ----------
+    theta : array_like, shape (T,)
+        Scattering angles [rad] in [0, π].
     """
 
-    def __init__(self, mu: np.ndarray, nmax: int):
+    def __init__(self, theta):
+        self.theta = _check_theta(theta)
+        mu = np.cos(self.theta)
         self.mu = mu
-        self.nmax = nmax
         T = mu.size
         self.keep_blocks = max(1, _TABLE_BYTES // (16 * _BLOCK * T))
         self.blocks = []                      # (p, q) of the kept blocks
@@ -441,7 +504,7 @@ class _AngularTable:
 
     def _compute(self, j, state):
         n0 = 1 + j * _BLOCK
-        n1 = min(self.nmax + 1, n0 + _BLOCK)
+        n1 = n0 + _BLOCK                      # whole blocks: valid for any term count
         mu = self.mu
         pim1, pim2 = state
         p = np.empty((n1 - n0, mu.size))
@@ -473,7 +536,7 @@ class _AngularTable:
         return p, q
 
 
-def _amplitude_sums(a, b, table: _AngularTable):
+def _amplitude_sums(a, b, table: AngularFunctions):
     """S1 + S2 and S1 − S2 (K, T) complex for one group from its coefficients (N, K)."""
     N, K = a.shape
     n = np.arange(1, N + 1, dtype=float)[:, None]
@@ -497,7 +560,7 @@ def _amplitude_sums(a, b, table: _AngularTable):
     return sp, sm
 
 
-def mie_batch(m, x, theta=None, weights=None, amplitudes=False):
+def mie_batch(m, x, theta=None, weights=None, amplitudes=False, angular=None):
     """Mie optics of many spheres at once (the workhorse behind the other functions).
 
     Spheres are taken in groups of similar term count; each group's coefficients are
@@ -518,6 +581,9 @@ def mie_batch(m, x, theta=None, weights=None, amplitudes=False):
         how size distributions are averaged without holding all amplitudes.
     amplitudes : bool
         With ``theta``: return S1, S2 per sphere.
+    angular : AngularFunctions, optional
+        The angular functions at ``theta``, to reuse from an earlier call (made here if
+        None).
 
     Returns
     -------
@@ -535,7 +601,12 @@ def mie_batch(m, x, theta=None, weights=None, amplitudes=False):
     if theta is not None:
         theta = _check_theta(theta)
         T = theta.size
-        table = _AngularTable(np.cos(theta), int(nst.max()))
+        if angular is None:
+            table = AngularFunctions(theta)
+        elif angular.theta.shape != theta.shape or np.any(angular.theta != theta):
+            raise MieSkyError("angular was made for other angles than theta")
+        else:
+            table = angular
         # a group's angular sums (two (2K, T) real arrays) hold at most ~48 MB
         max_k = max(1, 48_000_000 // (32 * T))
         if weights is not None:

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mie_core.errors import MieSkyError
-from mie_core.optics.mie import mie_batch
+from mie_core.optics.mie import AngularFunctions, mie_batch
 from mie_core.optics.size_distribution import OPTICS_MOMENTS, _modes_and_fractions, ln_r_nodes
 
 __all__ = [
@@ -142,17 +142,20 @@ def _peak_region(theta: np.ndarray, x_eff: float, x_max: float):
     longest wavelength; measured for rain at 1024 samples: 4/x_eff leaves 0.6 % of the
     energy misplaced, 40/x_eff 0.1 %, 80/x_eff and more ≤ 0.09 %), at least one cell and
     at most 30° or 64 cells.
-    The first cell gets ``3 x_max Δθ + 16`` Gauss-Legendre nodes, the others
-    ``1.5 x_max Δθ + 8`` (x_max: size parameter of the r⁴-weighted mean radius at the
-    shortest wavelength; diffraction rings have a period of about π/x in θ).
+    The first cell gets ``1.5 x_max Δθ + 8`` Gauss-Legendre nodes, the others
+    ``0.75 x_max Δθ + 6`` (x_max: size parameter of the r⁴-weighted mean radius at the
+    shortest wavelength; diffraction rings have a period of about π/x in θ, so that is
+    ~2.4 nodes per ring). Measured against twice as many nodes: the energy in [0, θ_c]
+    within 7e-12 of the scattered energy for rain, a near-monodisperse drop population
+    (σ_ln r = 0.01) and an absorbing one (v_eff 0.02); half as many again leave 2e-7.
     """
     d = theta[1] - theta[0]
     tc = float(np.clip(60.0 / max(x_eff, 1e-9), d, np.radians(30.0)))
     cells = max(1, min(theta.size - 1, 64, int(np.ceil(tc / d - 1e-9))))
     ths, wts = [], []
     for c in range(cells):
-        per = int(np.clip(np.ceil((3.0 if c == 0 else 1.5) * x_max * d) + (16 if c == 0 else 8),
-                          8, 1024))
+        per = int(np.clip(np.ceil((1.5 if c == 0 else 0.75) * x_max * d) + (8 if c == 0 else 6),
+                          6, 1024))
         t, w = np.polynomial.legendre.leggauss(per)
         th = theta[c] + 0.5 * d * (t + 1)
         ths.append(th)
@@ -215,6 +218,8 @@ class _Accumulator:
                 self.theta_all = np.concatenate([self.theta, sub_th])
                 self.sub = (cells, sub_w)
             self.inten = np.zeros((len(self.modes), L, self.theta_all.size))
+            # the angular functions at theta_all, shared by every level
+            self.angular = AngularFunctions(self.theta_all)
         M = np.repeat(self.m, R)
         nm = len(self.modes)
         # row (mode j, wavelength l) sums p(s) i / k² over that mode's radii at λ_l
@@ -223,7 +228,7 @@ class _Accumulator:
             for j in range(nm):
                 sel = own == j
                 W[j * L + l, l * R:(l + 1) * R] = np.where(sel, w, 0.0) / self.k[l] ** 2
-        res = mie_batch(M, X, self.theta_all, weights=W)
+        res = mie_batch(M, X, self.theta_all, weights=W, angular=self.angular)
         area = np.pi * r * r
         qsca = res["qsca"].reshape(L, R)
         qabs = res["qabs"].reshape(L, R)
