@@ -140,3 +140,21 @@ def test_recomputed_angular_blocks_match_kept_ones(monkeypatch):
     again = mie.mie_batch(m, x, th, amplitudes=True)
     for key in ("s1", "s2"):
         np.testing.assert_allclose(again[key], kept[key], rtol=1e-12, atol=0)
+
+
+def test_angular_functions_shared_between_calls():
+    # a size distribution's refinement levels share one AngularFunctions: made for small
+    # spheres first (one block) and reused for larger ones (three blocks), the amplitudes
+    # equal those of a fresh table; a table for other angles is refused by name
+    import mie_core.optics.mie as mie
+
+    th = np.radians(np.linspace(0, 180, 37))
+    shared = mie.AngularFunctions(th)
+    m = np.full(2, 1.33 + 1e-3j)
+    for x in (np.array([5.0, 40.0]), np.array([900.0, 2500.0])):
+        fresh = mie.mie_batch(m, x, th, amplitudes=True)
+        reused = mie.mie_batch(m, x, th, amplitudes=True, angular=shared)
+        for key in ("s1", "s2"):
+            np.testing.assert_array_equal(reused[key], fresh[key])
+    with pytest.raises(MieSkyError, match="angular was made for other angles"):
+        mie.mie_batch(m, x, th[:-1], amplitudes=True, angular=shared)
