@@ -229,24 +229,28 @@ def _e_downward(z: np.ndarray, nstart: int, nmax: int) -> np.ndarray:
     """E_n(z) = D_n(z) - (n+1)/z for n = 1..nmax by downward recurrence from E_nstart = 0.
 
     E_{n-1} = -z / (2n + 1 + z E_n) (BH eq. 4.89 rewritten). Returns (nmax, K) complex.
+    Real z (a non-absorbing sphere) recur in real arithmetic: the same values (a complex
+    operation with zero imaginary parts is exact in its real part), a quarter of the work.
     """
     K = z.size
-    out = np.empty((nmax + 1, K), dtype=complex)
+    kind = float if not np.any(np.asarray(z).imag) else complex
+    z = np.asarray(z).real if kind is float else z
+    out = np.empty((nmax + 1, K), dtype=kind)
     mz = -z
-    t = np.empty(K, dtype=complex)
-    e = np.zeros(K, dtype=complex)
+    t = np.empty(K, dtype=kind)
+    e = np.zeros(K, dtype=kind)
     # in place, three array operations a step: the loop runs ~1.4 N times per group, on
     # rows of a few hundred spheres, so it costs its per-call overhead more than
     # arithmetic; 2n + 1 is added as a one-element array (numpy's scalar path costs a
     # microsecond more per call)
     top = max(nstart, nmax + 1)
-    odd = list((2.0 * np.arange(top + 1) + 1.0).astype(complex).reshape(-1, 1))
+    odd = list((2.0 * np.arange(top + 1) + 1.0).astype(kind).reshape(-1, 1))
     for n in range(top, 0, -1):
         np.multiply(z, e, out=t)
         t += odd[n]
         e = out[n - 1] if n - 1 <= nmax else e
         np.divide(mz, t, out=e)
-    return out[1:]
+    return out[1:].astype(complex, copy=False)
 
 
 def _coefficient_group(m: np.ndarray, x: np.ndarray, nmax: int):
