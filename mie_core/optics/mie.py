@@ -253,6 +253,18 @@ def _e_downward(z: np.ndarray, nstart: int, nmax: int) -> np.ndarray:
     return out[1:].astype(complex, copy=False)
 
 
+def _products(a, b, c, d, scale, sign):
+    """(a·b + sign·c·d)·scale, element-wise, with one temporary besides the result."""
+    out = a * b
+    cd = c * d
+    if sign < 0:
+        out -= cd
+    else:
+        out += cd
+    out *= scale
+    return out
+
+
 def _coefficient_group(m: np.ndarray, x: np.ndarray, nmax: int):
     """Mie coefficients and per-term sums for one group of spheres, n = 1..nmax.
 
@@ -350,18 +362,10 @@ def _coefficient_group(m: np.ndarray, x: np.ndarray, nmax: int):
                 np.divide(1.0, inv, out=inv)
                 # a = Q conj(R)/|R|²; |a|² = |Q|²/|R|²; the absorbed part
                 # Re a − |a|² = Im u |a|² = (P_i Q_r − P_r Q_i)/|R|², formed directly
-                re = Qr * Rr
-                re += Qi * Ri
-                re *= inv
-                im = Qi * Rr
-                im -= Qr * Ri
-                im *= inv
-                a2 = Qr * Qr
-                a2 += Qi * Qi
-                a2 *= inv
-                ab = Pi * Qr
-                ab -= Pr * Qi
-                ab *= inv
+                re = _products(Qr, Rr, Qi, Ri, inv, 1.0)
+                im = _products(Qi, Rr, Qr, Ri, inv, -1.0)
+                a2 = _products(Qr, Qr, Qi, Qi, inv, 1.0)
+                ab = _products(Pi, Qr, Pr, Qi, inv, -1.0)
                 # terms beyond the sphere's count, and non-finite ones (overflowed ψ, χ
                 # far beyond x; their a, b are 0 to round-off), give exact zeros
                 bad = re + im
