@@ -111,10 +111,14 @@ TWILIGHT = [(0.0, 90.0 - e, vz, az) for e in (-1.0, -2.5, -4.7)
 @pytest.mark.parametrize("preset", ["mars-dust", "earth-clear"])
 def test_twilight_single_scattering_between_the_sun_texels(preset, request):
     """Single scattering of the twilight sky between the tables' μ_s texels, where it falls
-    by up to ~4× per texel as the sun sinks: within 3 % of the direct integral with the
+    by up to ~4× per texel as the sun sinks: within 3.5 % of the direct integral with the
     run time's cubic of the log over μ_s (the linear blend was +12 % at the Martian zenith
-    4.7° after sunset, +29 % 60° away from the sun)."""
-    _check_single_scattering(preset, request, TWILIGHT, 0.03)
+    4.7° after sunset, +29 % 60° away from the sun). Measured since the view ray's
+    segments take the sun's transmittance at their middle too (issue 13): worst −3.1 %
+    (Mars, 4.7° after sunset, 60° away from the sun; −2.7 % with 200 steps instead of 50,
+    so the rest is the μ_s texels' blend); before, the segments' chord overestimated the
+    exponential sunlight by +2.6 % there and hid a part of it (−0.8 %)."""
+    _check_single_scattering(preset, request, TWILIGHT, 0.035)
 
 
 @pytest.mark.parametrize("altitude,tolerance", [(1000.0, 0.025), (10000.0, 0.01)])
@@ -179,8 +183,11 @@ def test_mars_second_order_matches_the_quadrature(second_order_mars, direction):
     −15/−21/−27 %, antisolar +11/+12/+10 %; then +0.8/+1.4/+4.0 %, −0.8/−0.4/+1.9 %,
     +4.0/+4.3/+3.4 %; since the view-ray integral's segment weights are exact for the
     dust's exponential profile (its trapezoid had hidden a few per cent of deficit here)
-    −3.5/−3.0/−0.5 %, −4.9/−4.5/−2.3 %, +1.1/+1.4/+0.6 % (the −3…−5 % near this sun does
-    not change with any table size or quadrature: a bias still to find)."""
+    −3.5/−3.0/−0.5 %, −4.9/−4.5/−2.3 %, +1.1/+1.4/+0.6 %; since the J lookup resamples
+    ln(J/σ) in r by a monotone cubic and the segments take J at their middle too (what 32
+    coarse r texels and 96 steps give) −4.3/−3.9/−1.6 %, −5.5/−5.2/−3.1 %, +0.9/+1.1/+0.2 %
+    (the −3…−5 % near this sun does not change with any table size or quadrature: J at its
+    own nodes is −2 % next to the sun, a bias still to find)."""
     from tests.truth.order2_quadrature import order2
 
     truth = from_preset("mars-dust", WAVELENGTHS)
@@ -195,7 +202,7 @@ def test_mars_second_order_at_the_zenith(second_order_mars):
     order-2 quadrature: the view-ray integral of J weights each segment by its exact
     ∫σ_s e^{−τ} ds (log-mean density). With the trapezoid of σ_s at the segment ends it
     was +4.6/+4.8/+4.8 % (R/G/B: the dust's exponential profile on 3–4 km segments);
-    measured now +0.2/+0.4/+0.7 %."""
+    then +0.2/+0.4/+0.7 %; measured now −0.8/−0.6/−0.3 %."""
     from tests.truth.order2_quadrature import order2
 
     direction = (0.0, 30.0, 0.0, 0.0)
@@ -210,7 +217,8 @@ def test_mars_second_order_takes_the_full_grids_nu_axis(stage_cache):
     horizon away from a Martian sun 4° high (166° from it, the dust's backscatter), with
     32 ν texels in the full grid and the coarse grid's 16, order 2 within 8 % of the
     order-2 quadrature. When the full grid resampled the coarse one it was −18/−19/−15 %
-    (R/G/B) whatever its own ν count; measured now −5.8/−5.4/−3.7 %."""
+    (R/G/B) whatever its own ν count; then −5.8/−5.4/−3.7 %; measured now
+    −3.2/−2.6/−1.0 %."""
     from tests.truth.order2_quadrature import order2
 
     nu32 = {"scattering_size": (16, 128, 48, 32)}
@@ -221,3 +229,39 @@ def test_mars_second_order_takes_the_full_grids_nu_axis(stage_cache):
     err = (o2(*direction) - o1(*direction)) / order2(truth, *direction) - 1.0
     print(direction, "order 2 (ν 32): ours/truth − 1 =", np.round(err, 4))
     assert np.all(np.abs(err) < 0.08), (direction, err)
+
+
+# --- a thick atmosphere: the Martian dust storm (τ ≈ 5) ----------------------------------------
+
+@pytest.fixture(scope="module")
+def single_storm(stage_cache):
+    return _sky("mars-storm", stage_cache, 1)
+
+
+def test_storm_single_scattering_matches_the_direct_integral(single_storm):
+    """A hard case: single scattering in a global dust storm (τ ≈ 5 at 880 nm), where a
+    production ray's segments are up to an optical depth thick, within 1 % of the direct
+    integral in the daytime directions (measured 0.48 % max, the aureole 1–10° from a sun
+    30° high). When the segments took the sun's transmittance as a chord between their
+    ends it was +2.3 % at the zenith and +4…+11 % near the sun (issue 13)."""
+    truth = from_preset("mars-storm", WAVELENGTHS)
+    for d in DAYTIME:
+        ref = single_scattering(truth, *d, n=16, n_sun=16)
+        err = single_storm(*d) / ref - 1.0
+        assert np.all(np.abs(err) < 0.01), (d, err)
+
+
+@pytest.mark.parametrize("direction", [(0.0, 30.0, 0.0, 0.0), (0.0, 60.0, 0.0, 0.0)])
+def test_storm_second_order_at_the_zenith(stage_cache, single_storm, direction):
+    """The storm's second order at the zenith (sun 60° and 30° high) within 5 % of the
+    order-2 quadrature (measured +2.4/+2.6/+2.8 % and −1.4/−1.7/−1.8 %). It was
+    +19…+21 %: J/σ_s interpolated linearly between coarse r texels where the sunlight
+    reaching into the storm falls 100-fold between them, and the view-ray segments taking
+    it as a chord between their ends (issue 13)."""
+    from tests.truth.order2_quadrature import order2
+
+    orders_2 = _sky("mars-storm", stage_cache, 2)
+    truth = from_preset("mars-storm", WAVELENGTHS)
+    err = (orders_2(*direction) - single_storm(*direction)) / order2(truth, *direction) - 1.0
+    print(direction, "storm order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.05), (direction, err)

@@ -276,3 +276,18 @@ def test_sun_narrowed_bake_keeps_the_full_bakes_texels(tmp_path, preset):
         ref = sky_rgb(full, dirs, sun, 200.0, ground="lit")
         got = sky_rgb(narrow, dirs, sun, 200.0, ground="lit")
         assert np.allclose(got, ref, rtol=1e-4, atol=1e-9 * ref.max()), elevation
+
+
+@pytest.mark.parametrize("dtau", [0.0, 1e-5, 0.3, 0.49, 0.51, 2.0, 30.0])
+def test_segment_weights_are_exact_for_a_quadratic(dtau):
+    """∫₀¹ e^{−Δτ x} g(x) dx = w₀ g(0) + w_½ g(½) + w₁ g(1) for every quadratic g, on both
+    sides of the switch from the series to the closed forms (Δτ = 0.5): against a 40-node
+    Gauss-Legendre quadrature (numpy; exact to round-off for this smooth integrand)."""
+    x, w = np.polynomial.legendre.leggauss(40)
+    x, w = 0.5 * (x + 1.0), 0.5 * w
+    w0, wm, w1 = precompute.segment_weights(np.array(dtau))
+    for g in (lambda t: np.ones_like(t), lambda t: t, lambda t: t * t,
+              lambda t: 3.0 - 2.0 * t + 5.0 * t * t):
+        exact = float(np.sum(w * np.exp(-dtau * x) * g(x)))
+        ours = float(w0 * g(np.array(0.0)) + wm * g(np.array(0.5)) + w1 * g(np.array(1.0)))
+        assert ours == pytest.approx(exact, rel=1e-12, abs=1e-15), (dtau, ours, exact)

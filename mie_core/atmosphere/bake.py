@@ -64,7 +64,7 @@ from mie_core.color.spectrum import spectral_to_rgb_weights, spectral_to_xyz_wei
 from mie_core.errors import MieSkyError
 from mie_core.lut.bundle import (bundle_lock, check_bundle_target, is_stale_temp,
                                  recover_bundle, verify_bundle, write_bundle)
-from mie_core.lut.texture import pack_4d, sample_4d
+from mie_core.lut.texture import pack_4d, sample_4d, sample_4d_log_mu_s
 from mie_core.optics.base import ConstituentOptics, theta_grid
 from mie_core.optics.registry import MODELS, compute_optics
 
@@ -486,6 +486,9 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
             "optics_cached": optics_cached, "hashes": hashes, "xyz_weights": xyz_w}
 
 
+LOG_CUBIC_BELOW_MU_S = 0.1    # sun elevations below 5.7°: fine_multiple_scattering's twilight blend
+
+
 def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray | None:
     """Orders ≥ 2 interpolated from the coarse grid to every texel of the full 4D grid.
 
@@ -516,10 +519,16 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
     def chunk(sl):
         r, mu, mu_s, nu, ground = (a[sl] for a in coords)
         # Geometric in μ_s, as the coarse grid's own integration of J: its twilight falls
-        # exponentially between its texels (linear overestimated it, issue 13).
-        out[sl] = sample_4d(coarse,
-                            geo.scattering_uvwz(coarse_shape, r, mu, mu_s, nu, ground.astype(float)),
-                            geometric_mu_s=True)
+        # exponentially between its texels (linear overestimated it, issue 13). Where the
+        # sun is low, by the monotone cubic of the log over four coarse texels (as the run
+        # time blends the full grid's): the twilight's log falls ever faster as the sun
+        # sinks, and the geometric blend of two texels underestimated it — the Martian
+        # dust's second order at twilight 3–5 % lower than with this blend.
+        uvwz = geo.scattering_uvwz(coarse_shape, r, mu, mu_s, nu, ground.astype(float))
+        out[sl] = sample_4d(coarse, uvwz, geometric_mu_s=True)
+        low = np.flatnonzero(mu_s < LOG_CUBIC_BELOW_MU_S)
+        if low.size:
+            out[sl][low] = sample_4d_log_mu_s(coarse, [np.asarray(u)[low] for u in uvwz])
 
     run_chunks(chunk, precompute.texel_chunks(coords[0].size, 16, n_lambda))
     return out.reshape(atm.shape.scattering + (n_lambda,))

@@ -42,7 +42,7 @@ from mie_core.atmosphere.parametrisation import (TableShape, irradiance_coordina
                                                  scattering_coordinates, sun_visibility)
 from mie_core.atmosphere.precompute import AtmosphereOptics
 from mie_core.atmosphere.workers import run_chunks
-from mie_core.lut.texture import (axis_index, lerp_geometric, lerp_in_place, sample_4d,
+from mie_core.lut.texture import (axis_index, lerp_in_place, sample_4d,
                                   sample_4d_directions, sample_bilinear)
 from mie_core.ops import NUMPY
 
@@ -473,6 +473,26 @@ class MultipleScatteringResult:
 #: Largest ratio of successive orders the geometric tail assumes, per texel (its sum is
 #: then 0.54× the last order): see :func:`compute_multiple_scattering`.
 MAX_TAIL_RATIO = 0.35
+MAX_GLOBAL_TAIL_RATIO = 0.95   # the cap's largest value (a tail of 19 times the last order)
+MAX_THICK_ORDERS = 12          # orders computed at most where the atmosphere is optically thick
+
+
+THICK_RATIO = 0.5              # a whole-grid order ratio above this: optically thick
+
+
+def _tail_cap(global_ratio):
+    """The geometric tail's cap per wavelength: MAX_TAIL_RATIO, or in an optically thick
+    atmosphere (a whole-grid ratio above THICK_RATIO at some wavelength) that ratio."""
+    if np.max(global_ratio) <= THICK_RATIO:
+        return MAX_TAIL_RATIO
+    return np.clip(global_ratio, MAX_TAIL_RATIO, MAX_GLOBAL_TAIL_RATIO)
+
+
+def _global_ratio(last, prev):
+    """The ratio of two orders' sums over the whole grid, per wavelength (last axis)."""
+    axes = tuple(range(last.ndim - 1))
+    return (np.sum(last, axis=axes, dtype=np.float64)
+            / np.maximum(np.sum(prev, axis=axes, dtype=np.float64), 1e-300))
 
 
 def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_coarse,
@@ -526,7 +546,8 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     n_orders = settings.orders
     steps_total = max(n_orders - 1, 1)
     order = 1
-    for order in range(2, n_orders + 1):
+    while order < n_orders:
+        order += 1
         # 1. scattering density J_n on the coarse grid.
         J = np.zeros((n_r, mu_s4.shape[2]) + tuple(settings.directions) + (n_lambda,), np.float32)
         def density(i, prev=prev, ground_irradiance=ground_irradiance):
@@ -562,6 +583,15 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         J_total += J
         J_prev, J_last = (None, J) if order == 2 else (J_last, J)
         j_mean.append(J.mean(axis=(2, 3), dtype=np.float64))                # (R, S, L)
+        if (order == n_orders and settings.geometric_tail and n_orders < MAX_THICK_ORDERS
+                and order > 2 and np.max(_global_ratio(J_last, J_prev)) > THICK_RATIO):
+            # Optically thick (a dust storm): each order still a large part of the last
+            # one, and the ratio still growing order by order (the storm's red: 0.74 at
+            # the fifth, 0.85 at the tenth), so a tail from here would be too small.
+            # One more order, up to MAX_THICK_ORDERS; thin atmospheres (ratios 0.12–0.36
+            # on Earth and Mars) stop at the tier's count.
+            n_orders += 1
+            steps_total += 1
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
         # ΔE = ∫ L max(μ, 0) dω over the sun-centred directions: μ L vanishes at the
         # horizon, so the quadrature needs no node on it, and the aureole is resolved.
@@ -615,9 +645,15 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         # later orders. Measured against 14 orders without tail (53 directions, 3 λ,
         # production): 5 orders + tail within 0.51 % (0.10 % in daylight), 6 orders without
         # it (the former production) within 1.9 %, 4 orders + tail within 3.2 %.
-        q = np.minimum(J_last / np.maximum(J_prev, 1e-30), MAX_TAIL_RATIO)
+        # In an optically thick atmosphere the whole grid's ratio is itself larger (a dust
+        # storm, τ ≈ 5: 0.6–0.8 in red, where the dust hardly absorbs): the cap is then that
+        # ratio per wavelength, or the orders beyond the fifth, half of the storm's red
+        # zenith sky in the Monte Carlo, would be left out.
+        cap = _tail_cap(_global_ratio(J_last, J_prev))
+        q = np.minimum(J_last / np.maximum(J_prev, 1e-30), cap)
         J_total += J_last * (q / (1.0 - q))
-        q_e = np.minimum(e_last / np.maximum(e_prev, 1e-30), MAX_TAIL_RATIO)
+        cap_e = _tail_cap(_global_ratio(e_last, e_prev))
+        q_e = np.minimum(e_last / np.maximum(e_prev, 1e-30), cap_e)
         total_e += e_last * (q_e / (1.0 - q_e))
     # The sum of orders ≥ 2 is the view-ray integral of the sum of their J (the integral is
     # linear): done once, on the result grid, whose ν axis is as fine as the full grid's
@@ -661,7 +697,7 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
         Radiance of orders ≥ 2 on the coarse grid and the ground irradiance (no per-order
         energies, ``orders`` 0).
     """
-    from mie_core.atmosphere.precompute import march, segment_transmittance
+    from mie_core.atmosphere.precompute import march, segment_transmittance, segment_weights
 
     shape = atm.shape
     R0 = shape.bottom_radius
@@ -690,8 +726,14 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     transfer = sigma_len * t_view * f
     u, v = geo.transmittance_uv(shape, m.r, m.mu_s)
     t_sun = np.exp(-(sample_bilinear(optical_length, u, v) @ atm.beta_ext))
-    t_sun *= sun_visibility(shape, m.r, m.mu_s, sun_radius)[..., None]
-    t_sun_seg = 0.5 * (t_sun[..., 1:, :] + t_sun[..., :-1, :])
+    vis = sun_visibility(shape, m.r, m.mu_s, sun_radius)[..., None]
+    # The sun's transmittance at each segment's ends and middle (the geometric mean of the
+    # ends', the visible fraction their mean), against the exact e^{−τ_view}: as the
+    # single scattering (precompute.compute_single_scattering).
+    w0, wm, w1 = segment_weights(m.ell @ atm.beta_ext)
+    t_mid = np.sqrt(t_sun[..., :-1, :] * t_sun[..., 1:, :]) * (0.5 * (vis[..., :-1, :] + vis[..., 1:, :]))
+    t_sun = t_sun * vis
+    t_sun_seg = (w0 * t_sun[..., :-1, :] + wm * t_mid + w1 * t_sun[..., 1:, :]) / np.maximum(f, 1e-300)
     l2 = (transfer * t_sun_seg).sum(axis=-2) * atm.solar / (4.0 * np.pi)   # (..., Q, L)
     if albedo > 0:
         # Sunlight reflected by the ground where the ray ends on it (direct light only).
@@ -743,6 +785,7 @@ def _ground_lookup(shape, r_irr, mu_s_irr, table):
 #: quadrature: mars-dust mean |error| 5.2 % with the clamp everywhere, 4.6 % with 10°
 #: (5° below a sun 30° high −9/−14/−20 % → −2/−2/+1 %), 4.8 % with 30°; Earth unchanged.
 NOMINAL_NU_WITHIN = np.radians(10.0)
+TINY_RADIANCE = 1e-30   # floor of J/σ_s before its logarithm (no light: the night side)
 SUB = 4   # θ' samples per ν texel of the J lookup (:func:`_integrate_density`)
 
 
@@ -775,9 +818,10 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     σ_s(r), which falls exponentially with altitude (Martian dust: H = 4 km, the coarse
     grid's r texels lie 2 to 12 km apart), and a linear interpolation of an exponential
     between texels overestimates it (by 10 % and more on Mars): J/σ_s — the
-    phase-weighted mean radiance — is smooth in r, so that is interpolated and multiplied
-    by σ_s at each sample. μ_s is interpolated geometrically (twilight falls
-    exponentially with it, :func:`~mie_core.lut.texture.lerp_geometric`).
+    phase-weighted mean radiance — is smoother in r, so that is interpolated and multiplied
+    by σ_s at each sample; geometrically, as a linear interpolation of its logarithm, in
+    every axis: in a thick atmosphere it changes exponentially with altitude, and in
+    twilight with μ_s (:func:`~mie_core.lut.texture.lerp_geometric`).
 
     Parameters
     ----------
@@ -797,7 +841,7 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     ndarray
         (n_r, n_μ, n_μs, n_ν, L) radiance [W·m⁻²·sr⁻¹·nm⁻¹].
     """
-    from mie_core.atmosphere.precompute import march, segment_transmittance
+    from mie_core.atmosphere.precompute import march, segment_transmittance, segment_weights
 
     shape = atm.shape
     n_r, n_mu, n_mu_s, n_nu = shape.scattering
@@ -816,7 +860,29 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     J_nu = _interpolate_t(J, t_nodes, np.sqrt(theta_axis / np.pi))
     rho_texels = np.stack([dens(r4[:, 0, 0, 0] - shape.bottom_radius)
                            for dens in atm.densities], axis=-1)
-    flat = (J_nu / sigma(rho_texels)[:, None, None, None, :]).astype(np.float32).reshape(-1, n_lambda)
+    # Interpolated in ln(J/σ_s): geometric in ψ and μ_s, and in r on a finer axis. J/σ_s,
+    # the phase-weighted mean radiance, changes exponentially with altitude where the air
+    # is optically thick (the sunlight that reaches down into a dust storm, τ ≈ 5, falls
+    # 100-fold between the coarse r texels at 0 and 7 km) and with μ_s in twilight; a
+    # linear interpolation of an exponential overestimates it between the texels: the
+    # storm's second order 20 % high at the zenith. A geometric one is exact for an
+    # exponential but underestimates where ln(J/σ_s) is concave in r (thin dust: the
+    # Martian second order 5° from the sun 2 % lower than with 32 r texels, where the
+    # linear one was 0.5 % higher). So ln(J/σ_s) is first resampled in r onto R_REFINE
+    # times as many levels by a monotone cubic (:func:`pchip`, exact for both shapes to
+    # third order), between which the lookup's linear interpolation of the logarithm
+    # errs by 1/R_REFINE² as much.
+    ratio = J_nu / sigma(rho_texels)[:, None, None, None, :]
+    log_ratio = np.log(np.maximum(ratio, TINY_RADIANCE))
+    refine = _r_refinement(n_r, ratio.size)
+    n_rf = (n_r - 1) * refine + 1
+    if refine > 1:
+        x_fine = np.arange(n_rf) / refine                 # coarse texel index of each level
+        log_ratio = np.concatenate(
+            [pchip(np.arange(n_r, dtype=float), log_ratio[:, j:j + 1], x_fine).astype(np.float32)
+             for j in range(n_mu_s)], axis=1)
+    flat = log_ratio.astype(np.float32, copy=False).reshape(-1, n_lambda)
+    del ratio, log_ratio
     out = np.zeros(r4.shape + (n_lambda,))
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
     n_samples = steps + 1
@@ -831,20 +897,28 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         mu = mu4[k, js, 0, 0][:, None, None, None]
         ground = ground4[k, js, 0, 0][:, None, None, None]
         m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
-        t_view, f = segment_transmittance(m.ell, atm.beta_ext)       # (m, 1, 1, S, L)
-        # Each segment's ∫ σ_s e^{−τ} ds from its optical lengths (the log-mean density of
-        # its ends, exact for an exponential profile), spread onto its two ends, where J/σ_s
-        # (smooth along the ray) multiplies it — as the single scattering does. The
+        t_view, _ = segment_transmittance(m.ell, atm.beta_ext)       # (m, 1, 1, S, L)
+        # Each segment's ∫ σ_s e^{−τ} (J/σ_s) ds from its optical lengths (the log-mean
+        # density of its ends, exact for an exponential profile) and J/σ_s at its ends and
+        # middle (segment_weights: exact e^{−τ_view}, J/σ_s quadratic in between). The
         # trapezoid of σ_s at the ends overestimated the dust's (H ≈ 11 km, 3–4 km
-        # segments) by Δh²/(12 H²): the Martian second order 4–5 % high at the zenith.
-        g = (m.ell @ beta_sca) * t_view * f                          # (m, 1, 1, S, L)
+        # segments) by Δh²/(12 H²): the Martian second order 4–5 % high at the zenith. In
+        # a storm (τ ≈ 5) J/σ_s grows exponentially up the ray as much as e^{−τ_view} falls:
+        # the middle is their geometric mean (exact for an exponential), where a chord
+        # between the ends made the second order 7–20 % high at 24 steps.
+        g = (m.ell @ beta_sca) * t_view                              # (m, 1, 1, S, L)
+        w0, wm, w1 = segment_weights(m.ell @ atm.beta_ext)
         ends = np.zeros(g.shape[:-2] + (n_samples, n_lambda), np.float32)
-        ends[..., 1:, :] += 0.5 * g
-        ends[..., :-1, :] += 0.5 * g
+        ends[..., :-1, :] += w0 * g
+        ends[..., 1:, :] += w1 * g
+        middles = (wm * g).astype(np.float32)
         # r filter of each sample (shared by all its (μ_s, ν)).
         _, _, _, u_r = geo.scattering_uvwz(shape, m.r, m.mu, 1.0, 1.0,
                                            np.broadcast_to(ground, m.r.shape))
-        i_r, f_r = axis_index(u_r, n_r)                                # (m, 1, 1, S+1)
+        # The refined r level: the coarse texel coordinate (texel-centred) times R_REFINE.
+        x_r = np.clip(u_r * n_r - 0.5, 0.0, n_r - 1.0) * refine
+        i_r = np.minimum(np.floor(x_r), n_rf - 2).astype(np.intp)       # (m, 1, 1, S+1)
+        f_r = x_r - i_r
         # μ_s and ψ at every sample of every (μ_s, ν) ray: (m, n_μs, n_ν, S+1).
         nu = nu4[k, js][..., None]
         # Near the sun the light changes fastest with the angle from it: keep that angle.
@@ -867,7 +941,7 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         j1 = (j0 + 1) % n_psi
         j0 %= n_psi
         fr = np.repeat(f_r.astype(np.float32)[..., None], n_lambda, axis=-1)
-        up = n_mu_s * n_theta * n_psi                                         # the next r texel
+        up = n_mu_s * n_theta * n_psi                                     # the next r level
         # This loop is most of the multiple-scattering time: each temporary costs a pass.
         sides = []
         for ds in (0, 1):
@@ -877,13 +951,31 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
             hi = lerp_in_place(np.take(flat, row + up + j0, axis=0),
                                np.take(flat, row + up + j1, axis=0), f_p)
             sides.append(lerp_in_place(lo, hi, fr))
-        value = lerp_geometric(sides[0], sides[1],
-                               np.repeat(f_s.astype(np.float32)[..., None], n_lambda, axis=-1))
-        out[k, js] = np.einsum("...il,...il->...l", value, ends)
+        value = lerp_in_place(sides[0], sides[1],
+                              np.repeat(f_s.astype(np.float32)[..., None], n_lambda, axis=-1))
+        np.exp(value, out=value)                                       # J/σ_s
+        mid = value[..., :-1, :] * value[..., 1:, :]
+        np.sqrt(mid, out=mid)
+        out[k, js] = (np.einsum("...il,...il->...l", value, ends)
+                      + np.einsum("...il,...il->...l", mid, middles))
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)])
     return _extend_beyond_band(out, np.abs(nu4 - nominal) < 1e-9)
+
+
+R_REFINE_LEVELS = 24        # r intervals the J lookup of _integrate_density aims at
+R_REFINE_BYTES = 160e6      # at most this much for its refined table (float32)
+
+
+def _r_refinement(n_r: int, size: int) -> int:
+    """Levels per coarse r interval of the view-ray integral's J table: enough for about
+    R_REFINE_LEVELS intervals in all (production's 8 texels: 4 per interval, 29 levels),
+    within R_REFINE_BYTES for ``size`` values per coarse level set (the reference tier's
+    larger table gets fewer)."""
+    want = max(1, -(-R_REFINE_LEVELS // max(n_r - 1, 1)))
+    afford = int(R_REFINE_BYTES // (4.0 * size / n_r) - 1) // max(n_r - 1, 1)
+    return max(1, min(want, afford))
 
 
 def resampling_coordinates(shape):

@@ -395,7 +395,9 @@ def segment_transmittance(ell: np.ndarray, beta_ext: np.ndarray):
     ∫_seg σ e^{−τ} ds = σ Δs · T_a · f exactly when σ is constant over the segment; using it
     instead of the trapezoid rule keeps the integral bounded by the light actually removed
     from the beam, even for segments that are optically thick (fog, dust storms): energy-
-    conserving integration (Hillaire 2015).
+    conserving integration (Hillaire 2015). Where the integrand has a further factor g
+    known at the segment's ends and middle, :func:`segment_weights` integrates it against
+    the same exact e^{−τ}.
 
     Parameters
     ----------
@@ -452,7 +454,9 @@ def _sun_transmittance(shape, ol_c, beta_ext32, r, mu_s, sun_radius):
     ``r`` (m, 1, 1, S+1) the samples' radii, ``mu_s`` (m, A, B, S+1) the sun's cosine there
     for every (μ_s, ν) of the ray; returns (L, m, A, B, S+1) float32, wavelength-major. The
     value is exp(−β · :func:`~mie_core.lut.texture.sample_bilinear`(ℓ at
-    :func:`~mie_core.atmosphere.parametrisation.transmittance_uv`)), with the table's filter
+    :func:`~mie_core.atmosphere.parametrisation.transmittance_uv`)), and (L, m, A, B, S) at
+    the middle of each segment (the geometric mean of its ends: exact for an
+    exponential). The table's filter
     over r (its v axis) done once per sample and shared by all (μ_s, ν): only the filter
     over μ_s (u) is per sun direction.
 
@@ -488,12 +492,56 @@ def _sun_transmittance(shape, ol_c, beta_ext32, r, mu_s, sun_radius):
     # exp in place: a temporary fewer over the bake's largest array (the exp is the
     # single scattering's largest single cost).
     np.exp(t_sun, out=t_sun)
+    t_sun = t_sun.reshape((-1,) + mu_s.shape)
+    # The middle of each segment: the geometric mean of its ends (exact for an exponential).
+    mid = t_sun[..., :-1] * t_sun[..., 1:]
+    np.sqrt(mid, out=mid)
     # The sun's disc is whole above the horizon at nearly every sample: scale only the
-    # samples that see part of it (or none).
-    vis = sun_visibility(shape, r, mu_s, sun_radius).reshape(-1)
-    part = np.flatnonzero(vis < 1.0)
-    t_sun[:, part] *= vis[part].astype(np.float32)
-    return t_sun.reshape((-1,) + mu_s.shape)
+    # samples that see part of it (or none); a middle sees the mean of its ends' fractions.
+    vis = sun_visibility(shape, r, mu_s, sun_radius)
+    n_l = t_sun.shape[0]
+    flat = t_sun.reshape(n_l, -1)
+    part = np.flatnonzero(vis.reshape(-1) < 1.0)
+    flat[:, part] *= vis.reshape(-1)[part].astype(np.float32)
+    vis_mid = 0.5 * (vis[..., :-1] + vis[..., 1:])
+    part = np.flatnonzero(vis_mid.reshape(-1) < 1.0)
+    mid.reshape(n_l, -1)[:, part] *= vis_mid.reshape(-1)[part].astype(np.float32)
+    return t_sun, mid
+
+
+def exponential_moments(dtau: np.ndarray):
+    """M_n = ∫₀¹ xⁿ e^{−Δτ x} dx for n = 0, 1, 2 [unitless], each of ``dtau``'s shape.
+
+    The closed forms (M₀ = (1 − e^{−Δτ})/Δτ, M₁ = (1 − e^{−Δτ}(1 + Δτ))/Δτ², M₂ =
+    (2 − e^{−Δτ}(2 + 2Δτ + Δτ²))/Δτ³) cancel for small Δτ: below 0.5 the series
+    Σ_j (−Δτ)^j / (j! (n + j + 1)) (16 terms, error < 0.5¹⁶/16! ≈ 1e-18) takes over.
+    """
+    k = np.asarray(dtau, float)
+    small = k < 0.5
+    ks = np.where(small, k, 0.0)
+    term = np.ones_like(k)
+    series = [np.zeros_like(k) for _ in range(3)]
+    for j in range(16):
+        for n in range(3):
+            series[n] += term / (n + j + 1)
+        term = term * (-ks) / (j + 1)
+    kb = np.where(small, 1.0, k)
+    e = np.exp(-kb)
+    closed = [(1.0 - e) / kb, (1.0 - e * (1.0 + kb)) / kb ** 2,
+              (2.0 - e * (2.0 + kb * (2.0 + kb))) / kb ** 3]
+    return [np.where(small, a, b) for a, b in zip(series, closed)]
+
+
+def segment_weights(dtau: np.ndarray):
+    """Weights (w₀, w_½, w₁) of g at a segment's start, middle and end in
+    ∫₀¹ e^{−Δτ x} g(x) dx ≈ w₀ g(0) + w_½ g(½) + w₁ g(1): exact for g quadratic in the
+    view's optical depth x (the quadratic through the three values times the exact
+    exponential: Simpson's 1/6, 2/3, 1/6 for a thin segment, nearly all on the start for a
+    thick one). ``dtau`` [unitless] is the segment's optical depth; the weights have its
+    shape.
+    """
+    m0, m1, m2 = exponential_moments(dtau)
+    return m0 - 3.0 * m1 + 2.0 * m2, 4.0 * (m1 - m2), 2.0 * m2 - m1
 
 
 def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray, steps: int,
@@ -551,24 +599,32 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
         mu = mu4[k, js, 0, 0][:, None, None, None]
         ground = ground4[k, js, 0, 0][:, None, None, None]
         m = march(shape, atm.densities, r, mu, 0.0, 0.0, ground, steps)
-        t_view, f = segment_transmittance(m.ell, beta_ext)   # (m, 1, 1, S, L)
-        # Each group's per-segment weight Σ_c β_sca,c ℓ_c,seg T_a f depends on (r, μ)
-        # only; spread it onto the segment ends (the sun term is averaged over them):
-        # (L, m, S+1, G), the right-hand side of the sum along the ray below.
+        t_view, _ = segment_transmittance(m.ell, beta_ext)      # (m, 1, 1, S, L)
+        # The sun's transmittance g along a segment is exponential in the view's optical
+        # depth (looking up through dust toward the sun, τ_sun falls as τ_view grows): a
+        # chord between its ends overestimated it — the storm's (τ ≈ 5) single scattering
+        # 4–11 % high near the sun with 50 steps. So g is also taken at each segment's middle,
+        # where an exponential has the geometric mean of its ends, and integrated against
+        # the exact e^{−τ_view} with segment_weights (exact for g quadratic in between).
+        # Each group's weight per end and per middle depends on (r, μ) only: the
+        # right-hand sides (L, m, S+1, G) and (L, m, S, G) of the sums along the ray below.
+        dtau = np.moveaxis(m.ell @ beta_ext, -1, 0)[:, :, 0, 0]      # (L, m, S)
+        w0, wm, w1 = segment_weights(dtau)
+        sig = np.stack([np.moveaxis(((m.ell[..., groups[i]] @ beta_sca[groups[i]])
+                                     * t_view)[:, 0, 0], -1, 0) for i in present], axis=-1)
         ends = np.zeros((n_lambda, r.shape[0], steps + 1, len(present)), np.float32)
-        for g, i in enumerate(present):
-            idx = groups[i]
-            w = np.moveaxis(((m.ell[..., idx] @ beta_sca[idx]) * t_view * f)[:, 0, 0], -1, 0)
-            ends[:, :, 1:, g] += 0.5 * w                    # w: (L, m, S)
-            ends[:, :, :-1, g] += 0.5 * w
+        ends[:, :, :-1] += w0[..., None] * sig
+        ends[:, :, 1:] += w1[..., None] * sig
+        middles = (wm[..., None] * sig).astype(np.float32)
         # Sun cosine at every sample of every (μ_s, ν) ray.
         nu = nu_all[k, js]                                 # (m, n_μs, n_ν, 1)
         mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)   # (m, n_μs, n_ν, S+1)
-        t_sun = _sun_transmittance(shape, ol_c, beta_ext32, m.r, mu_s, sun_radius)
-        # The sum along the ray of every group at once, as one batched matrix product over
-        # (λ, texel row): (L, m, n_μs·n_ν, S+1) @ (L, m, S+1, G).
+        t_sun, mid = _sun_transmittance(shape, ol_c, beta_ext32, m.r, mu_s, sun_radius)
         n_m = t_sun.shape[1]
+        # The sum along the ray of every group at once, as batched matrix products over
+        # (λ, texel row): (L, m, n_μs·n_ν, S+1) @ (L, m, S+1, G) and the middles'.
         sums = np.matmul(t_sun.reshape(n_lambda, n_m, -1, steps + 1), ends)
+        sums += np.matmul(mid.reshape(n_lambda, n_m, -1, steps), middles)
         # (m, A, B, G, L)
         sums = sums.transpose(1, 2, 3, 0).reshape(n_m, n_mu_s, n_nu, -1, n_lambda)
         for g, i in enumerate(present):
