@@ -872,17 +872,17 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     # times as many levels by a monotone cubic (:func:`pchip`, exact for both shapes to
     # third order), between which the lookup's linear interpolation of the logarithm
     # errs by 1/R_REFINE² as much.
-    ratio = J_nu / sigma(rho_texels)[:, None, None, None, :]
-    log_ratio = np.log(np.maximum(ratio, TINY_RADIANCE))
-    refine = _r_refinement(n_r, ratio.size)
+    refine = _r_refinement(n_r, J_nu.size)
     n_rf = (n_r - 1) * refine + 1
-    if refine > 1:
-        x_fine = np.arange(n_rf) / refine                 # coarse texel index of each level
-        log_ratio = np.concatenate(
-            [pchip(np.arange(n_r, dtype=float), log_ratio[:, j:j + 1], x_fine).astype(np.float32)
-             for j in range(n_mu_s)], axis=1)
-    flat = log_ratio.astype(np.float32, copy=False).reshape(-1, n_lambda)
-    del ratio, log_ratio
+    x_fine = np.arange(n_rf) / refine                     # coarse texel index of each level
+    sig = sigma(rho_texels)[:, None, None, :]
+    # One μ_s texel at a time, into the float32 table: the float64 temporaries stay small.
+    table = np.empty((n_rf,) + J_nu.shape[1:], np.float32)
+    for j in range(n_mu_s):
+        log_ratio = np.log(np.maximum(J_nu[:, j] / sig, TINY_RADIANCE))
+        table[:, j] = log_ratio if refine == 1 else pchip(np.arange(n_r, dtype=float), log_ratio, x_fine)
+    del J_nu
+    flat = table.reshape(-1, n_lambda)
     out = np.zeros(r4.shape + (n_lambda,))
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
     n_samples = steps + 1
@@ -971,8 +971,8 @@ R_REFINE_BYTES = 160e6      # at most this much for its refined table (float32)
 def _r_refinement(n_r: int, size: int) -> int:
     """Levels per coarse r interval of the view-ray integral's J table: enough for about
     R_REFINE_LEVELS intervals in all (production's 8 texels: 4 per interval, 29 levels),
-    within R_REFINE_BYTES for ``size`` values per coarse level set (the reference tier's
-    larger table gets fewer)."""
+    within R_REFINE_BYTES for a table of ``size`` values on the n_r coarse levels (the
+    reference tier's larger table gets fewer)."""
     want = max(1, -(-R_REFINE_LEVELS // max(n_r - 1, 1)))
     afford = int(R_REFINE_BYTES // (4.0 * size / n_r) - 1) // max(n_r - 1, 1)
     return max(1, min(want, afford))
