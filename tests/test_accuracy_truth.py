@@ -265,3 +265,21 @@ def test_storm_second_order_at_the_zenith(stage_cache, single_storm, direction):
     err = (orders_2(*direction) - single_storm(*direction)) / order2(truth, *direction) - 1.0
     print(direction, "storm order 2: ours/truth − 1 =", np.round(err, 4))
     assert np.all(np.abs(err) < 0.05), (direction, err)
+
+
+def test_fog_tables_are_never_negative(stage_cache):
+    """A hard case for the view-ray segment weights: a 700 m fog layer, where one segment
+    can be many optical depths thick and the sunlight grows steeply along it as the ray
+    leaves the fog. The quadratic rule's far weight is negative beyond Δτ ≈ 2.7 and made
+    the fog's orders ≥ 2 as low as −0.27 W·m⁻²·sr⁻¹·nm⁻¹ (and its single scattering
+    slightly negative) before the non-negative rule took over there."""
+    from mie_core.atmosphere.settings import resolve_settings
+    from mie_core.atmosphere.spec import load_preset
+    from mie_core.runtime.spectral_sky import SpectralSky
+
+    settings = resolve_settings("production", wavelengths_nm=WAVELENGTHS)
+    sky = SpectralSky(load_preset("earth-fog"), settings, stage_cache)
+    tables = ([sky.stages["single_molecular"], sky.stages["multiple"]]
+              + list(sky.stages["single_particles"]))
+    for table in tables:
+        assert np.isfinite(table).all() and float(np.min(table)) >= 0.0

@@ -278,16 +278,21 @@ def test_sun_narrowed_bake_keeps_the_full_bakes_texels(tmp_path, preset):
         assert np.allclose(got, ref, rtol=1e-4, atol=1e-9 * ref.max()), elevation
 
 
-@pytest.mark.parametrize("dtau", [0.0, 1e-5, 0.3, 0.49, 0.51, 2.0, 30.0])
-def test_segment_weights_are_exact_for_a_quadratic(dtau):
-    """∫₀¹ e^{−Δτ x} g(x) dx = w₀ g(0) + w_½ g(½) + w₁ g(1) for every quadratic g, on both
-    sides of the switch from the series to the closed forms (Δτ = 0.5): against a 40-node
+@pytest.mark.parametrize("dtau", [0.0, 1e-5, 0.3, 0.49, 0.51, 2.0, 4.0, 10.0, 30.0])
+def test_segment_weights(dtau):
+    """∫₀¹ e^{−Δτ x} g(x) dx = w₀ g(0) + w_½ g(½) + w₁ g(1) for every quadratic g up to
+    Δτ = 2 (the rule's switch is at 2.7), on both sides of the switch from the series to the closed forms (Δτ = 0.5), and
+    for every linear g with all weights ≥ 0 beyond (where a quadratic's far weight is
+    negative and a steeply growing g made a fog's sky negative): against a 40-node
     Gauss-Legendre quadrature (numpy; exact to round-off for this smooth integrand)."""
     x, w = np.polynomial.legendre.leggauss(40)
     x, w = 0.5 * (x + 1.0), 0.5 * w
-    w0, wm, w1 = precompute.segment_weights(np.array(dtau))
-    for g in (lambda t: np.ones_like(t), lambda t: t, lambda t: t * t,
-              lambda t: 3.0 - 2.0 * t + 5.0 * t * t):
+    weights = precompute.segment_weights(np.array(dtau))
+    assert min(float(v) for v in weights) >= 0.0
+    shapes = [lambda t: np.ones_like(t), lambda t: t, lambda t: 3.0 - 2.0 * t]
+    if dtau <= 2.0:
+        shapes += [lambda t: t * t, lambda t: 3.0 - 2.0 * t + 5.0 * t * t]
+    for g in shapes:
         exact = float(np.sum(w * np.exp(-dtau * x) * g(x)))
-        ours = float(w0 * g(np.array(0.0)) + wm * g(np.array(0.5)) + w1 * g(np.array(1.0)))
+        ours = float(sum(wi * g(np.array(xi)) for wi, xi in zip(weights, (0.0, 0.5, 1.0))))
         assert ours == pytest.approx(exact, rel=1e-12, abs=1e-15), (dtau, ours, exact)

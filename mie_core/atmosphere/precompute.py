@@ -537,11 +537,22 @@ def segment_weights(dtau: np.ndarray):
     ∫₀¹ e^{−Δτ x} g(x) dx ≈ w₀ g(0) + w_½ g(½) + w₁ g(1): exact for g quadratic in the
     view's optical depth x (the quadratic through the three values times the exact
     exponential: Simpson's 1/6, 2/3, 1/6 for a thin segment, nearly all on the start for a
-    thick one). ``dtau`` [unitless] is the segment's optical depth; the weights have its
-    shape.
+    thick one; for Δτ above ≈ 2.7, where a quadratic's weight would be negative, exact for g
+    piecewise linear between the three values instead). ``dtau`` [unitless] is the
+    segment's optical depth; the weights have its shape.
     """
-    m0, m1, m2 = exponential_moments(dtau)
-    return m0 - 3.0 * m1 + 2.0 * m2, 4.0 * (m1 - m2), 2.0 * m2 - m1
+    k = np.asarray(dtau, float)
+    m0, m1, m2 = exponential_moments(k)
+    w = (m0 - 3.0 * m1 + 2.0 * m2, 4.0 * (m1 - m2), 2.0 * m2 - m1)
+    # Beyond Δτ ≈ 2.7 the quadratic's far-end weight turns negative, and a sun (or J/σ_s)
+    # that grows steeply along such a segment (leaving a fog layer) made the sum negative:
+    # there the two linear pieces through the three values (hat functions, every weight
+    # ≥ 0) take over; both put nearly all the weight on the segment's first half.
+    h0, h1, _ = exponential_moments(0.5 * k)
+    e = np.exp(-0.5 * k)
+    hat = (0.5 * (h0 - h1), 0.5 * h1 + 0.5 * e * (h0 - h1), 0.5 * e * h1)
+    negative = np.minimum(np.minimum(w[0], w[1]), w[2]) < 0.0
+    return tuple(np.where(negative, b, a) for a, b in zip(w, hat))
 
 
 def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray, steps: int,
