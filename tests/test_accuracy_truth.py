@@ -90,7 +90,8 @@ def test_tables_single_scattering_matches_the_direct_integral(preset, request):
 def _check_single_scattering(preset, request, directions, tolerance):
     """The production tables' single scattering against the direct integral at
     ``directions`` (altitude, sun zenith, view zenith, azimuth), each within ``tolerance``."""
-    ours = request.getfixturevalue("single_mars" if preset == "mars-dust" else "single_earth")
+    ours = request.getfixturevalue({"mars-dust": "single_mars", "earth-clear": "single_earth",
+                                    "mars-storm": "single_storm"}[preset])
     truth = from_preset(preset, WAVELENGTHS)
     worst = 0.0
     for d in directions:
@@ -238,17 +239,13 @@ def single_storm(stage_cache):
     return _sky("mars-storm", stage_cache, 1)
 
 
-def test_storm_single_scattering_matches_the_direct_integral(single_storm):
+def test_storm_single_scattering_matches_the_direct_integral(request):
     """A hard case: single scattering in a global dust storm (τ ≈ 5 at 880 nm), where a
     production ray's segments are up to an optical depth thick, within 1 % of the direct
     integral in the daytime directions (measured 0.48 % max, the aureole 1–10° from a sun
     30° high). When the segments took the sun's transmittance as a chord between their
     ends it was +2.3 % at the zenith and +4…+11 % near the sun (issue 13)."""
-    truth = from_preset("mars-storm", WAVELENGTHS)
-    for d in DAYTIME:
-        ref = single_scattering(truth, *d, n=16, n_sun=16)
-        err = single_storm(*d) / ref - 1.0
-        assert np.all(np.abs(err) < 0.01), (d, err)
+    _check_single_scattering("mars-storm", request, DAYTIME, 0.01)
 
 
 @pytest.mark.parametrize("direction", [(0.0, 30.0, 0.0, 0.0), (0.0, 60.0, 0.0, 0.0)])

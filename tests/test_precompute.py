@@ -281,10 +281,11 @@ def test_sun_narrowed_bake_keeps_the_full_bakes_texels(tmp_path, preset):
 @pytest.mark.parametrize("dtau", [0.0, 1e-5, 0.3, 0.49, 0.51, 2.0, 4.0, 10.0, 30.0])
 def test_segment_weights(dtau):
     """∫₀¹ e^{−Δτ x} g(x) dx = w₀ g(0) + w_½ g(½) + w₁ g(1) for every quadratic g up to
-    Δτ = 2 (the rule's switch is at 2.7), on both sides of the switch from the series to the closed forms (Δτ = 0.5), and
-    for every linear g with all weights ≥ 0 beyond (where a quadratic's far weight is
-    negative and a steeply growing g made a fog's sky negative): against a 40-node
-    Gauss-Legendre quadrature (numpy; exact to round-off for this smooth integrand)."""
+    Δτ = 2 (the rule's switch is at 2.7), on both sides of the switch from the series to
+    the closed forms (Δτ = 0.5), and for every linear g with all weights ≥ 0 beyond (where
+    a quadratic's far weight is negative and a steeply growing g made a fog's sky
+    negative): against a 40-node Gauss-Legendre quadrature (numpy; exact to round-off for
+    this smooth integrand)."""
     x, w = np.polynomial.legendre.leggauss(40)
     x, w = 0.5 * (x + 1.0), 0.5 * w
     weights = precompute.segment_weights(np.array(dtau))

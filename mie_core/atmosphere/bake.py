@@ -524,11 +524,14 @@ def fine_multiple_scattering(stages: dict, settings: BakeSettings) -> np.ndarray
         # time blends the full grid's): the twilight's log falls ever faster as the sun
         # sinks, and the geometric blend of two texels underestimated it — the Martian
         # dust's second order at twilight 3–5 % lower than with this blend.
-        uvwz = geo.scattering_uvwz(coarse_shape, r, mu, mu_s, nu, ground.astype(float))
-        out[sl] = sample_4d(coarse, uvwz, geometric_mu_s=True)
-        low = np.flatnonzero(mu_s < LOG_CUBIC_BELOW_MU_S)
-        if low.size:
-            out[sl][low] = sample_4d_log_mu_s(coarse, [np.asarray(u)[low] for u in uvwz])
+        uvwz = [np.asarray(u) for u in
+                geo.scattering_uvwz(coarse_shape, r, mu, mu_s, nu, ground.astype(float))]
+        low = mu_s < LOG_CUBIC_BELOW_MU_S
+        part = out[sl]
+        if not low.all():
+            part[~low] = sample_4d(coarse, [u[~low] for u in uvwz], geometric_mu_s=True)
+        if low.any():
+            part[low] = sample_4d_log_mu_s(coarse, [u[low] for u in uvwz])
 
     run_chunks(chunk, precompute.texel_chunks(coords[0].size, 16, n_lambda))
     return out.reshape(atm.shape.scattering + (n_lambda,))

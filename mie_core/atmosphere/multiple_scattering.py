@@ -473,11 +473,9 @@ class MultipleScatteringResult:
 #: Largest ratio of successive orders the geometric tail assumes, per texel (its sum is
 #: then 0.54× the last order): see :func:`compute_multiple_scattering`.
 MAX_TAIL_RATIO = 0.35
-MAX_GLOBAL_TAIL_RATIO = 0.95   # the cap's largest value (a tail of 19 times the last order)
-MAX_THICK_ORDERS = 12          # orders computed at most where the atmosphere is optically thick
-
-
 THICK_RATIO = 0.5              # a whole-grid order ratio above this: optically thick
+MAX_GLOBAL_TAIL_RATIO = 0.95   # the cap's largest value there (a tail of 19 times the last order)
+MAX_THICK_ORDERS = 12          # orders computed at most where the atmosphere is optically thick
 
 
 def _tail_cap(global_ratio):
@@ -697,7 +695,8 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
         Radiance of orders ≥ 2 on the coarse grid and the ground irradiance (no per-order
         energies, ``orders`` 0).
     """
-    from mie_core.atmosphere.precompute import march, segment_transmittance, segment_weights
+    from mie_core.atmosphere.precompute import (geometric_middles, march, segment_transmittance,
+                                                segment_weights)
 
     shape = atm.shape
     R0 = shape.bottom_radius
@@ -731,10 +730,10 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     # ends', the visible fraction their mean), against the exact e^{−τ_view}: as the
     # single scattering (precompute.compute_single_scattering).
     w0, wm, w1 = segment_weights(m.ell @ atm.beta_ext)
-    t_mid = np.sqrt(t_sun[..., :-1, :] * t_sun[..., 1:, :]) * (0.5 * (vis[..., :-1, :] + vis[..., 1:, :]))
+    t_mid = geometric_middles(t_sun, axis=-2) * (0.5 * (vis[..., :-1, :] + vis[..., 1:, :]))
     t_sun = t_sun * vis
-    t_sun_seg = (w0 * t_sun[..., :-1, :] + wm * t_mid + w1 * t_sun[..., 1:, :]) / np.maximum(f, 1e-300)
-    l2 = (transfer * t_sun_seg).sum(axis=-2) * atm.solar / (4.0 * np.pi)   # (..., Q, L)
+    t_sun_seg = w0 * t_sun[..., :-1, :] + wm * t_mid + w1 * t_sun[..., 1:, :]
+    l2 = (sigma_len * t_view * t_sun_seg).sum(axis=-2) * atm.solar / (4.0 * np.pi)   # (..., Q, L)
     if albedo > 0:
         # Sunlight reflected by the ground where the ray ends on it (direct light only).
         t_ground = np.exp(-(m.ell.sum(axis=-2) @ atm.beta_ext))
@@ -820,8 +819,11 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     between texels overestimates it (by 10 % and more on Mars): J/σ_s — the
     phase-weighted mean radiance — is smoother in r, so that is interpolated and multiplied
     by σ_s at each sample; geometrically, as a linear interpolation of its logarithm, in
-    every axis: in a thick atmosphere it changes exponentially with altitude, and in
-    twilight with μ_s (:func:`~mie_core.lut.texture.lerp_geometric`).
+    every axis (in a thick atmosphere it changes exponentially with altitude, and in
+    twilight with μ_s), on an r axis refined by a monotone cubic of the logarithm
+    (:func:`_r_refinement`). Along each segment J/σ_s is taken at both ends and the
+    middle (:func:`~mie_core.atmosphere.precompute.geometric_middles`,
+    :func:`~mie_core.atmosphere.precompute.segment_weights`).
 
     Parameters
     ----------
@@ -841,7 +843,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     ndarray
         (n_r, n_μ, n_μs, n_ν, L) radiance [W·m⁻²·sr⁻¹·nm⁻¹].
     """
-    from mie_core.atmosphere.precompute import march, segment_transmittance, segment_weights
+    from mie_core.atmosphere.precompute import (geometric_middles, march, segment_transmittance,
+                                                segment_weights)
 
     shape = atm.shape
     n_r, n_mu, n_mu_s, n_nu = shape.scattering
@@ -868,10 +871,10 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     # storm's second order 20 % high at the zenith. A geometric one is exact for an
     # exponential but underestimates where ln(J/σ_s) is concave in r (thin dust: the
     # Martian second order 5° from the sun 2 % lower than with 32 r texels, where the
-    # linear one was 0.5 % higher). So ln(J/σ_s) is first resampled in r onto R_REFINE
-    # times as many levels by a monotone cubic (:func:`pchip`, exact for both shapes to
-    # third order), between which the lookup's linear interpolation of the logarithm
-    # errs by 1/R_REFINE² as much.
+    # linear one was 0.5 % higher). So ln(J/σ_s) is first resampled in r onto ``refine``
+    # times as many levels (:func:`_r_refinement`) by a monotone cubic (:func:`pchip`),
+    # between which the lookup's linear interpolation of the logarithm errs by 1/refine²
+    # as much.
     refine = _r_refinement(n_r, J_nu.size)
     n_rf = (n_r - 1) * refine + 1
     x_fine = np.arange(n_rf) / refine                     # coarse texel index of each level
@@ -915,7 +918,7 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         # r filter of each sample (shared by all its (μ_s, ν)).
         _, _, _, u_r = geo.scattering_uvwz(shape, m.r, m.mu, 1.0, 1.0,
                                            np.broadcast_to(ground, m.r.shape))
-        # The refined r level: the coarse texel coordinate (texel-centred) times R_REFINE.
+        # The refined r level: the coarse texel coordinate (texel-centred) times ``refine``.
         x_r = np.clip(u_r * n_r - 0.5, 0.0, n_r - 1.0) * refine
         i_r = np.minimum(np.floor(x_r), n_rf - 2).astype(np.intp)       # (m, 1, 1, S+1)
         f_r = x_r - i_r
@@ -954,10 +957,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         value = lerp_in_place(sides[0], sides[1],
                               np.repeat(f_s.astype(np.float32)[..., None], n_lambda, axis=-1))
         np.exp(value, out=value)                                       # J/σ_s
-        mid = value[..., :-1, :] * value[..., 1:, :]
-        np.sqrt(mid, out=mid)
         out[k, js] = (np.einsum("...il,...il->...l", value, ends)
-                      + np.einsum("...il,...il->...l", mid, middles))
+                      + np.einsum("...il,...il->...l", geometric_middles(value, axis=-2), middles))
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)])

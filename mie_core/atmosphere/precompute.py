@@ -493,9 +493,7 @@ def _sun_transmittance(shape, ol_c, beta_ext32, r, mu_s, sun_radius):
     # single scattering's largest single cost).
     np.exp(t_sun, out=t_sun)
     t_sun = t_sun.reshape((-1,) + mu_s.shape)
-    # The middle of each segment: the geometric mean of its ends (exact for an exponential).
-    mid = t_sun[..., :-1] * t_sun[..., 1:]
-    np.sqrt(mid, out=mid)
+    mid = geometric_middles(t_sun)
     # The sun's disc is whole above the horizon at nearly every sample: scale only the
     # samples that see part of it (or none); a middle sees the mean of its ends' fractions.
     vis = sun_visibility(shape, r, mu_s, sun_radius)
@@ -507,6 +505,20 @@ def _sun_transmittance(shape, ol_c, beta_ext32, r, mu_s, sun_radius):
     part = np.flatnonzero(vis_mid.reshape(-1) < 1.0)
     mid.reshape(n_l, -1)[:, part] *= vis_mid.reshape(-1)[part].astype(np.float32)
     return t_sun, mid
+
+
+def geometric_middles(values: np.ndarray, axis: int = -1) -> np.ndarray:
+    """√(v_i v_{i+1}) between successive samples along ``axis``: a quantity's value at the
+    middle of each ray segment from its ends, exact where it changes exponentially along
+    the segment (the sun's transmittance, J/σ_s in a thick atmosphere), in the unit of
+    ``values`` (one fewer sample along ``axis``). The weights of :func:`segment_weights`
+    take it as the middle value.
+    """
+    ax = axis % values.ndim
+    head = (slice(None),) * ax + (slice(None, -1),)
+    tail = (slice(None),) * ax + (slice(1, None),)
+    mid = values[head] * values[tail]
+    return np.sqrt(mid, out=mid)
 
 
 def exponential_moments(dtau: np.ndarray):
