@@ -102,10 +102,10 @@ def _check_single_scattering(preset, request, directions, tolerance):
     print(f"{preset}: worst single-scattering error {100 * worst:.2f} %")
 
 
-# Twilight suns between the production tier's μ_s texels (Earth's lie at −5.0, −4.0, −3.1,
-# −2.2, −1.35, −0.53°, Mars's at −5.3, −4.0, −2.8, −1.6, −0.4°), the zenith and 60° towards
-# and away from the sun.
-TWILIGHT = [(0.0, 90.0 - e, vz, az) for e in (-1.0, -2.5, -4.7)
+# Twilight suns between the production tier's μ_s texels (Earth's lie at −4.8, −4.05,
+# −3.35, −2.67, −2.02, −1.39, −0.77°, Mars's at −4.72, −3.75, −2.83, −1.93, −1.05°), the
+# zenith and 60° towards and away from the sun.
+TWILIGHT = [(0.0, 90.0 - e, vz, az) for e in (-1.5, -2.4, -4.3)
             for vz, az in ((0.0, 0.0), (60.0, 0.0), (60.0, 180.0))]
 
 
@@ -120,6 +120,31 @@ def test_twilight_single_scattering_between_the_sun_texels(preset, request):
     so the rest is the μ_s texels' blend); before, the segments' chord overestimated the
     exponential sunlight by +2.6 % there and hid a part of it (−0.8 %)."""
     _check_single_scattering(preset, request, TWILIGHT, 0.035)
+
+
+# A Martian sun on the horizon and a quarter degree above and below it: the zenith, 60° and
+# 1° above the horizon towards and away from it.
+SUNSET = [(0.0, 90.0 - e, vz, az) for e in (-0.25, 0.0, 0.25)
+          for vz, az in ((0.0, 0.0), (60.0, 0.0), (60.0, 180.0), (89.0, 0.0), (89.0, 180.0))]
+
+
+def test_sunset_single_scattering_on_mars(single_mars):
+    """The setting sun's single scattering, where it changes fastest with the sun's height:
+    within 10 % of the direct integral everywhere and 2 % in the mean over these 15
+    directions. With the former table axes (μ 128 × μ_s 48, the sun's texels 1° apart here)
+    1° above the horizon away from the sun was −35.8 % with the sun on the horizon (mean
+    6.2 %); with μ 96 × μ_s 64 (0.7–0.9° apart, the same texel count) measured −8.0 %
+    (mean 1.3 %)."""
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    errors = []
+    for d in SUNSET:
+        ref = single_scattering(truth, *d, n=16, n_sun=16)
+        errors.append(np.abs(single_mars(*d) / ref - 1.0))
+        assert np.all(errors[-1] < 0.10), (d, errors[-1])
+    mean = float(np.mean(errors))
+    print(f"sunset single scattering: mean error {100 * mean:.2f} %, worst "
+          f"{100 * float(np.max(errors)):.2f} %")
+    assert mean < 0.02, mean
 
 
 @pytest.mark.parametrize("altitude,tolerance", [(1000.0, 0.025), (10000.0, 0.01)])
