@@ -26,7 +26,7 @@ of mean_λ |r|, "max" the largest max_λ |r|; ΔE2000: both spectra → Blender 
 luminance, → CIELAB (D65) → CIEDE2000 (colour-science). Daytime: sun above the horizon
 (elevations 60°, 30°, 15°, 4°, 1.2°) and view above the horizon (44 directions); twilight:
 sun at 0°, −1°, −2.5°, −4° and −4.7° (22 directions, the −1°, −2.5° and −4.7° suns
-between the production tier's μ_s texels). The two 10 km rays below the horizon count in neither.
+chosen between the former production axis's μ_s texels, see ``bench_truth.directions``). The two 10 km rays below the horizon count in neither.
 The Monte Carlo's own 1σ (target 0.3 %) is the floor under these errors.
 """
 from __future__ import annotations
