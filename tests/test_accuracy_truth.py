@@ -147,21 +147,28 @@ def test_sunset_single_scattering_on_mars(single_mars):
     assert mean < 0.02, mean
 
 
-@pytest.mark.parametrize("altitude,tolerance", [(1000.0, 0.025), (10000.0, 0.01)])
-def test_single_scattering_from_above_the_ground(single_mars, altitude, tolerance):
-    """Observers at 1 and 10 km looking at the zenith, 45° towards and away from a sun 30°
-    high and 5° below the horizon: within 2.5 % (1 km: measured −1.05 % at the zenith and
-    −2.3 % 5° below the horizon, the r texels at 0 and 1.7 km interpolating an exponential)
-    and 1 % (10 km) of the direct integral. (Near the top, 80 km, the zenith's faint sky is +54 %: the
-    tables' r axis, a known gap of issue 13.)"""
-    truth = from_preset("mars-dust", WAVELENGTHS)
-    for vz, az in ((0.0, 0.0), (45.0, 0.0), (45.0, 180.0), (95.0, 90.0)):
-        d = (altitude, 60.0, vz, az)
-        ref = single_scattering(truth, *d, n=16, n_sun=16)
-        if not np.all(ref > 0):  # a ray that misses the atmosphere
-            continue
-        ours = single_mars(*d)
-        assert np.all(np.abs(ours / ref - 1.0) < tolerance), (d, ours, ref)
+# Observers above the ground, where the tables' r axis (uniform in ρ = √(r² − R²)) has
+# its texels ever wider apart upwards: the production tier's lie at 0, 0.36, 1.43, 3.2,
+# 5.7, 8.9, 12.9, 17.5, 22.9 … 80 km (Earth) and 0, 0.38, 1.52, 3.4, 6.1, 9.5, 13.7, 18.6,
+# 24.3 … 84.5 km (Mars). Measured at these four directions, the r slices blended linearly
+# (the image filter): Earth 1 / 10 / 20 / 40 km −1.76 / +1.44 / +4.47 / +10.3 %, Mars
+# −2.33 / +0.44 / +5.23 / +68.4 %; by the run time's cubic of the log (issue 13) 1.01 /
+# 0.36 / 0.29 / 0.28 % and 1.53 / 0.10 / 0.35 / 2.82 % (the largest: 5° below the
+# horizon, and Mars 40 km up, where the dust's sky is faint).
+ABOVE_GROUND = [("earth-clear", 1000.0, 0.015), ("earth-clear", 10000.0, 0.006),
+                ("earth-clear", 20000.0, 0.006), ("earth-clear", 40000.0, 0.006),
+                ("mars-dust", 1000.0, 0.02), ("mars-dust", 10000.0, 0.006),
+                ("mars-dust", 20000.0, 0.006), ("mars-dust", 40000.0, 0.04)]
+
+
+@pytest.mark.parametrize("preset,altitude,tolerance", ABOVE_GROUND)
+def test_single_scattering_from_above_the_ground(preset, altitude, tolerance, request):
+    """Observers 1 to 40 km up looking at the zenith, 45° towards and away from a sun 30°
+    high and 5° below the horizon: within ``tolerance`` of the direct integral (fails with
+    the r slices blended linearly from 10 km up)."""
+    directions = [(altitude, 60.0, vz, az)
+                  for vz, az in ((0.0, 0.0), (45.0, 0.0), (45.0, 180.0), (95.0, 90.0))]
+    _check_single_scattering(preset, request, directions, tolerance)
 
 
 # Where the old tables failed by factors, and the aureole of a setting sun.

@@ -156,7 +156,7 @@ def test_tau_10_renders_as_the_evaluator_says(bpy_module, tmp_path):
             # The sky view blends the tables' μ_s texels by the cubic of the log, the Nodes
             # world linearly (the image filter).
             expected = sky_rgb(bundle, dirs, sun, 2.0, ground="lit",
-                               log_mu_s=build is build_sky_view_world)
+                               log_cubic=build is build_sky_view_world)
             scene.world = build(bundle, altitude=2.0, sun_direction=sun, ground="lit")
             rendered = render_exr(bpy, scene, tmp_path / "sky.exr")
             assert np.all(np.isfinite(rendered)) and rendered.min() >= 0

@@ -75,7 +75,7 @@ def test_sky_matches_evaluator(bpy_module, panorama, bundles, tmp_path, preset, 
         # The sky view's images blend the tables' μ_s texels by the cubic of the log, the
         # 4D worlds linearly.
         expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
-                           log_mu_s=variant == "sky_view")
+                           log_cubic=variant == "sky_view")
     keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
     keep &= dirs @ sun < math.cos(math.radians(10))
     assert np.all(np.isfinite(rendered)) and rendered.min() >= 0
@@ -113,7 +113,7 @@ def test_sun_narrowed_bundle_renders_as_the_evaluator_says(bpy_module, panorama,
         scene.world = build(bundle, altitude=ALTITUDE, sun_direction=sun, ground="lit")
         rendered = render_exr(bpy_module, scene, tmp_path / "sky.exr")
         expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
-                           log_mu_s=variant == "sky_view")
+                           log_cubic=variant == "sky_view")
         keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
         keep &= dirs @ sun < math.cos(math.radians(10))
         rel = np.abs(rendered - expected)[keep] / np.maximum(expected[keep], 1e-12)
@@ -217,7 +217,7 @@ def test_world_lights_a_diffuse_plane_as_the_tables_say(bpy_module, bundles, tmp
     a = np.pi * (1.0 + math.sqrt(5.0)) * k
     dirs = np.stack([np.sqrt(1 - z * z) * np.cos(a), np.sqrt(1 - z * z) * np.sin(a), z], -1)
     irradiance = (sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
-                          log_mu_s=variant == "sky_view") * z[:, None]).sum(0) * (
+                          log_cubic=variant == "sky_view") * z[:, None]).sum(0) * (
         2.0 * np.pi / len(z))
     expected = albedo * irradiance / np.pi
     got = img.reshape(-1, 3).mean(0)
@@ -265,7 +265,7 @@ def test_a_mirror_shows_the_sharp_sky(bpy_module, bundles, tmp_path):
     scene.cycles.filter_width = 0.01
     dirs = pixel_directions(bpy, scene, tmp_path)  # the reflected directions
     rendered = render_exr(bpy, scene, tmp_path / "mirror.exr")
-    expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit", log_mu_s=True)
+    expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit", log_cubic=True)
     gamma = np.degrees(np.arccos(np.clip(dirs @ sun, -1.0, 1.0)))
     ring = (gamma > 0.7) & (gamma < 4.0)
     assert ring.sum() > 300

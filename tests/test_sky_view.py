@@ -57,7 +57,7 @@ def test_sky_view_matches_the_tables(bundles, preset, elevation):
     dirs = _sphere()
     for s in (sun, _sun(elevation - 0.37), _sun(elevation + 2.9)):
         got = sv.sky_view_rgb(bundle, layout, images, dirs, s)
-        ref = (sky_rgb(bundle, dirs, s, ALTITUDE, ground="lit", log_mu_s=True) if s is sun
+        ref = (sky_rgb(bundle, dirs, s, ALTITUDE, ground="lit", log_cubic=True) if s is sun
                else tile_blend_reference(bundle, layout, dirs, s))
         assert np.all(np.isfinite(got)) and got.min() >= 0
         rel = np.abs(got - ref) / np.maximum(ref, 1e-12)
@@ -75,7 +75,7 @@ def test_transparent_ground_and_the_ground_observer(bundles):
     for altitude, ground in ((ALTITUDE, "transparent"), (0.0, "lit")):
         layout = sv.plan_layout(bundle, altitude, ground, sun)
         got = sv.sky_view_rgb(bundle, layout, sv.compute_sky_view(bundle, layout), dirs, sun)
-        ref = sky_rgb(bundle, dirs, sun, altitude, ground=ground, log_mu_s=True)
+        ref = sky_rgb(bundle, dirs, sun, altitude, ground=ground, log_cubic=True)
         keep = (np.abs(dirs[:, 2]) > math.sin(math.radians(6))) & (dirs @ sun < math.cos(math.radians(10)))
         rel = np.abs(got - ref)[keep] / np.maximum(ref[keep], 1e-12)
         assert rel.max() < 0.02, (altitude, ground, rel.max())
@@ -200,7 +200,7 @@ def test_lighting_image_lights_the_scene_as_the_tables_do(bundles, preset, eleva
     assert sv.ANCHOR + sv.LIGHTING in images
     dirs = _fibonacci_sphere()
     got = sv.sky_view_rgb(bundle, layout, images, dirs, sun, lighting=True)
-    ref = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit", log_mu_s=True)
+    ref = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit", log_cubic=True)
     toward = np.array([sun[0], sun[1], 0.0]) / math.hypot(sun[0], sun[1])
     for normal in ((0.0, 0.0, 1.0), tuple(toward), tuple(-toward)):
         w = np.maximum(dirs @ np.asarray(normal), 0.0)[:, None]

@@ -216,6 +216,68 @@ def sample_4d_log_mu_s(table: np.ndarray, uvwz) -> np.ndarray:
     return log_cubic_blend(values, w[..., None])
 
 
+def blend_r_slices(values, i0, w, n: int) -> np.ndarray:
+    """The run time's blend of four r slices of a 4D table (texels i0 − 1 … i0 + 2 of n,
+    clamped): :func:`log_cubic_blend`, but linear in the interval below the top slice.
+
+    The sky's light falls exponentially with altitude, and Bruneton's r axis (uniform in
+    ρ = √(r² − R²)) spaces its texels ever wider upwards, so the log blends it; at the top
+    of the atmosphere, though, the light of an upward ray falls *linearly* to 0 with the
+    ray's length, and a log there underestimates it (Mars 4.5 km below the top −73 %;
+    linear +54 %, a faint sky against space).
+
+    Parameters
+    ----------
+    values : sequence of 4 ndarray, shape (..., C)
+        The values on the four slices, any unit.
+    i0 : ndarray of int, shape (...)
+        The lower slice (:func:`axis_index`).
+    w : ndarray, shape (...)
+        The weight of slice i0 + 1, in [0, 1].
+    n : int
+        Slices on the axis.
+
+    Returns
+    -------
+    ndarray, shape (..., C)
+        The blended values, in the unit of ``values``.
+    """
+    w = np.asarray(w, float)[..., None]
+    out = log_cubic_blend(values, w)
+    top = np.asarray(i0)[..., None] + 1 >= n - 1
+    if np.any(top):
+        out = np.where(top, values[1] * (1.0 - w) + values[2] * w, out)
+    return out
+
+
+def sample_4d_log_cubic(table: np.ndarray, uvwz) -> np.ndarray:
+    """:func:`sample_4d_log_mu_s` with the four r slices around the coordinate blended by
+    :func:`blend_r_slices`: the run time's lookup of the spectral reference
+    (:mod:`mie_core.runtime.spectral_sky`), as :func:`mie_core.runtime.evaluate.lookup_4d`
+    with ``log_cubic`` (why: there). On an r texel (an observer on the ground) one slice.
+
+    Parameters
+    ----------
+    table : ndarray, shape (n_r, n_μ, n_μs, n_ν, C)
+        The unpacked 4D table.
+    uvwz : sequence of 4 array_like
+        ``(u_ν, u_μs, u_μ, u_r)`` as for :func:`sample_4d`.
+
+    Returns
+    -------
+    ndarray, shape (..., C)
+        The interpolated values.
+    """
+    u_nu, u_mu_s, u_mu, u_r = uvwz
+    n = table.shape[0]
+    i0, w = axis_index(u_r, n)
+    if not np.any(w):
+        return sample_4d_log_mu_s(table, (u_nu, u_mu_s, u_mu, (i0 + 0.5) / n))
+    values = [sample_4d_log_mu_s(table, (u_nu, u_mu_s, u_mu, (np.clip(i0 + k, 0, n - 1) + 0.5) / n))
+              for k in (-1, 0, 1, 2)]
+    return blend_r_slices(values, i0, w, n)
+
+
 def sample_4d_directions(table: np.ndarray, uvwz, chunk: int = 64) -> np.ndarray:
     """:func:`sample_4d` at many directions (μ, ν) from each of a set of points (r, μ_s).
 

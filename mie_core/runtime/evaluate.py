@@ -22,7 +22,7 @@ from mie_core.atmosphere.parametrisation import TableShape
 from mie_core.errors import MieSkyError
 from mie_core.frames import direction_from_angles  # noqa: F401  (its home; kept importable here)
 from mie_core.lut.bundle import Bundle
-from mie_core.lut.texture import cubic_stencil
+from mie_core.lut.texture import axis_index, blend_r_slices, cubic_stencil
 from mie_core.ops import NumpyOps
 
 #: Ground modes of :func:`sky_radiance`: "lit" shades rays that hit the planet with the sun
@@ -100,18 +100,25 @@ def observer_radius(shape: TableShape, altitude: float) -> float:
 
 
 def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits,
-              log_mu_s: bool = False):
+              log_cubic: bool = False):
     """A 2D-packed 4D table at rays (r, μ, μ_s, ν): four filtered lookups blended in ν and r
     (see :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords`).
 
-    With ``log_mu_s`` (numpy only: ``ops`` must have ``cblend_log_cubic``) the four μ_s
-    texels around the sun are looked up apart (sixteen lookups) and blended by the monotone
-    cubic of the log (:func:`mie_core.lut.texture.log_cubic_blend`): the twilight sky falls
-    exponentially, and ever faster, as the sun sinks, and the image filter's linear blend
-    overestimated it between the texels (Earth's zenith 5.5° after sunset +23 %, 60° away
-    from the sun +52 %, against the direct single-scattering integral; this −0.3 % and
-    −3 %). The sky view's images and the spectral reference are made this way; the 4D node
-    and OSL worlds keep the filter's linear blend.
+    With ``log_cubic`` (numpy only: ``ops`` must have ``cblend_log_cubic``) the four μ_s
+    texels around the sun, and the four r slices around the observer, are looked up apart
+    and blended by the monotone cubic of the log (:func:`mie_core.lut.texture
+    .log_cubic_blend`; up to 32 lookups instead of 4, fewer on a texel of either axis).
+    μ_s: the twilight sky falls exponentially, and ever faster, as the sun sinks, and the
+    image filter's linear blend overestimated it between the texels (Earth's zenith 5.5°
+    after sunset +23 %, 60° away from the sun +52 %, against the direct single-scattering
+    integral; this −0.3 % and −3 %). r: the light falls exponentially with altitude too,
+    and Bruneton's r axis (uniform in ρ = √(r² − R²)) spaces its texels ever wider upwards
+    (Earth's production tier: 0, 0.3, 1, 2.4 … 9.5, 13 … km): against the same integral,
+    single scattering from 10 / 20 / 40 km linear +1.4 / +4.5 / +10 % (Earth), +0.4 / +5.2
+    / +68 % (Mars); this within 0.4 % (Earth) and 0.6 / 0.4 / 2.8 % (Mars) (issue 13;
+    linear below the top slice: :func:`mie_core.lut.texture.blend_r_slices`). The
+    sky view's images and the spectral reference are made this way; the 4D node and OSL
+    worlds keep the filter's linear blends.
 
     Parameters
     ----------
@@ -127,8 +134,8 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits,
         Cosines of the view zenith, sun zenith and view–sun angles [unitless].
     hits : ops value
         1 where the ray hits the ground, else 0.
-    log_mu_s : bool, optional
-        Blend μ_s by the monotone cubic of the log (numpy only).
+    log_cubic : bool, optional
+        Blend μ_s and r by the monotone cubic of the log (numpy only).
 
     Returns
     -------
@@ -136,15 +143,34 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits,
         The table's RGB value (radiance per unit phase function, Blender units).
     """
     uvwz = geo.scattering_uvwz(shape, r, mu, mu_s, nu, hits, ops)
-    if log_mu_s:
-        if not hasattr(ops, "cblend_log_cubic"):
-            raise MieSkyError(f"{type(ops).__name__} has no log-cubic blend: "
-                              "log_mu_s needs the numpy back end")
-        u_nu, u_mu_s, u_mu, u_r = uvwz
-        coords, f = cubic_stencil(u_mu_s, shape.scattering[2])
-        texels = [_lookup_packed(ops, shape, name, (u_nu, c, u_mu, u_r)) for c in coords]
-        return ops.cblend_log_cubic(*texels, f)
-    return _lookup_packed(ops, shape, name, uvwz)
+    if not log_cubic:
+        return _lookup_packed(ops, shape, name, uvwz)
+    if not hasattr(ops, "cblend_log_cubic"):
+        raise MieSkyError(f"{type(ops).__name__} has no log-cubic blend: "
+                          "log_cubic needs the numpy back end")
+    u_nu, u_mu_s, u_mu, u_r = uvwz
+    u0, u1, f_nu, _, _, _ = geo.packed_scattering_coords(shape, uvwz, ops)
+    n_r, _, n_mu_s, _ = shape.scattering
+
+    def r_slice(i_r):
+        """The μ_s cubic on r slice ``i_r`` (two ν tiles per μ_s texel)."""
+        v = (i_r + u_mu) / n_r
+
+        def at(c):
+            du = c - u_mu_s
+            return ops.cblend(ops.texture(name, u0 + du / n_nu_tiles, v),
+                              ops.texture(name, u1 + du / n_nu_tiles, v), f_nu)
+        coords, f = cubic_stencil(u_mu_s, n_mu_s)
+        if not np.any(f):
+            return at(coords[1])
+        return ops.cblend_log_cubic(*[at(c) for c in coords], f)
+
+    n_nu_tiles = shape.scattering[3]
+    i_r, f_r = axis_index(u_r, n_r)
+    if not np.any(f_r):
+        return r_slice(i_r)
+    return blend_r_slices([r_slice(np.clip(i_r + k, 0, n_r - 1)) for k in (-1, 0, 1, 2)],
+                          i_r, f_r, n_r)
 
 
 def _lookup_packed(ops, shape: TableShape, name: str, uvwz):
@@ -187,7 +213,7 @@ def transmittance_to_top(ops, shape: TableShape, r, mu):
 
 
 def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "lit",
-                 log_mu_s: bool = False):
+                 log_cubic: bool = False):
     """Radiance arriving at an observer from view rays.
 
     Molecular and multiple scattering × Rayleigh phase, each particle constituent's single
@@ -208,7 +234,7 @@ def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "li
         Cosines of the view zenith, sun zenith and view–sun angles [unitless].
     ground : str, optional
         One of :data:`GROUND_MODES`.
-    log_mu_s : bool, optional
+    log_cubic : bool, optional
         Blend the 4D tables' μ_s texels by the monotone cubic of the log (numpy only; see
         :func:`lookup_4d`).
 
@@ -232,7 +258,7 @@ def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "li
         mu_s = ops.clamp(ops.div(r * mu_s + d_in * nu, R1), -1.0, 1.0)
         r = R1
     hits = geo.ray_hits_ground(shape, r, mu, ops)
-    color = _inscatter(model, ops, r, mu, mu_s, nu, hits, log_mu_s)
+    color = _inscatter(model, ops, r, mu, mu_s, nu, hits, log_cubic)
     if ground == "lit" and model.ground_albedo > 0:
         ground_color = ops.cadd(color, ground_light(model, ops, r, mu, mu_s, nu))
         # Only rays that hit the planet need the ground's light; the node back end makes this
@@ -303,17 +329,17 @@ def particle_phase(ops, phase: str, samples: int, theta):
     return ops.texture(phase, geo.tex_coord(theta / np.pi, samples), 0.5)
 
 
-def _inscatter(model: SkyModel, ops, r, mu, mu_s, nu, hits, log_mu_s=False):
+def _inscatter(model: SkyModel, ops, r, mu, mu_s, nu, hits, log_cubic=False):
     """Light scattered towards an observer at r along (μ, μ_s, ν), up to the ray's end."""
     shape = model.shape
     color = ops.cscale(lookup_4d(ops, shape, "scattering", r, mu, mu_s, nu, hits,
-                                 log_mu_s), geo.rayleigh_phase(nu, ops))
+                                 log_cubic), geo.rayleigh_phase(nu, ops))
     if model.particles:
         theta = ops.arccos(nu)
         for single, phase, samples in model.particles:
             p = particle_phase(ops, phase, samples, theta)
             color = ops.cadd(color, ops.cmul(
-                lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits, log_mu_s), p))
+                lookup_4d(ops, shape, single, r, mu, mu_s, nu, hits, log_cubic), p))
     return color
 
 
@@ -399,7 +425,7 @@ def _rays(bundle: Bundle, view_dirs, sun_dir, altitude):
 
 
 def sky_rgb(bundle: Bundle, view_dirs, sun_dir, altitude: float = 0.0,
-            ground: str = "lit", log_mu_s: bool = False) -> np.ndarray:
+            ground: str = "lit", log_cubic: bool = False) -> np.ndarray:
     """Sky radiance (RGB, Blender units) seen along ``view_dirs`` (..., 3).
 
     Parameters
@@ -414,7 +440,7 @@ def sky_rgb(bundle: Bundle, view_dirs, sun_dir, altitude: float = 0.0,
         Observer altitude above the ground [m].
     ground : str
         One of :data:`GROUND_MODES`.
-    log_mu_s : bool
+    log_cubic : bool
         Blend the μ_s texels by the monotone cubic of the log, as the sky view's images are
         made (see :func:`lookup_4d`); False: linearly, as the 4D node world does.
 
@@ -424,7 +450,7 @@ def sky_rgb(bundle: Bundle, view_dirs, sun_dir, altitude: float = 0.0,
         Radiance without the sun's disc (the sun is a lamp).
     """
     model, ops, r, mu, mu_s, nu = _rays(bundle, view_dirs, sun_dir, altitude)
-    return sky_radiance(model, ops, r, mu, mu_s, nu, ground, log_mu_s)
+    return sky_radiance(model, ops, r, mu, mu_s, nu, ground, log_cubic)
 
 
 def sun_irradiance_rgb(bundle: Bundle, sun_dir, altitude: float = 0.0) -> np.ndarray:

@@ -27,8 +27,9 @@ stores Rayleigh and Mie single scattering apart).
 
 Tiles lie on the bundle's μ_s texels and at two points between each two. Every image
 blends the tables' μ_s texels by the monotone cubic of the log
-(:func:`~mie_core.runtime.evaluate.lookup_4d` with ``log_mu_s``), which the twilight
-sky's exponential fall with the sinking sun needs; the renderer's linear blend of two tiles
+(:func:`~mie_core.runtime.evaluate.lookup_4d` with ``log_cubic``), which the twilight
+sky's exponential fall with the sinking sun needs (the observer's r slices likewise, for
+the sky's exponential fall with altitude); the renderer's linear blend of two tiles
 then follows that curve on thirds of each texel interval. The blend factor depends on the sun
 alone, so Cycles folds it to a constant. A moving sun (an animation) blends two tiles.
 The tiles do not depend on the sun, so one set serves every anchor (files keyed apart).
@@ -102,9 +103,9 @@ KEEP = 8
 #: The layout's fields that only the anchor images depend on.
 ANCHOR_FIELDS = ("anchor_sun", "anchor_size", "flip_y")
 #: Changing how the images are computed changes this, so old files are never reused.
-#: 6: μ_s blended by a cubic of the log; 5: the μ axis with a zenith-angle term; 4: ν crowded
+#: 7: the r slices blended by a cubic of the log too; 6: μ_s blended by a cubic of the log; 5: the μ axis with a zenith-angle term; 4: ν crowded
 #: towards the sun.
-FORMAT = 6
+FORMAT = 7
 
 
 @dataclass(frozen=True)
@@ -586,14 +587,14 @@ def anchor_directions(layout: SkyViewLayout) -> np.ndarray:
     return d / np.linalg.norm(d, axis=-1, keepdims=True)  # unit already, up to rounding
 
 
-def _table_light(model, ops, layout, mu, mu_s, nu, hits, log_mu_s: bool = True) -> dict:
+def _table_light(model, ops, layout, mu, mu_s, nu, hits) -> dict:
     """The 4D tables' light (per unit phase function) at rays (μ, μ_s, ν) from the layout's
-    observer, by table name; ``log_mu_s``: their μ_s texels blended by the monotone cubic
-    of the log (:func:`~mie_core.runtime.evaluate.lookup_4d`: the twilight sky falls
-    exponentially between them)."""
+    observer, by table name: their μ_s texels and r slices blended by the monotone cubic of
+    the log (:func:`~mie_core.runtime.evaluate.lookup_4d`: the sky falls exponentially
+    between them, with the sinking sun and with altitude)."""
     shape, r = layout.shape, layout.radius
     names = ["scattering"] + [single for single, _, _ in model.particles]
-    return {name: lookup_4d(ops, shape, name, r, mu, mu_s, nu, hits, log_mu_s)
+    return {name: lookup_4d(ops, shape, name, r, mu, mu_s, nu, hits, log_cubic=True)
             for name in names}
 
 
@@ -612,12 +613,12 @@ def _light(model, ops, layout, mu, mu_s, nu, hits, tables=None) -> dict:
 
 
 def _tile_tables(model, ops, layout, mu, nu, hits) -> list:
-    """:func:`_table_light` at every tile's μ_s: the tables' own texels (one lookup each),
-    and between them (``steps`` − 1 tiles per interval) the monotone cubic of the log of
+    """:func:`_table_light` at every tile's μ_s: the tables' own texels (one μ_s texel
+    each), and between them (``steps`` − 1 tiles per interval) the monotone cubic of the log of
     the four texels around — what :func:`~mie_core.runtime.evaluate.lookup_4d` gives there,
     for a third of the lookups of the linear tiles and a twelfth of the cubic ones."""
     n_mu_s, steps = layout.shape.scattering[2], layout.steps
-    at_texels = [_table_light(model, ops, layout, mu, np.full_like(mu, m), nu, hits, False)
+    at_texels = [_table_light(model, ops, layout, mu, np.full_like(mu, m), nu, hits)
                  for m in geo.mu_s_from_unit(layout.shape, np.arange(n_mu_s) / (n_mu_s - 1))]
     out = []
     for j in range(layout.n_tiles):

@@ -13,7 +13,7 @@ import numpy as np
 from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere import multiple_scattering as ms
 from mie_core.atmosphere.bake import compute_stages, fine_multiple_scattering
-from mie_core.lut.texture import sample_4d_log_mu_s, sample_bilinear
+from mie_core.lut.texture import sample_4d_log_cubic, sample_bilinear
 
 
 class SpectralSky:
@@ -53,11 +53,11 @@ class SpectralSky:
         shape = self.shape
         hits = geo.ray_hits_ground(shape, r, mu)
         uvwz = geo.scattering_uvwz(shape, r, mu, mu_s, nu, hits)
-        # μ_s by the monotone cubic of the log, as the sky view's images are made
+        # μ_s and r by the monotone cubic of the log, as the sky view's images are made
         # (:func:`mie_core.runtime.evaluate.lookup_4d`).
-        out = sample_4d_log_mu_s(self.combined, uvwz) * geo.rayleigh_phase(nu)[..., None]
+        out = sample_4d_log_cubic(self.combined, uvwz) * geo.rayleigh_phase(nu)[..., None]
         for table, optics in zip(self.stages["single_particles"], self.atm.particles):
-            out = out + (sample_4d_log_mu_s(table, uvwz)
+            out = out + (sample_4d_log_cubic(table, uvwz)
                          * np.moveaxis(optics.phase_at(nu), 0, -1))
         return out
 
