@@ -105,9 +105,10 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits,
     (see :func:`mie_core.atmosphere.parametrisation.packed_scattering_coords`).
 
     With ``log_cubic`` (numpy only: ``ops`` must have ``cblend_log_cubic``) the four μ_s
-    texels around the sun, and the four r slices around the observer, are looked up apart
-    and blended by the monotone cubic of the log (:func:`mie_core.lut.texture
-    .log_cubic_blend`; up to 32 lookups instead of 4, fewer on a texel of either axis).
+    texels around the sun, and the four r slices around the observer, are blended by the
+    monotone cubic of the log (:func:`mie_core.lut.texture.log_cubic_blend`; for one
+    observer the r slices texel by texel first, into one slice kept in ``ops``: 8 lookups
+    instead of 4, fewer on a μ_s texel).
     μ_s: the twilight sky falls exponentially, and ever faster, as the sun sinks, and the
     image filter's linear blend overestimated it between the texels (Earth's zenith 5.5°
     after sunset +23 %, 60° away from the sun +52 %, against the direct single-scattering
@@ -150,27 +151,47 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits,
                           "log_cubic needs the numpy back end")
     u_nu, u_mu_s, u_mu, u_r = uvwz
     u0, u1, f_nu, _, _, _ = geo.packed_scattering_coords(shape, uvwz, ops)
-    n_r, _, n_mu_s, _ = shape.scattering
+    n_r, n_mu, n_mu_s, n_nu = shape.scattering
 
-    def r_slice(i_r):
-        """The μ_s cubic on r slice ``i_r`` (two ν tiles per μ_s texel)."""
-        v = (i_r + u_mu) / n_r
+    def r_slice(image, i_r, rows):
+        """The μ_s cubic on r slice ``i_r`` of ``image`` (``rows`` slices; two ν tiles per
+        μ_s texel)."""
+        v = (i_r + u_mu) / rows
 
         def at(c):
-            du = c - u_mu_s
-            return ops.cblend(ops.texture(name, u0 + du / n_nu_tiles, v),
-                              ops.texture(name, u1 + du / n_nu_tiles, v), f_nu)
+            du = (c - u_mu_s) / n_nu
+            return ops.cblend(ops.texture(image, u0 + du, v), ops.texture(image, u1 + du, v),
+                              f_nu)
         coords, f = cubic_stencil(u_mu_s, n_mu_s)
         if not np.any(f):
             return at(coords[1])
         return ops.cblend_log_cubic(*[at(c) for c in coords], f)
 
-    n_nu_tiles = shape.scattering[3]
     i_r, f_r = axis_index(u_r, n_r)
     if not np.any(f_r):
-        return r_slice(i_r)
-    return blend_r_slices([r_slice(np.clip(i_r + k, 0, n_r - 1)) for k in (-1, 0, 1, 2)],
-                          i_r, f_r, n_r)
+        return r_slice(name, i_r, n_r)
+    if np.ndim(f_r) == 0 and hasattr(ops, "textures"):
+        # One observer (the sky view, sky_rgb): its four slices blended texel by texel
+        # once, then filtered as one slice — a quarter of the lookups, and within 0.01 % of
+        # blending the four slices' filtered values (the direct integral's error at 0.5–40
+        # km unchanged).
+        return r_slice(_observer_slice(ops, shape, name, int(i_r), float(f_r)), 0, 1)
+    return blend_r_slices([r_slice(name, np.clip(i_r + k, 0, n_r - 1), n_r)
+                           for k in (-1, 0, 1, 2)], i_r, f_r, n_r)
+
+
+def _observer_slice(ops, shape: TableShape, name: str, i_r: int, f_r: float) -> str:
+    """The name of the one-slice image of 4D table ``name`` at r weight ``f_r`` above
+    slice ``i_r``: the four slices around blended by :func:`~mie_core.lut.texture
+    .blend_r_slices`, texel by texel, made once per observer and kept in ``ops.textures``."""
+    key = f"{name}@r{i_r}+{f_r!r}"
+    if key not in ops.textures:
+        n_r, n_mu = shape.scattering[:2]
+        image = np.asarray(ops.textures[name])
+        slices = [image[k * n_mu:(k + 1) * n_mu] for k in np.clip(i_r + np.arange(-1, 3), 0, n_r - 1)]
+        grid = slices[0].shape[:2]
+        ops.textures[key] = blend_r_slices(slices, np.full(grid, i_r), np.full(grid, f_r), n_r)
+    return key
 
 
 def _lookup_packed(ops, shape: TableShape, name: str, uvwz):
