@@ -94,10 +94,13 @@ class BakeSettings:
 
 
 TIERS: dict[str, BakeSettings] = {
-    # Fast enough to bake while an artist watches; 3 wavelengths (680, 550, 440 nm).
+    # Fast enough to bake while an artist watches; 3 wavelengths (680, 550, 440 nm). μ 40 ×
+    # μ_s 26 rather than 64 × 16 (the same texels): all orders against the truth (68
+    # directions), the twilight means 5.3–13.6 → 2.0–8.2 % (earth-clear 8.2 → 5.0, mars-dust
+    # 13.6 → 8.2), the daytime means −0.02 … +0.14 point (issue 13).
     "preview": BakeSettings(
         wavelengths_nm=(680.0, 550.0, 440.0), transmittance_size=(128, 32),
-        scattering_size=(8, 64, 16, 16), irradiance_size=(32, 8), theta_samples=512,
+        scattering_size=(8, 40, 26, 16), irradiance_size=(32, 8), theta_samples=512,
         orders=4, transmittance_steps=200, single_scattering_steps=32,
         multiple_scattering_size=(6, 32, 12, 8), multiple_scattering_steps=16,
         directions=(12, 16)),

@@ -114,7 +114,7 @@ def lookup_4d(ops, shape: TableShape, name: str, r, mu, mu_s, nu, hits,
     after sunset +23 %, 60° away from the sun +52 %, against the direct single-scattering
     integral; this −0.3 % and −3 %). r: the light falls exponentially with altitude too,
     and Bruneton's r axis (uniform in ρ = √(r² − R²)) spaces its texels ever wider upwards
-    (Earth's production tier: 0, 0.3, 1, 2.4 … 9.5, 13 … km): against the same integral,
+    (earth-clear's production tier: 0, 0.36, 1.4, 3.2 … 8.9, 12.9 … km): against the same integral,
     single scattering from 10 / 20 / 40 km linear +1.4 / +4.5 / +10 % (Earth), +0.4 / +5.2
     / +68 % (Mars); this within 0.4 % (Earth) and 0.6 / 0.4 / 2.8 % (Mars) (issue 13;
     linear below the top slice: :func:`mie_core.lut.texture.blend_r_slices`). The
@@ -256,8 +256,8 @@ def sky_radiance(model: SkyModel, ops, r: float, mu, mu_s, nu, ground: str = "li
     ground : str, optional
         One of :data:`GROUND_MODES`.
     log_cubic : bool, optional
-        Blend the 4D tables' μ_s texels by the monotone cubic of the log (numpy only; see
-        :func:`lookup_4d`).
+        Blend the 4D tables' μ_s texels and r slices by the monotone cubic of the log
+        (numpy only; see :func:`lookup_4d`).
 
     Returns
     -------
@@ -462,8 +462,9 @@ def sky_rgb(bundle: Bundle, view_dirs, sun_dir, altitude: float = 0.0,
     ground : str
         One of :data:`GROUND_MODES`.
     log_cubic : bool
-        Blend the μ_s texels by the monotone cubic of the log, as the sky view's images are
-        made (see :func:`lookup_4d`); False: linearly, as the 4D node world does.
+        Blend the μ_s texels and r slices by the monotone cubic of the log, as the sky
+        view's images are made (see :func:`lookup_4d`); False: linearly, as the 4D node
+        world does.
 
     Returns
     -------

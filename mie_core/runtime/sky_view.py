@@ -96,6 +96,11 @@ PHASE = "phase_"
 PHASE_OVERSAMPLING = 4
 #: Stretch k of the anchor images' zenith axis at the horizon.
 STRETCH = 4.0
+#: Fewest texels over μ of a tile: the tiles resample the tables' piecewise-linear μ
+#: dependence off its texels, and a coarse bundle's twilight needs more of them than twice
+#: its μ texels (preview μ 40: the moved sun 4° after sunset 4.3 / 2.2 / 1.5 % off the
+#: tile-blend reference with 80 / 128 / 192 texels; production's 2 × 96 = 192).
+MIN_VIEW_TEXELS = 192
 #: A sun this close (|Δs|, unit vectors) to the anchor uses the anchor images.
 AT_ANCHOR = 1e-5
 #: Sky-view files kept per bundle folder (older anchors are deleted first).
@@ -247,10 +252,10 @@ def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
     n_nu : int
         Texels over ν per tile, ≥ 2.
     n_view : int, optional
-        Texels over μ per tile, even, ≥ 4. Defaults to twice the bundle's μ resolution (the
-        bundle's texels are laid out for a whole range of altitudes; at one altitude and
-        with the upper sky given more of them, this keeps the resampling within 0.7 % of
-        the tables, see the tests).
+        Texels over μ per tile, even, ≥ 4. Defaults to twice the bundle's μ resolution, at
+        least :data:`MIN_VIEW_TEXELS` (the bundle's texels are laid out for a whole range of
+        altitudes; at one altitude and with the upper sky given more of them, this keeps
+        the resampling within 0.7 % of the tables, see the tests).
     anchor_size : (int, int)
         (width, height) of the anchor images, ≥ 4, the height even.
     tiles_per_texel : int
@@ -275,7 +280,7 @@ def plan_layout(bundle: Bundle, altitude: float, ground: str = "lit",
     if r > shape.top_radius:
         raise MieSkyError(f"observer altitude {altitude:g} m: the sky view needs an observer "
                           f"inside the atmosphere (0 to {top:g} m); use the 'nodes' sky")
-    n_view = int(n_view or 2 * shape.scattering[1])
+    n_view = int(n_view or max(2 * shape.scattering[1], MIN_VIEW_TEXELS))
     for name, value, lo in (("n_nu", n_nu, 2), ("n_view", n_view, 4),
                             ("tiles_per_texel", tiles_per_texel, 1)):
         if int(value) != value or value < lo:
