@@ -610,7 +610,13 @@ def _light(model, ops, layout, mu, mu_s, nu, hits, tables=None) -> dict:
         tables = _table_light(model, ops, layout, mu, mu_s, nu, hits)
     base = ops.cscale(tables["scattering"], geo.rayleigh_phase(nu))
     if layout.ground == "lit" and model.ground_albedo > 0:
-        base = base + hits[..., None] * ground_light(model, ops, layout.radius, mu, mu_s, nu)
+        # Only the rays that hit the ground (a tile's lower half) see its light: looked up
+        # there alone, half the lookups of a tile.
+        ground = np.asarray(hits) > 0.5
+        mu_s = np.broadcast_to(mu_s, np.shape(mu))
+        base = np.array(base, copy=True)
+        base[ground] += ground_light(model, ops, layout.radius, mu[ground], mu_s[ground],
+                                     nu[ground])
     out = {BASE: base}
     for (image, _, _), (single, _, _) in zip(layout.particles, model.particles):
         out[image] = tables[single]
@@ -621,19 +627,22 @@ def _tile_tables(model, ops, layout, mu, nu, hits) -> list:
     """:func:`_table_light` at every tile's μ_s: the tables' own texels (one μ_s texel
     each), and between them (``steps`` − 1 tiles per interval) the monotone cubic of the log of
     the four texels around — what :func:`~mie_core.runtime.evaluate.lookup_4d` gives there,
-    for a third of the lookups of the linear tiles and a twelfth of the cubic ones."""
+    for a third of the lookups of the linear tiles and a twelfth of the cubic ones; the
+    cubic's logs and slopes once per interval for all its tiles."""
     n_mu_s, steps = layout.shape.scattering[2], layout.steps
     at_texels = [_table_light(model, ops, layout, mu, np.full_like(mu, m), nu, hits)
                  for m in geo.mu_s_from_unit(layout.shape, np.arange(n_mu_s) / (n_mu_s - 1))]
+    weights = (np.arange(1, steps) / steps).reshape((-1,) + (1,) * (mu.ndim + 1))
     out = []
-    for j in range(layout.n_tiles):
-        i, k = divmod(j, steps)
-        if k == 0:
-            out.append(at_texels[i])
+    for i in range(n_mu_s):
+        out.append(at_texels[i])
+        if i == n_mu_s - 1 or steps == 1:
             continue
         around = [at_texels[min(max(i + d, 0), n_mu_s - 1)] for d in (-1, 0, 1, 2)]
-        out.append({name: log_cubic_blend([t[name] for t in around], k / steps)
-                    for name in around[0]})
+        between = {name: log_cubic_blend([t[name] for t in around], weights)
+                   for name in around[0]}
+        out.extend({name: between[name][k] for name in between} for k in range(steps - 1))
+    assert len(out) == layout.n_tiles
     return out
 
 
