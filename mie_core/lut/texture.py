@@ -255,18 +255,7 @@ def sample_4d_log_cubic(table: np.ndarray, uvwz) -> np.ndarray:
     :func:`blend_r_slices`: the run time's lookup of the spectral reference
     (:mod:`mie_core.runtime.spectral_sky`), as :func:`mie_core.runtime.evaluate.lookup_4d`
     with ``log_cubic`` (why: there). On an r texel (an observer on the ground) one slice.
-
-    Parameters
-    ----------
-    table : ndarray, shape (n_r, n_μ, n_μs, n_ν, C)
-        The unpacked 4D table.
-    uvwz : sequence of 4 array_like
-        ``(u_ν, u_μs, u_μ, u_r)`` as for :func:`sample_4d`.
-
-    Returns
-    -------
-    ndarray, shape (..., C)
-        The interpolated values.
+    Parameters and result as :func:`sample_4d_log_mu_s`'s.
     """
     u_nu, u_mu_s, u_mu, u_r = uvwz
     n = table.shape[0]
