@@ -153,7 +153,7 @@ def test_tau_10_renders_as_the_evaluator_says(bpy_module, tmp_path):
         keep = (np.abs(dirs[..., 2]) > math.sin(math.radians(6)))
         keep &= dirs @ sun < math.cos(math.radians(10))
         for build in (build_sky_view_world, build_world):
-            # The sky view blends the tables' μ_s texels by the cubic of the log, the Nodes
+            # The sky view blends the tables' μ_s texels and r slices by the cubic of the log, the Nodes
             # world linearly (the image filter).
             expected = sky_rgb(bundle, dirs, sun, 2.0, ground="lit",
                                log_cubic=build is build_sky_view_world)

@@ -72,7 +72,7 @@ def test_sky_matches_evaluator(bpy_module, panorama, bundles, tmp_path, preset, 
         layout = plan_layout(bundle, ALTITUDE, "lit", sun)
         expected = tile_blend_reference(bundle, layout, dirs, sun)
     else:
-        # The sky view's images blend the tables' μ_s texels by the cubic of the log, the
+        # The sky view's images blend the tables' μ_s texels and r slices by the cubic of the log, the
         # 4D worlds linearly.
         expected = sky_rgb(bundle, dirs, sun, ALTITUDE, ground="lit",
                            log_cubic=variant == "sky_view")

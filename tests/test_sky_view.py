@@ -1,7 +1,7 @@
 """The sky view (issue 5's fast world): the sky pre-sliced at one altitude.
 
-Reference: the numpy evaluator (mie_core.runtime.evaluate.sky_rgb, with the μ_s texels blended
-by the cubic of the log as the sky view's images are made), which reads the 4D tables the sky view is
+Reference: the numpy evaluator (mie_core.runtime.evaluate.sky_rgb, with the μ_s texels and r slices
+blended by the cubic of the log as the sky view's images are made), which reads the 4D tables the sky view is
 resampled from; the sky view may differ from it only by its resampling. The
 render test (Cycles vs this numpy reference) is in test_render_sky.py.
 """
@@ -44,7 +44,7 @@ def test_sky_view_matches_the_tables(bundles, preset, elevation):
     """At the anchor sun (the anchor images) and at suns moved off it (an animation: two
     tiles blended), every direction away from the horizon (±6°) and the sun (10°) is
     within 2 % of the evaluator, and the whole sphere's 99th percentile too; the anchor
-    images within 1 %. The evaluator blends the tables' μ_s texels by the cubic of the log,
+    images within 1 %. The evaluator blends the tables' μ_s texels and r slices by the cubic of the log,
     as the images are made; at a moved sun it is the renderer's linear blend of the
     evaluator at the two tiles' suns (``tile_blend_reference``), so that only the
     resampling over (μ, ν) is tested, not the tiles' spacing in μ_s."""

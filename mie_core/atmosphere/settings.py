@@ -96,8 +96,9 @@ class BakeSettings:
 TIERS: dict[str, BakeSettings] = {
     # Fast enough to bake while an artist watches; 3 wavelengths (680, 550, 440 nm). μ 40 ×
     # μ_s 26 rather than 64 × 16 (the same texels): all orders against the truth (68
-    # directions), the twilight means 5.3–13.6 → 2.0–8.2 % (earth-clear 8.2 → 5.0, mars-dust
-    # 13.6 → 8.2), the daytime means −0.02 … +0.14 point (issue 13).
+    # directions, benchmarks/bench_accuracy_time.py), the twilight means 5.9–14.8 → 2.1–8.4 %
+    # (earth-clear 9.0 → 5.3, mars-dust 14.8 → 8.4), the daytime means +0.00 … +0.19 point
+    # (issue 13).
     "preview": BakeSettings(
         wavelengths_nm=(680.0, 550.0, 440.0), transmittance_size=(128, 32),
         scattering_size=(8, 40, 26, 16), irradiance_size=(32, 8), theta_samples=512,

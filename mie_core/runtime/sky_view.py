@@ -614,7 +614,6 @@ def _light(model, ops, layout, mu, mu_s, nu, hits, tables=None) -> dict:
         # there alone, half the lookups of a tile.
         ground = np.asarray(hits) > 0.5
         mu_s = np.broadcast_to(mu_s, np.shape(mu))
-        base = np.array(base, copy=True)
         base[ground] += ground_light(model, ops, layout.radius, mu[ground], mu_s[ground],
                                      nu[ground])
     out = {BASE: base}
