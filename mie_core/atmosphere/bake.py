@@ -749,17 +749,21 @@ def assemble_images(stages: dict, settings: BakeSettings):
         multiple /= geo.rayleigh_phase(nu)[..., None].astype(np.float32)   # in place: the
         multiple += combined                                                # largest array
         combined = multiple
+    # The 4D tables are float32 (as the images): their RGB by a float32 product, since a
+    # float64 weight would make numpy copy the whole table to float64 first (the bake's
+    # peak memory, +280 MB at the production tier).
+    rgb_w32 = rgb_w.T.astype(np.float32)
     # Very red (sunset) or very blue spectra can fall outside the Rec.709 gamut, which
     # shows as a negative channel; a renderer must never see negative light, so clip them.
     images = {
         "transmittance": {"RGB": transmittance_rgb},
         "optical_length": {o.name: stages["optical_length"][..., i] for i, o in enumerate(atm.optics)},
-        "scattering": {"RGB": pack_4d(np.maximum(combined @ rgb_w.T, 0.0))},
+        "scattering": {"RGB": pack_4d(np.maximum(combined @ rgb_w32, 0.0))},
         "irradiance": {"RGB": np.maximum(stages["irradiance"] @ rgb_w.T, 0.0)},
     }
     particles = []
     for i, (o, table) in enumerate(zip(atm.particles, stages["single_particles"])):
-        images[f"single_{i}"] = {"RGB": pack_4d(np.maximum(table @ rgb_w.T, 0.0))}
+        images[f"single_{i}"] = {"RGB": pack_4d(np.maximum(table @ rgb_w32, 0.0))}
         images[f"phase_{i}"] = {"RGB": phase_rgb(o, rgb_w, atm.solar)[None, :, :]}
         particles.append({"name": o.name, "single": f"single_{i}", "phase": f"phase_{i}"})
     return images, {"rgb_weights": rgb_w, "sun_rgb": sun_rgb, "particles": particles}
