@@ -79,13 +79,14 @@ class BakeSettings:
     # extrapolated outside — 24° apart towards the antisolar side with 16 texels
     # (:func:`~mie_core.atmosphere.parametrisation.nu_unit`). The Martian second order 1°
     # above the horizon away from a sun 15° high was −14.5 % (ν 64: −3.2 %) against the
-    # Monte Carlo. All orders (68 directions, 3 λ), daytime mean / max %: earth-bruneton
-    # 0.30 / 1.39 → 0.25 / 0.92, earth-clear 0.41 / 2.33 → 0.32 / 1.44, earth-haze 0.52 / 2.93
-    # → 0.42 / 2.28, mars-dust 1.15 / 7.53 → 1.18 / 6.06, mars-costa 0.39 / 2.26 → 0.23 / 1.35,
-    # mars-collienne 0.33 / 1.88 → 0.22 / 1.13; twilight means 0.1–0.3 point lower. μ 64
-    # × ν 24 (the same texels as 96 × 16) scored alike there but doubled the single
-    # scattering's error on the horizon towards a setting sun (a scan of suns −6° … +5°,
-    # Earth 0.66 → 1.07 %; μ 80: 2.1 %), so μ stays 96: the bake +8 s (issue 13).
+    # Monte Carlo. All orders (bench_accuracy_time, 68 directions), daytime mean / max %:
+    # earth-bruneton 0.34 / 1.59 → 0.26 / 0.98, earth-clear 0.42 / 2.33 → 0.31 / 1.44,
+    # earth-haze 0.53 / 2.93 → 0.43 / 2.71, mars-dust 1.21 / 7.53 → 1.12 / 6.06, mars-costa
+    # 0.40 / 2.26 → 0.24 / 1.35, mars-collienne 0.36 / 1.88 → 0.24 / 1.13; twilight means
+    # 0.07–0.22 point lower. μ 64 × ν 24 (the same texels as 96 × 16) scored alike there
+    # but doubled the single scattering's error on the horizon towards a setting sun (a
+    # scan of suns −6° … +5°, Earth 0.66 → 1.07 %; μ 80: 2.1 %), so μ stays 96: the bake
+    # +30–40 % (earth-bruneton 24.9 / 32.0 → 35.3 / 40.5 s interleaved; issue 13).
     scattering_size: tuple[int, int, int, int] = (16, 96, 64, 24)
     irradiance_size: tuple[int, int] = (64, 16)
     theta_samples: int = 1024
