@@ -7,7 +7,10 @@ References, none of them the project's precompute (``tests/truth``):
   test_truth_single_scattering.py);
 - all orders: that integral plus the Monte Carlo path tracer's orders ≥ 2
   (``truth.monte_carlo``; validated against analytic limits, Chandrasekhar's semi-infinite
-  isotropic layer and a deterministic order-2 quadrature in test_truth_monte_carlo.py).
+  isotropic layer and a deterministic order-2 quadrature in test_truth_monte_carlo.py);
+- order 2: that deterministic quadrature (``truth.order2_quadrature``), its values kept in
+  ``benchmarks/truth-cache`` with the Monte Carlo's (keyed by the truth's atmosphere and
+  version: :func:`~tests.truth.order2_quadrature.order2_cached`).
 
 Ours: :class:`mie_core.runtime.spectral_sky.SpectralSky`, the spectral sky the ``sky``
 command prints, from the production tier's tables at 680, 550 and 440 nm.
@@ -220,8 +223,10 @@ def test_mars_second_order_matches_the_quadrature(second_order_mars, direction):
     ln(J/σ) in r by a monotone cubic and the segments take J at their middle too (what 32
     coarse r texels and 96 steps give) −4.3/−3.9/−1.6 %, −5.5/−5.2/−3.1 %, +0.9/+1.1/+0.2 %
     (the −3…−5 % near this sun does not change with any table size or quadrature: J at its
-    own nodes is −2 % next to the sun, a bias still to find)."""
-    from tests.truth.order2_quadrature import order2
+    own nodes is −2 % next to the sun with 24 θ' nodes, −0.5 % with 48); with the
+    production tier's ν 24 (2026-12-24) −2.7/−2.6/−1.7 %, −3.7/−3.6/−2.8 %,
+    −2.5/−3.1/−4.0 %."""
+    from tests.truth.order2_quadrature import order2_cached as order2
 
     truth = from_preset("mars-dust", WAVELENGTHS)
     ref = order2(truth, *direction)
@@ -235,8 +240,8 @@ def test_mars_second_order_at_the_zenith(second_order_mars):
     order-2 quadrature: the view-ray integral of J weights each segment by its exact
     ∫σ_s e^{−τ} ds (log-mean density). With the trapezoid of σ_s at the segment ends it
     was +4.6/+4.8/+4.8 % (R/G/B: the dust's exponential profile on 3–4 km segments);
-    then +0.2/+0.4/+0.7 %; measured now −0.8/−0.6/−0.3 %."""
-    from tests.truth.order2_quadrature import order2
+    then +0.2/+0.4/+0.7 %; −0.8/−0.6/−0.3 % with ν 16, +0.5/+0.7/+1.1 % with ν 24."""
+    from tests.truth.order2_quadrature import order2_cached as order2
 
     direction = (0.0, 30.0, 0.0, 0.0)
     truth = from_preset("mars-dust", WAVELENGTHS)
@@ -245,23 +250,20 @@ def test_mars_second_order_at_the_zenith(second_order_mars):
     assert np.all(np.abs(err) < 0.02), (direction, err)
 
 
-def test_mars_second_order_takes_the_full_grids_nu_axis(stage_cache):
-    """A full grid finer in ν than the coarse one gets orders ≥ 2 that fine: 10° above the
-    horizon away from a Martian sun 4° high (166° from it, the dust's backscatter), with
-    32 ν texels in the full grid and the coarse grid's 16, order 2 within 8 % of the
-    order-2 quadrature. When the full grid resampled the coarse one it was −18/−19/−15 %
-    (R/G/B) whatever its own ν count; then −5.8/−5.4/−3.7 %; measured now
-    −3.2/−2.6/−1.0 %."""
-    from tests.truth.order2_quadrature import order2
+def test_mars_second_order_takes_the_full_grids_nu_axis(second_order_mars):
+    """A full grid finer in ν than the coarse one gets orders ≥ 2 that fine (production:
+    the full grid's ν 24, the coarse grid's 16): 10° above the horizon away from a Martian
+    sun 4° high (166° from it, the dust's backscatter), order 2 within 5 % of the order-2
+    quadrature. When the full grid resampled the coarse one it was −18/−19/−15 % (R/G/B)
+    whatever its own ν count; then, with a full grid of ν 32 (μ 128 × μ_s 48),
+    −5.8/−5.4/−3.7 % and −3.2/−2.6/−1.0 %; production at ν 24 measured −3.5/−3.1/−1.8 %."""
+    from tests.truth.order2_quadrature import order2_cached as order2
 
-    nu32 = {"scattering_size": (16, 128, 48, 32)}
-    o2 = _sky("mars-dust", stage_cache, 2, **nu32)
-    o1 = _sky("mars-dust", stage_cache, 1, **nu32)
     direction = (0.0, 86.0, 80.0, 180.0)
     truth = from_preset("mars-dust", WAVELENGTHS)
-    err = (o2(*direction) - o1(*direction)) / order2(truth, *direction) - 1.0
-    print(direction, "order 2 (ν 32): ours/truth − 1 =", np.round(err, 4))
-    assert np.all(np.abs(err) < 0.08), (direction, err)
+    err = second_order_mars(*direction) / order2(truth, *direction) - 1.0
+    print(direction, "order 2 (production): ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.05), (direction, err)
 
 
 # --- a thick atmosphere: the Martian dust storm (τ ≈ 5) ----------------------------------------
@@ -283,11 +285,12 @@ def test_storm_single_scattering_matches_the_direct_integral(request):
 @pytest.mark.parametrize("direction", [(0.0, 30.0, 0.0, 0.0), (0.0, 60.0, 0.0, 0.0)])
 def test_storm_second_order_at_the_zenith(stage_cache, single_storm, direction):
     """The storm's second order at the zenith (sun 60° and 30° high) within 5 % of the
-    order-2 quadrature (measured +2.4/+2.6/+2.8 % and −1.4/−1.7/−1.8 %). It was
+    order-2 quadrature (measured +2.4/+2.6/+2.8 % and −1.4/−1.7/−1.8 % with ν 16,
+    +3.5/+3.7/+4.2 % and +0.9/+0.7/+0.5 % with the production tier's ν 24). It was
     +19…+21 %: J/σ_s interpolated linearly between coarse r texels where the sunlight
     reaching into the storm falls 100-fold between them, and the view-ray segments taking
     it as a chord between their ends (issue 13)."""
-    from tests.truth.order2_quadrature import order2
+    from tests.truth.order2_quadrature import order2_cached as order2
 
     orders_2 = _sky("mars-storm", stage_cache, 2)
     truth = from_preset("mars-storm", WAVELENGTHS)

@@ -32,7 +32,11 @@ Units: radiance W·m⁻²·sr⁻¹·nm⁻¹ with the solar spectrum in ``atm.sol
 """
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -298,3 +302,35 @@ def order2(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: float
         return L2, {"outer_nodes": int(ray.t.size), "directions": int(n_dirs),
                     "seconds": time.time() - t0}
     return L2
+
+
+#: Where :func:`order2_cached` keeps its values: the truth cache of ``benchmarks/bench_truth.py``.
+CACHE_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "truth-cache"
+
+
+def order2_cached(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: float,
+                  azimuth_deg: float, cache_dir: Path = CACHE_DIR) -> np.ndarray:
+    """:func:`order2` with its default quadrature, kept on disk (one JSON file per
+    atmosphere and direction) like the Monte Carlo's values in ``benchmarks/truth-cache``.
+
+    Why: one quadrature takes 8–15 s on 2 cores, and the accuracy tests need seven of them
+    at every run; the values depend only on the truth code and the atmosphere, both in the
+    key (``atm.key`` holds the preset's content, the wavelengths and
+    :data:`tests.truth.atmosphere.TRUTH_VERSION`, which is bumped whenever a change of the
+    truth code changes its results). A missing value is computed and written (atomically:
+    a temporary file renamed into place); the quadrature itself is checked live against the
+    Monte Carlo in ``tests/test_truth_monte_carlo.py``.
+    """
+    payload = {"order2_quadrature": atm.key,
+               "dir": [float(altitude_m), float(sun_zenith_deg), float(view_zenith_deg),
+                       float(azimuth_deg)]}
+    key = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+    path = Path(cache_dir) / f"o2q-{key}.json"
+    if path.is_file():
+        return np.array(json.loads(path.read_text())["value"])
+    value = order2(atm, altitude_m, sun_zenith_deg, view_zenith_deg, azimuth_deg)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(dict(payload, value=value.tolist())))
+    os.replace(tmp, path)
+    return value
