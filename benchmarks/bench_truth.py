@@ -29,7 +29,6 @@ light scattered in front of the ground only. Units W·m⁻²·sr⁻¹·nm⁻¹.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import platform
@@ -44,6 +43,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from tests.truth.atmosphere import TRUTH_VERSION, from_preset  # noqa: E402
+from tests.truth.cache import CACHE_DIR, cache_path, write_record  # noqa: E402
 from tests.truth.monte_carlo import monte_carlo  # noqa: E402
 from tests.truth.single_scattering import single_scattering  # noqa: E402
 
@@ -156,18 +156,13 @@ def project_values(preset, tier, dirs, orders):
 
 # --- the truth (cached) --------------------------------------------------------------------------
 
-def _cache_path(cache_dir: Path, payload: dict) -> Path:
-    key = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
-    return cache_dir / f"{key}.json"
-
-
 def truth_mc(atm, d, target, max_paths, seed, cache_dir: Path, batch_paths=2 ** 16):
     """Combined Monte Carlo (order 1 from the integral): dict with total, total_se, orders,
     orders_se (lists per wavelength), paths, seconds; cached on disk."""
     _, h, sz, vz, az = d
     payload = {"atm": atm.key, "dir": [h, sz, vz, az], "target": target, "max": max_paths,
                "seed": seed, "batch": batch_paths, "truth": TRUTH_VERSION}
-    path = _cache_path(cache_dir, payload)
+    path = cache_path(cache_dir, payload)
     if path.is_file():
         rec = json.loads(path.read_text())
         rec["cached"] = True
@@ -201,8 +196,7 @@ def truth_mc(atm, d, target, max_paths, seed, cache_dir: Path, batch_paths=2 ** 
     rec = {"total": total.tolist(), "total_se": se.tolist(), "orders": orders.tolist(),
            "orders_se": (np.sqrt(v_ord) / n).tolist(), "paths": n,
            "seconds": time.time() - t0, "cached": False}
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(rec))
+    write_record(path, rec)
     return rec
 
 
@@ -244,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--o2-quadrature", action="store_true",
                     help="with --orders 2: add the deterministic order-2 quadrature at the zenith")
-    ap.add_argument("--cache-dir", default=str(ROOT / "benchmarks" / "truth-cache"))
+    ap.add_argument("--cache-dir", default=str(CACHE_DIR))
     ap.add_argument("--json", default=None, help="write the rows and summaries to this file")
     ap.add_argument("--verbose", action="store_true")
     return ap

@@ -32,15 +32,14 @@ Units: radiance W·m⁻²·sr⁻¹·nm⁻¹ with the solar spectrum in ``atm.sol
 """
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 from . import rays
+from .cache import CACHE_DIR, cache_path, write_record
 from .single_scattering import directions, view_ray
 
 DEFAULT_DELTAS_DEG = (0.5, 1.5, 4.0, 10.0, 25.0)
@@ -304,10 +303,6 @@ def order2(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: float
     return L2
 
 
-#: Where :func:`order2_cached` keeps its values: the truth cache of ``benchmarks/bench_truth.py``.
-CACHE_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "truth-cache"
-
-
 def order2_cached(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg: float,
                   azimuth_deg: float, cache_dir: Path = CACHE_DIR) -> np.ndarray:
     """:func:`order2` with its default quadrature, kept on disk (one JSON file per
@@ -318,19 +313,15 @@ def order2_cached(atm, altitude_m: float, sun_zenith_deg: float, view_zenith_deg
     key (``atm.key`` holds the preset's content, the wavelengths and
     :data:`tests.truth.atmosphere.TRUTH_VERSION`, which is bumped whenever a change of the
     truth code changes its results). A missing value is computed and written (atomically:
-    a temporary file renamed into place); the quadrature itself is checked live against the
+    :func:`tests.truth.cache.write_record`); the quadrature itself is checked live against the
     Monte Carlo in ``tests/test_truth_monte_carlo.py``.
     """
     payload = {"order2_quadrature": atm.key,
                "dir": [float(altitude_m), float(sun_zenith_deg), float(view_zenith_deg),
                        float(azimuth_deg)]}
-    key = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
-    path = Path(cache_dir) / f"o2q-{key}.json"
+    path = cache_path(cache_dir, payload, prefix="o2q-")
     if path.is_file():
         return np.array(json.loads(path.read_text())["value"])
     value = order2(atm, altitude_m, sun_zenith_deg, view_zenith_deg, azimuth_deg)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(dict(payload, value=value.tolist())))
-    os.replace(tmp, path)
+    write_record(path, dict(payload, value=value.tolist()))
     return value
