@@ -297,3 +297,27 @@ def test_segment_weights(dtau):
         exact = float(np.sum(w * np.exp(-dtau * x) * g(x)))
         ours = float(sum(wi * g(np.array(xi)) for wi, xi in zip(weights, (0.0, 0.5, 1.0))))
         assert ours == pytest.approx(exact, rel=1e-12, abs=1e-15), (dtau, ours, exact)
+
+
+@pytest.mark.parametrize("preset", ["earth-bruneton", "mars-dust"])
+def test_distinct_rays_stand_for_every_texel(preset):
+    """The single scattering and the orders ≥ 2's view-ray integral march only each μ
+    row's distinct (μ_s, ν) rays (``precompute.distinct_rays``) and copy each to the texels
+    that repeat it: every texel of the production grid must get its own (μ_s, ν) back, and
+    the rays must be distinct within each (μ, μ_s) row — that is, exactly numpy's
+    ``np.unique`` of the clamped ν there (an independent count)."""
+    shape = precompute.table_shape(load_preset(preset), resolve_settings("production"))
+    _, _, mu_s4, nu4, _ = geo.scattering_coordinates(shape)
+    n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    mu_s_axis = mu_s4[0, 0, :, 0]
+    for k in (0, n_r - 1):
+        nu = nu4[k]
+        rays, mus_u, nu_u = precompute.distinct_rays(nu, mu_s_axis)
+        rows = np.arange(n_mu)[:, None]
+        assert np.array_equal(nu_u[rows, rays].reshape(nu.shape), nu)
+        assert np.array_equal(mus_u[rows, rays].reshape(nu.shape),
+                              np.broadcast_to(mu_s_axis[None, :, None], nu.shape))
+        counts = [sum(np.unique(nu[j, i]).size for i in range(n_mu_s)) for j in range(n_mu)]
+        assert np.array_equal(rays.max(axis=1) + 1, counts)
+        # About half the texels lie outside the (μ, ν) band: the saving is real.
+        assert sum(counts) < 0.6 * n_mu * n_mu_s * n_nu

@@ -843,8 +843,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     ndarray
         (n_r, n_μ, n_μs, n_ν, L) radiance [W·m⁻²·sr⁻¹·nm⁻¹].
     """
-    from mie_core.atmosphere.precompute import (geometric_middles, march, segment_transmittance,
-                                                segment_weights)
+    from mie_core.atmosphere.precompute import (distinct_rays, geometric_middles, march,
+                                                segment_transmittance, segment_weights)
 
     shape = atm.shape
     n_r, n_mu, n_mu_s, n_nu = shape.scattering
@@ -889,10 +889,11 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     out = np.zeros(r4.shape + (n_lambda,))
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
     n_samples = steps + 1
-    per_mu = max(1, 1_000_000 // (n_mu_s * n_nu * n_samples * n_lambda))
     dpsi = 2.0 * np.pi / n_psi
-
     nominal = geo.nominal_scattering_coordinates(shape)[3]
+    nu_rays = np.where(nominal > np.cos(NOMINAL_NU_WITHIN), nominal, nu4)    # each texel's ray
+    distinct = np.count_nonzero(np.diff(nu_rays, axis=-1) != 0.0) + nu_rays[..., 0].size
+    per_mu = max(1, int(1_000_000 * n_r * n_mu // (distinct * n_samples * n_lambda)))
 
     def chunk(kj):
         k, js = kj
@@ -922,14 +923,17 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         x_r = np.clip(u_r * n_r - 0.5, 0.0, n_r - 1.0) * refine
         i_r = np.minimum(np.floor(x_r), n_rf - 2).astype(np.intp)       # (m, 1, 1, S+1)
         f_r = x_r - i_r
-        # μ_s and ψ at every sample of every (μ_s, ν) ray: (m, n_μs, n_ν, S+1).
-        nu = nu4[k, js][..., None]
-        # Near the sun the light changes fastest with the angle from it: keep that angle.
-        near = nominal[k, js][..., None] > np.cos(NOMINAL_NU_WITHIN)
-        nu = np.where(near, nominal[k, js][..., None], nu)
+        # Only each μ row's distinct rays (precompute.distinct_rays): outside the band and
+        # away from the sun ν is clamped to the band's edge, so about half the texels
+        # repeat its two edge rays (near the sun, where the light changes fastest with the
+        # angle from it, each texel keeps its own ν: nu_rays).
+        rays, mus_u, nu_u = distinct_rays(nu_rays[k, js], mu_s_axis[:, 0, 0])
+        n_m, n_u = mus_u.shape
+        # μ_s and ψ at every sample of every distinct ray: (m, 1, N, S+1).
+        nu = nu_u[:, None, :, None]
         k_nu = np.rint(geo.nu_unit(nu) * (n_theta - 1)).astype(np.intp)
         sin_theta = np.sqrt(np.maximum(1.0 - nu * nu, 0.0))
-        mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)
+        mu_s = np.clip((r * mus_u[:, None, :, None] + m.d * nu) / m.r, -1.0, 1.0)
         i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, mu_s), n_mu_s), n_mu_s)
         # The azimuth about the sun (sun_frame_directions: μ = cos θ' μ_s − sin θ' cos ψ
         # sin θ_s); J is even in ψ (the sun's vertical plane is a mirror), so ψ ∈ [0, π].
@@ -957,8 +961,10 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         value = lerp_in_place(sides[0], sides[1],
                               np.repeat(f_s.astype(np.float32)[..., None], n_lambda, axis=-1))
         np.exp(value, out=value)                                       # J/σ_s
-        out[k, js] = (np.einsum("...il,...il->...l", value, ends)
-                      + np.einsum("...il,...il->...l", geometric_middles(value, axis=-2), middles))
+        sums = (np.einsum("...il,...il->...l", value, ends)
+                + np.einsum("...il,...il->...l", geometric_middles(value, axis=-2), middles))
+        out[k, js] = np.take_along_axis(sums[:, 0], rays[..., None], axis=1).reshape(
+            n_m, n_mu_s, n_nu, n_lambda)
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)])

@@ -575,6 +575,33 @@ def segment_weights(dtau: np.ndarray):
     return tuple(np.where(negative, b, a) for a, b in zip(w, hat))
 
 
+def distinct_rays(nu: np.ndarray, mu_s_axis: np.ndarray):
+    """The distinct (μ_s, ν) rays of each μ row of texels, and where each texel's is.
+
+    ``nu`` (m, A, B) holds the texels' (clamped) ν [unitless] of m μ rows, A μ_s and B ν
+    texels each, increasing along B; ``mu_s_axis`` (A,) the μ_s texels' cosines. A texel
+    whose ν equals its neighbour's below is the same ray (outside the band, where ν is
+    clamped to its edge). Returns ``rays`` (m, A·B): each texel's index into its row's
+    distinct rays, and their μ_s and ν, (m, N) each, N the largest row's count (shorter
+    rows padded with their last ray, so that the rows stay one array).
+    """
+    n_m, n_a, n_b = nu.shape
+    first = np.ones(nu.shape, bool)
+    first[..., 1:] = nu[..., 1:] != nu[..., :-1]
+    first = first.reshape(n_m, -1)
+    rays = np.cumsum(first, axis=1) - 1                          # (m, A·B)
+    count = rays[:, -1] + 1
+    n_u = int(count.max())
+    row, col = np.nonzero(first)
+    source = np.empty((n_m, n_u), np.intp)
+    source[row, rays[row, col]] = col                            # flat texel of each ray
+    pad = np.arange(n_u)[None, :] >= count[:, None]
+    source = np.where(pad, source[np.arange(n_m), count - 1][:, None], source)
+    nu_flat = nu.reshape(n_m, -1)
+    return (rays, mu_s_axis[source // n_b],
+            np.take_along_axis(nu_flat, source, axis=1))
+
+
 def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray, steps: int,
                               progress=None):
     """Single scattering at every texel of the 4D tables.
@@ -622,8 +649,11 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
     beta_ext32 = beta_ext.astype(np.float32)
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]           # (n_μs, 1, 1)
     nu_all = nu4[:, :, :, :, None]                          # ν is clamped per (μ, μ_s)
-    # The view path depends on (r, μ) only: march it once and share it over (μ_s, ν).
-    per_mu = max(1, 4_000_000 // (n_mu_s * n_nu * (steps + 1) * n_lambda))
+    # The view path depends on (r, μ) only: march it once and share it over (μ_s, ν) —
+    # the distinct rays of each μ row (distinct_rays), about half its texels.
+    distinct = np.count_nonzero(np.diff(nu4, axis=-1) != 0.0) + nu4[..., 0].size
+    per_mu = max(1, int(4_000_000 * n_r * n_mu // (distinct * (steps + 1) * n_lambda)))
+
     def chunk(kj):
         k, js = kj
         r = r4[k, js, 0, 0][:, None, None, None]        # (m, 1, 1, 1)
@@ -647,15 +677,21 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
         ends[:, :, :-1] += w0[..., None] * sig
         ends[:, :, 1:] += w1[..., None] * sig
         middles = (wm[..., None] * sig).astype(np.float32)
-        # Sun cosine at every sample of every (μ_s, ν) ray.
-        nu = nu_all[k, js]                                 # (m, n_μs, n_ν, 1)
-        mu_s = np.clip((r * mu_s_axis + m.d * nu) / m.r, -1.0, 1.0)   # (m, n_μs, n_ν, S+1)
+        # Only the distinct rays of each μ row: ν is clamped to the (μ, μ_s) band's edge
+        # outside it, so the half of the texels that lie outside (51 % at production on
+        # Earth, 54 % on Mars) repeat its two edge rays; each (μ_s, ν) ray that differs
+        # from its ν neighbour below is integrated once and copied to its repeats.
+        rays, mus_u, nu_u = distinct_rays(nu_all[k, js][..., 0], mu_s_axis[:, 0, 0])
+        n_m, n_u = mus_u.shape
+        # Sun cosine at every sample of every distinct ray: (m, 1, N, S+1).
+        mu_s = np.clip((r * mus_u[:, None, :, None] + m.d * nu_u[:, None, :, None]) / m.r,
+                       -1.0, 1.0)
         t_sun, mid = _sun_transmittance(shape, ol_c, beta_ext32, m.r, mu_s, sun_radius)
-        n_m = t_sun.shape[1]
         # The sum along the ray of every group at once, as batched matrix products over
-        # (λ, texel row): (L, m, n_μs·n_ν, S+1) @ (L, m, S+1, G) and the middles'.
-        sums = np.matmul(t_sun.reshape(n_lambda, n_m, -1, steps + 1), ends)
-        sums += np.matmul(mid.reshape(n_lambda, n_m, -1, steps), middles)
+        # (λ, texel row): (L, m, N, S+1) @ (L, m, S+1, G) and the middles'.
+        sums = np.matmul(t_sun.reshape(n_lambda, n_m, n_u, steps + 1), ends)
+        sums += np.matmul(mid.reshape(n_lambda, n_m, n_u, steps), middles)
+        sums = np.take_along_axis(sums, rays[None, :, :, None], axis=2)   # (L, m, A·B, G)
         # (m, A, B, G, L)
         sums = sums.transpose(1, 2, 3, 0).reshape(n_m, n_mu_s, n_nu, -1, n_lambda)
         for g, i in enumerate(present):
