@@ -963,8 +963,9 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         np.exp(value, out=value)                                       # J/σ_s
         sums = (np.einsum("...il,...il->...l", value, ends)
                 + np.einsum("...il,...il->...l", geometric_middles(value, axis=-2), middles))
-        out[k, js] = np.take_along_axis(sums[:, 0], rays[..., None], axis=1).reshape(
-            n_m, n_mu_s, n_nu, n_lambda)
+        out[k, js] = np.take(sums.reshape(n_m * n_u, n_lambda),
+                             (rays + n_u * np.arange(n_m)[:, None]).ravel(),
+                             axis=0).reshape(n_m, n_mu_s, n_nu, n_lambda)
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)])

@@ -691,9 +691,10 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
         # (λ, texel row): (L, m, N, S+1) @ (L, m, S+1, G) and the middles'.
         sums = np.matmul(t_sun.reshape(n_lambda, n_m, n_u, steps + 1), ends)
         sums += np.matmul(mid.reshape(n_lambda, n_m, n_u, steps), middles)
-        sums = np.take_along_axis(sums, rays[None, :, :, None], axis=2)   # (L, m, A·B, G)
-        # (m, A, B, G, L)
-        sums = sums.transpose(1, 2, 3, 0).reshape(n_m, n_mu_s, n_nu, -1, n_lambda)
+        # Each texel's ray, as rows of (G·L) values: (m, A, B, G, L).
+        sums = sums.transpose(1, 2, 3, 0).reshape(n_m * n_u, -1)
+        sums = np.take(sums, (rays + n_u * np.arange(n_m)[:, None]).ravel(), axis=0)
+        sums = sums.reshape(n_m, n_mu_s, n_nu, -1, n_lambda)
         for g, i in enumerate(present):
             outputs[i][k, js] = sums[..., g, :] * atm.solar
 
