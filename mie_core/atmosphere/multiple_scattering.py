@@ -282,7 +282,7 @@ def _quadrature_theta_count(quad: SphereQuadrature) -> int:
     return int(np.unique(quad.mu).size)
 
 
-def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.ndarray:
+def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> list:
     """K[c, λ, p, q]: the share of light scattered at ω_p that comes from the cell of ω_q.
 
     The phase function *averaged over the quadrature cell* of ω_q (3 × 3 sub-samples)
@@ -303,8 +303,10 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.nd
 
     Returns
     -------
-    ndarray
-        K, shape (C, L, Q, Q); rows of constituents that do not scatter are 0.
+    list
+        K per constituent: (L, Q, Q), or (1, Q, Q) where its phase function is the same
+        at every wavelength (molecules: 15× less memory, 80 MB at the production tier's
+        Q = 1152), or None where it does not scatter (ozone).
     """
     vec = quad.vectors
     sub, sub_w = cells
@@ -323,7 +325,8 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.nd
     # rotate them (n_ψ times less work; the kernels were 1.5 s of a production bake).
     n_psi = n // _quadrature_theta_count(quad)
     first = np.arange(0, n, n_psi)                                   # rows (a, 0)
-    base = np.zeros((len(tables), n_lambda, first.size, n), np.float32)
+    base = [None if t is None else np.zeros((t.shape[0], first.size, n), np.float32)
+            for t in tables]
     rows = max(1, 2_000_000 // (n * sub.shape[1]))
     for i in range(0, first.size, rows):
         # Where each (p, sub-sample of q) angle falls on the θ grid: shared by all constituents.
@@ -335,19 +338,25 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> np.nd
             if table is None:
                 continue
             p = np.take(table, i0, axis=1) * (1 - w) + np.take(table, i0 + 1, axis=1) * w
-            base[c, :, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
+            base[c][:, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
     a, j = np.divmod(np.arange(n), n_psi)                            # row p = (a, j)
     b, k = np.divmod(np.arange(n), n_psi)                            # column q = (b, k)
     cols = b[None, :] * n_psi + (k[None, :] - j[:, None]) % n_psi     # (Q, Q)
-    kernels = np.empty((len(tables), n_lambda, n, n), np.float32)     # 4 bytes: Q² is large
-    for p0 in range(0, n, n_psi):
-        # By blocks of rows: the fancy-indexed block is not C-ordered, and the J product
-        # needs a contiguous kernel (BLAS: 13× faster than numpy's strided loop).
-        kernels[:, :, p0:p0 + n_psi] = base[:, :, a[p0:p0 + n_psi, None], cols[p0:p0 + n_psi]]
-    del base
-    norm = kernels.sum(axis=-1, keepdims=True)
-    # In place (rows that sum to 0 are 0 already): no second copy of the largest array.
-    np.divide(kernels, norm, out=kernels, where=norm > 0)
+    kernels = []
+    for c, b_c in enumerate(base):
+        if b_c is None:
+            kernels.append(None)
+            continue
+        k_c = np.empty((b_c.shape[0], n, n), np.float32)               # 4 bytes: Q² is large
+        for p0 in range(0, n, n_psi):
+            # By blocks of rows: the fancy-indexed block is not C-ordered, and the J
+            # product needs a contiguous kernel (BLAS: 13× faster than a strided loop).
+            k_c[:, p0:p0 + n_psi] = b_c[:, a[p0:p0 + n_psi, None], cols[p0:p0 + n_psi]]
+        base[c] = None
+        norm = k_c.sum(axis=-1, keepdims=True)
+        # In place (rows that sum to 0 are 0 already): no second copy of a large array.
+        np.divide(k_c, norm, out=k_c, where=norm > 0)
+        kernels.append(k_c)
     return kernels
 
 
@@ -525,7 +534,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     # :func:`sun_quadrature`), and the irradiance integrated on the same directions.
     quad = sun_quadrature(*settings.directions)
     t_nodes, _ = _sun_t_nodes(settings.directions[0])
-    kernels = phase_kernels(atm, quad, _sun_cell_subsamples(*settings.directions))  # (C, L, Q, Q)
+    kernels = phase_kernels(atm, quad, _sun_cell_subsamples(*settings.directions))  # C × (L, Q, Q)
     beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
     r_irr, mu_s_irr = irradiance_coordinates(shape)
 
@@ -565,16 +574,30 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
                                    * ground_irradiance(mu_s_g) * (albedo / np.pi))
             h = r - R0
             coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
-            # J at the quadrature directions: Σ_c coef_c(λ) Σ_q K_c[λ,p,q] L_q(λ).
-            # One combined kernel per wavelength, then a batched matrix product (BLAS).
-            coef = coef.astype(np.float32)
-            k = kernels[0] * coef[0][:, None, None]
-            for c in range(1, coef.shape[0]):
-                k += kernels[c] * coef[c][:, None, None]
+            # J at the quadrature directions: Σ_c coef_c(λ) Σ_q K_c[λ,p,q] L_q(λ), one
+            # matrix product (BLAS) per constituent: a kernel the same at every wavelength
+            # (molecules) as one product over all (μ_s, λ) columns, a spectral one batched
+            # over λ. Summing the kernels first (L × Q × Q, 80 MB at production) cost more
+            # in fresh pages than the products: J 1.6 → 7.8 s of the bake at Q = 1152.
             # Both operands contiguous: numpy hands a contiguous stack to BLAS, a strided
             # one to its own loop (30× slower here).
-            j_quad = np.matmul(k, np.ascontiguousarray(incident.transpose(2, 1, 0), np.float32))
-            j_quad = j_quad.transpose(2, 1, 0)                                     # (S, Q, L)
+            coef = coef.astype(np.float32)
+            n_s, n_q = incident.shape[:2]
+            j_quad = np.zeros((n_s, n_q, n_lambda), np.float32)               # (S, Q, L)
+            by_column = by_lambda = None
+            for c, k_c in enumerate(kernels):
+                if k_c is None or not np.any(coef[c]):
+                    continue
+                if k_c.shape[0] == 1:
+                    if by_column is None:                                          # (Q, S·L)
+                        by_column = np.ascontiguousarray(
+                            incident.transpose(1, 0, 2), np.float32).reshape(n_q, -1)
+                    part = (k_c[0] @ by_column).reshape(n_q, n_s, n_lambda).transpose(1, 0, 2)
+                else:
+                    if by_lambda is None:                                          # (L, Q, S)
+                        by_lambda = np.ascontiguousarray(incident.transpose(2, 1, 0), np.float32)
+                    part = np.matmul(k_c, by_lambda).transpose(2, 1, 0)
+                j_quad += part * coef[c]
             J[i] = j_quad.reshape(J.shape[1:])
 
         run_chunks(density, range(n_r))
@@ -802,7 +825,7 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     above the sun against the deterministic order-2 quadrature (issue 13).
 
     θ' is constant along a ray (the angle between the view and the sun does not change),
-    so J is first interpolated to each ν texel's θ' (:func:`_interpolate_t`, a monotone
+    so J is first interpolated to each ν texel's θ' (:func:`_log_interpolate_t`, a monotone
     cubic of ln J in t: between the t nodes the dust's J is convex, and a linear
     interpolation overestimated it by up to 13 %). Each texel's ray
     is marched at the clamped ν outside the band (the edge's direction; J there from the
@@ -821,7 +844,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     by σ_s at each sample; geometrically, as a linear interpolation of its logarithm, in
     every axis (in a thick atmosphere it changes exponentially with altitude, and in
     twilight with μ_s), on an r axis refined by a monotone cubic of the logarithm
-    (:func:`_r_refinement`). Along each segment J/σ_s is taken at both ends and the
+    (:func:`_r_refinement`) and, where the sun is low, a μ_s axis refined the same way
+    (:func:`_mu_s_levels`). Along each segment J/σ_s is taken at both ends and the
     middle (:func:`~mie_core.atmosphere.precompute.geometric_middles`,
     :func:`~mie_core.atmosphere.precompute.segment_weights`).
 
@@ -855,12 +879,12 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         """σ_s (..., L) [1/m] from the constituents' densities (..., C)."""
         return np.maximum(rho @ beta_sca, 1e-30)
 
-    # J at the θ' of each ν texel and of SUB − 1 more between two (_interpolate_t), per
+    # J at the θ' of each ν texel and of SUB − 1 more between two (_log_interpolate_t), per
     # unit σ_s: (n_r, n_μs, n_θ, n_ψ, L). A ray inside the band is at its texel's ν; one
     # outside (clamped, see below) takes the nearest of these.
     n_theta = SUB * (n_nu - 1) + 1
     theta_axis = np.arccos(np.clip(geo.nu_from_unit(np.arange(n_theta) / (n_theta - 1)), -1.0, 1.0))
-    J_nu = _interpolate_t(J, t_nodes, np.sqrt(theta_axis / np.pi))
+    t_theta = np.sqrt(theta_axis / np.pi)
     rho_texels = np.stack([dens(r4[:, 0, 0, 0] - shape.bottom_radius)
                            for dens in atm.densities], axis=-1)
     # Interpolated in ln(J/σ_s): geometric in ψ and μ_s, and in r on a finer axis. J/σ_s,
@@ -875,16 +899,34 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     # times as many levels (:func:`_r_refinement`) by a monotone cubic (:func:`pchip`),
     # between which the lookup's linear interpolation of the logarithm errs by 1/refine²
     # as much.
-    refine = _r_refinement(n_r, J_nu.size)
+    # The same on the μ_s axis where the sun is low (MU_S_REFINE_BELOW): twilight falls
+    # ever faster as the sun sinks (ln(J/σ_s) concave in μ_s), and the geometric lookup
+    # between the coarse μ_s texels, 1.5–2.5° apart there, underestimated it — the Martian
+    # twilight's second order 6–14 % low towards the sun against the Monte Carlo; on
+    # MU_S_REFINE levels per interval, by a monotone cubic, 3–4 points of that are gone.
+    x_s_fine = _mu_s_levels(mu_s4[0, 0, :, 0])            # coarse texel index of each level
+    n_sf = x_s_fine.size
+    # Only the azimuths ψ ∈ [0, π] about the sun: J is even in ψ (the sun's vertical plane is
+    # a mirror, sun_quadrature's ψ_i and ψ_{n−1−i} are mirror images), half the table.
+    n_half = n_psi // 2 + n_psi % 2
+    refine = _r_refinement(n_r, n_r * n_sf * n_theta * n_half * n_lambda)
     n_rf = (n_r - 1) * refine + 1
     x_fine = np.arange(n_rf) / refine                     # coarse texel index of each level
-    sig = sigma(rho_texels)[:, None, None, :]
-    # One μ_s texel at a time, into the float32 table: the float64 temporaries stay small.
-    table = np.empty((n_rf,) + J_nu.shape[1:], np.float32)
-    for j in range(n_mu_s):
-        log_ratio = np.log(np.maximum(J_nu[:, j] / sig, TINY_RADIANCE))
-        table[:, j] = log_ratio if refine == 1 else pchip(np.arange(n_r, dtype=float), log_ratio, x_fine)
-    del J_nu
+    log_sig = np.log(sigma(rho_texels))                                   # (n_r, L)
+    # One coarse r texel at a time, then one μ_s level at a time, into the float32 table:
+    # the float64 temporaries stay small.
+    log_ratio = np.empty((n_r, n_sf, n_theta, n_half, n_lambda), np.float32)
+    for i in range(n_r):
+        part = _log_interpolate_t(J[i, :, :, :n_half], t_nodes, t_theta) - log_sig[i]
+        np.maximum(part, np.log(TINY_RADIANCE), out=part)
+        log_ratio[i] = (part if n_sf == n_mu_s
+                        else pchip(np.arange(n_mu_s, dtype=float), part, x_s_fine))
+    del part
+    table = np.empty((n_rf,) + log_ratio.shape[1:], np.float32)
+    for j in range(n_sf):
+        table[:, j] = (log_ratio[:, j] if refine == 1
+                       else pchip(np.arange(n_r, dtype=float), log_ratio[:, j], x_fine))
+    del log_ratio
     flat = table.reshape(-1, n_lambda)
     out = np.zeros(r4.shape + (n_lambda,))
     mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
@@ -935,6 +977,10 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         sin_theta = np.sqrt(np.maximum(1.0 - nu * nu, 0.0))
         mu_s = np.clip((r * mus_u[:, None, :, None] + m.d * nu) / m.r, -1.0, 1.0)
         i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, mu_s), n_mu_s), n_mu_s)
+        if n_sf > n_mu_s:                                 # the refined μ_s level
+            x_sf = np.interp(i_s + f_s, x_s_fine, np.arange(n_sf, dtype=float))
+            i_s = np.minimum(np.floor(x_sf), n_sf - 2).astype(np.intp)
+            f_s = x_sf - i_s
         # The azimuth about the sun (sun_frame_directions: μ = cos θ' μ_s − sin θ' cos ψ
         # sin θ_s); J is even in ψ (the sun's vertical plane is a mirror), so ψ ∈ [0, π].
         sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
@@ -945,14 +991,17 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         # innermost axis runs numpy's loop 15 values at a time, 2.6× slower than with
         # a full array; each weight serves several lerps (same values).
         f_p = np.repeat((y - j0).astype(np.float32)[..., None], n_lambda, axis=-1)
+        # The table holds ψ ∈ [0, π] (J even in ψ): the azimuth beyond π is its mirror.
         j1 = (j0 + 1) % n_psi
         j0 %= n_psi
+        j0 = np.where(j0 < n_half, j0, n_psi - 1 - j0)
+        j1 = np.where(j1 < n_half, j1, n_psi - 1 - j1)
         fr = np.repeat(f_r.astype(np.float32)[..., None], n_lambda, axis=-1)
-        up = n_mu_s * n_theta * n_psi                                     # the next r level
+        up = n_sf * n_theta * n_half                                      # the next r level
         # This loop is most of the multiple-scattering time: each temporary costs a pass.
         sides = []
         for ds in (0, 1):
-            row = ((i_r * n_mu_s + i_s + ds) * n_theta + k_nu) * n_psi
+            row = ((i_r * n_sf + i_s + ds) * n_theta + k_nu) * n_half
             lo = lerp_in_place(np.take(flat, row + j0, axis=0),
                                np.take(flat, row + j1, axis=0), f_p)
             hi = lerp_in_place(np.take(flat, row + up + j0, axis=0),
@@ -974,6 +1023,20 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
 
 R_REFINE_LEVELS = 24        # r intervals the J lookup of _integrate_density aims at
 R_REFINE_BYTES = 160e6      # at most this much for its refined table (float32)
+
+
+MU_S_REFINE = 2             # levels per coarse μ_s interval of the J lookup where the sun is low
+MU_S_REFINE_BELOW = 0.18    # the intervals whose upper texel's μ_s is below this (sun 10.4°)
+
+
+def _mu_s_levels(mu_s_axis: np.ndarray) -> np.ndarray:
+    """The μ_s levels of the view-ray integral's J table, as (fractional) indices of the
+    coarse μ_s texels ``mu_s_axis`` (increasing cosines): MU_S_REFINE levels per interval
+    whose upper texel lies below MU_S_REFINE_BELOW, the texels themselves above."""
+    n = mu_s_axis.size
+    k = int(np.count_nonzero(mu_s_axis[1:] < MU_S_REFINE_BELOW))   # intervals refined
+    return np.concatenate([np.arange(k * MU_S_REFINE) / MU_S_REFINE,
+                           np.arange(k, n, dtype=float)])
 
 
 def _r_refinement(n_r: int, size: int) -> int:
@@ -1014,9 +1077,9 @@ def resampling_coordinates(shape):
     return r4, mu4, mu_s4, np.where(ground4, nu4, nominal), ground4
 
 
-def _interpolate_t(J, t_nodes, t):
-    """J (n_r, n_μs, n_t, n_ψ, L) at t = √(θ'/π) (axis 2): a monotone cubic (PCHIP,
-    Fritsch & Carlson 1980, :func:`pchip`) of ln J.
+def _log_interpolate_t(J, t_nodes, t):
+    """ln J at t = √(θ'/π) from J (..., n_t, n_ψ, L) on the t nodes (axis −3): a monotone
+    cubic (PCHIP, Fritsch & Carlson 1980, :func:`pchip`) of ln J, float64.
 
     Between the quadrature's t nodes the Martian dust's J is strongly convex (its forward
     peak convolved with the aureole): 17.5° from the sun, between nodes 14° and 21°, a
@@ -1024,11 +1087,11 @@ def _interpolate_t(J, t_nodes, t):
     truth's angular quadrature of the order-1 light; a PCHIP of ln J 2–3 %, what J has at
     the nodes themselves. Monotone, so it never overshoots between nodes; held constant
     beyond the end nodes; J ≤ 0 (no light) is floored at 1e-300 first."""
-    if J.shape[2] == 1:
-        return np.repeat(J, t.size, axis=2)
-    log_j = np.moveaxis(np.log(np.maximum(J.astype(np.float64), 1e-300)), 2, 0)
-    out = pchip(t_nodes, log_j, np.clip(t, t_nodes[0], t_nodes[-1]))
-    return np.moveaxis(np.exp(out, out=out), 0, 2)
+    log_j = np.log(np.maximum(J.astype(np.float64), 1e-300))
+    if J.shape[-3] == 1:
+        return np.repeat(log_j, t.size, axis=-3)
+    out = pchip(t_nodes, np.moveaxis(log_j, -3, 0), np.clip(t, t_nodes[0], t_nodes[-1]))
+    return np.moveaxis(out, 0, -3)
 
 
 def pchip(x, y, xi):

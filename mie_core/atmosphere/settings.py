@@ -94,9 +94,16 @@ class BakeSettings:
     geometric_tail: bool = True
     transmittance_steps: int = 500
     single_scattering_steps: int = 50
-    multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 24, 16)
+    # The orders ≥ 2's coarse grid μ_s 32 rather than 24 and J's quadrature 48 azimuths
+    # rather than 36 (issue 13, against the Monte Carlo, all orders, 68 directions, 3 λ):
+    # the Martian twilight falls fast with the sun between coarse μ_s texels 2° apart
+    # (with the J lookup refined where the sun is low, multiple_scattering._mu_s_levels,
+    # mars-dust's twilight mean 3.64 → 1.96 %), and the horizon away from a high sun lies
+    # between J's azimuths (+5.1 → +3.9 % at a sun 60° high): mars-dust daytime mean / max
+    # 1.18 / 6.06 → 1.04 / 4.06 %, earth-haze 0.42 / 2.28 → 0.41 / 1.89 %.
+    multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 32, 16)
     multiple_scattering_steps: int = 24
-    directions: tuple[int, int] = (24, 36)
+    directions: tuple[int, int] = (24, 48)
     order_threshold: float = 1e-4
     multiple_scattering: str = "bruneton"
     observer_altitude_range: tuple[float, float] | None = None
