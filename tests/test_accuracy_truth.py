@@ -266,6 +266,23 @@ def test_mars_second_order_takes_the_full_grids_nu_axis(second_order_mars):
     assert np.all(np.abs(err) < 0.05), (direction, err)
 
 
+def test_mars_twilight_second_order_towards_the_sun(second_order_mars):
+    """The Martian twilight's second order 1° above the horizon towards a sun 1° below it
+    within 7 % of the order-2 quadrature: it falls ever faster as the sun sinks, and the
+    coarse grid's μ_s texels lie 2° apart there. With μ_s 24 and the J lookup geometric
+    between its texels it was −9.9/−12.4/−14.8 % (R/G/B; the Monte Carlo's order 2 said
+    −9.3/−12.1/−14.3 %, 1σ 0.9 %); with μ_s 32 and the lookup refined 2× in μ_s below a
+    sun 10° high (a monotone cubic of ln(J/σ_s), ``multiple_scattering._mu_s_levels``)
+    −3.5/−4.9/−6.1 %."""
+    from tests.truth.order2_quadrature import order2_cached as order2
+
+    direction = (0.0, 91.0, 89.0, 0.0)
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    err = second_order_mars(*direction) / order2(truth, *direction) - 1.0
+    print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.07), (direction, err)
+
+
 # --- a thick atmosphere: the Martian dust storm (τ ≈ 5) ----------------------------------------
 
 @pytest.fixture(scope="module")

@@ -321,3 +321,20 @@ def test_distinct_rays_stand_for_every_texel(preset):
         assert np.array_equal(rays.max(axis=1) + 1, counts)
         # About half the texels lie outside the (μ, ν) band: the saving is real.
         assert sum(counts) < 0.6 * n_mu * n_mu_s * n_nu
+
+
+def test_mu_s_levels_refine_only_where_the_sun_is_low():
+    """The view-ray integral's J table has MU_S_REFINE levels per coarse μ_s interval
+    below MU_S_REFINE_BELOW and the coarse texels themselves above (every coarse texel is a
+    level, so the refined table agrees with the coarse one there)."""
+    from mie_core.atmosphere import multiple_scattering as ms
+
+    elevations = np.radians(np.array([-20.0, -9.0, -1.0, 2.0, 6.0, 9.9, 11.0, 30.0, 90.0]))
+    levels = ms._mu_s_levels(np.sin(elevations))
+    assert np.all(np.diff(levels) > 0)
+    assert set(range(elevations.size)) <= set(levels.tolist())
+    refined = np.count_nonzero(np.sin(elevations[1:]) < ms.MU_S_REFINE_BELOW)   # 5 here
+    assert refined == 5
+    assert levels.size == elevations.size + refined * (ms.MU_S_REFINE - 1)
+    assert np.allclose(np.diff(levels)[:refined * ms.MU_S_REFINE], 1.0 / ms.MU_S_REFINE)
+    assert np.allclose(np.diff(levels)[refined * ms.MU_S_REFINE:], 1.0)

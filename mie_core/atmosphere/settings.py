@@ -95,12 +95,14 @@ class BakeSettings:
     transmittance_steps: int = 500
     single_scattering_steps: int = 50
     # The orders ≥ 2's coarse grid μ_s 32 rather than 24 and J's quadrature 48 azimuths
-    # rather than 36 (issue 13, against the Monte Carlo, all orders, 68 directions, 3 λ):
+    # rather than 36 (issue 13, bench_accuracy_time against the Monte Carlo, all orders):
     # the Martian twilight falls fast with the sun between coarse μ_s texels 2° apart
-    # (with the J lookup refined where the sun is low, multiple_scattering._mu_s_levels,
-    # mars-dust's twilight mean 3.64 → 1.96 %), and the horizon away from a high sun lies
-    # between J's azimuths (+5.1 → +3.9 % at a sun 60° high): mars-dust daytime mean / max
-    # 1.18 / 6.06 → 1.04 / 4.06 %, earth-haze 0.42 / 2.28 → 0.41 / 1.89 %.
+    # (with the J lookup also refined where the sun is low, multiple_scattering
+    # ._mu_s_levels), and the horizon away from a high sun lies between J's azimuths.
+    # Daytime mean / max, twilight mean %: mars-dust 1.12 / 6.06, 3.82 → 0.92 / 4.06, 2.06;
+    # earth-bruneton 0.26 / 0.98, 1.12 → 0.24 / 2.15, 0.99 (the max: 1° above the horizon
+    # away from a sun 1.2° high, where Earth's order 2 is 5–6 % too bright against the
+    # order-2 quadrature and the coarser μ_s had hidden it).
     multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 32, 16)
     multiple_scattering_steps: int = 24
     directions: tuple[int, int] = (24, 48)
