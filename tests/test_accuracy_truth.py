@@ -225,7 +225,8 @@ def test_mars_second_order_matches_the_quadrature(second_order_mars, direction):
     (the −3…−5 % near this sun does not change with any table size or quadrature: J at its
     own nodes is −2 % next to the sun with 24 θ' nodes, −0.5 % with 48); with the
     production tier's ν 24 (2026-12-24) −2.7/−2.6/−1.7 %, −3.7/−3.6/−2.8 %,
-    −2.5/−3.1/−4.0 %."""
+    −2.5/−3.1/−4.0 %; with the coarse grid's μ_s 32 and J's 48 azimuths (stop 29)
+    −4.9/−4.7/−3.9 %, −3.8/−3.7/−2.9 %, −1.5/−2.0/−2.7 %."""
     from tests.truth.order2_quadrature import order2_cached as order2
 
     truth = from_preset("mars-dust", WAVELENGTHS)
@@ -240,7 +241,8 @@ def test_mars_second_order_at_the_zenith(second_order_mars):
     order-2 quadrature: the view-ray integral of J weights each segment by its exact
     ∫σ_s e^{−τ} ds (log-mean density). With the trapezoid of σ_s at the segment ends it
     was +4.6/+4.8/+4.8 % (R/G/B: the dust's exponential profile on 3–4 km segments);
-    then +0.2/+0.4/+0.7 %; −0.8/−0.6/−0.3 % with ν 16, +0.5/+0.7/+1.1 % with ν 24."""
+    then +0.2/+0.4/+0.7 %; −0.8/−0.6/−0.3 % with ν 16, +0.5/+0.7/+1.1 % with ν 24,
+    −0.8/−0.6/−0.2 % with the coarse μ_s 32 and 48 azimuths."""
     from tests.truth.order2_quadrature import order2_cached as order2
 
     direction = (0.0, 30.0, 0.0, 0.0)
@@ -256,7 +258,8 @@ def test_mars_second_order_takes_the_full_grids_nu_axis(second_order_mars):
     sun 4° high (166° from it, the dust's backscatter), order 2 within 5 % of the order-2
     quadrature. When the full grid resampled the coarse one it was −18/−19/−15 % (R/G/B)
     whatever its own ν count; then, with a full grid of ν 32 (μ 128 × μ_s 48),
-    −5.8/−5.4/−3.7 % and −3.2/−2.6/−1.0 %; production at ν 24 measured −3.5/−3.1/−1.8 %."""
+    −5.8/−5.4/−3.7 % and −3.2/−2.6/−1.0 %; production at ν 24 measured −3.5/−3.1/−1.8 %,
+    with the coarse μ_s 32 and 48 azimuths −2.8/−2.5/−1.2 %."""
     from tests.truth.order2_quadrature import order2_cached as order2
 
     direction = (0.0, 86.0, 80.0, 180.0)
