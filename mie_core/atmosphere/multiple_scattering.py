@@ -867,7 +867,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     ndarray
         (n_r, n_μ, n_μs, n_ν, L) radiance [W·m⁻²·sr⁻¹·nm⁻¹].
     """
-    from mie_core.atmosphere.precompute import (distinct_rays, geometric_middles, march,
+    from mie_core.atmosphere.precompute import (distinct_ray_count, distinct_rays,
+                                                geometric_middles, march,
                                                 segment_transmittance, segment_weights)
 
     shape = atm.shape
@@ -904,7 +905,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     # between the coarse μ_s texels, 1.5–2.5° apart there, underestimated it — the Martian
     # twilight's second order 6–14 % low towards the sun against the Monte Carlo; on
     # MU_S_REFINE levels per interval, by a monotone cubic, 3–4 points of that are gone.
-    x_s_fine = _mu_s_levels(mu_s4[0, 0, :, 0])            # coarse texel index of each level
+    mu_s_axis = mu_s4[0, 0, :, 0]                         # (n_μs,)
+    x_s_fine = _mu_s_levels(mu_s_axis)                    # coarse texel index of each level
     n_sf = x_s_fine.size
     # Only the azimuths ψ ∈ [0, π] about the sun: J is even in ψ (the sun's vertical plane is
     # a mirror, sun_quadrature's ψ_i and ψ_{n−1−i} are mirror images), half the table.
@@ -929,13 +931,12 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     del log_ratio
     flat = table.reshape(-1, n_lambda)
     out = np.zeros(r4.shape + (n_lambda,))
-    mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]
     n_samples = steps + 1
     dpsi = 2.0 * np.pi / n_psi
     nominal = geo.nominal_scattering_coordinates(shape)[3]
     nu_rays = np.where(nominal > np.cos(NOMINAL_NU_WITHIN), nominal, nu4)    # each texel's ray
-    distinct = np.count_nonzero(np.diff(nu_rays, axis=-1) != 0.0) + nu_rays[..., 0].size
-    per_mu = max(1, int(1_000_000 * n_r * n_mu // (distinct * n_samples * n_lambda)))
+    per_mu = max(1, int(1_000_000 * n_r * n_mu
+                        // (distinct_ray_count(nu_rays) * n_samples * n_lambda)))
 
     def chunk(kj):
         k, js = kj
@@ -969,7 +970,7 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         # away from the sun ν is clamped to the band's edge, so about half the texels
         # repeat its two edge rays (near the sun, where the light changes fastest with the
         # angle from it, each texel keeps its own ν: nu_rays).
-        rays, mus_u, nu_u = distinct_rays(nu_rays[k, js], mu_s_axis[:, 0, 0])
+        rays, mus_u, nu_u = distinct_rays(nu_rays[k, js], mu_s_axis)
         n_m, n_u = mus_u.shape
         # μ_s and ψ at every sample of every distinct ray: (m, 1, N, S+1).
         nu = nu_u[:, None, :, None]

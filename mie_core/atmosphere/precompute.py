@@ -575,6 +575,20 @@ def segment_weights(dtau: np.ndarray):
     return tuple(np.where(negative, b, a) for a, b in zip(w, hat))
 
 
+def _ray_starts(nu: np.ndarray) -> np.ndarray:
+    """Whether each texel's ν (last axis, increasing) differs from its neighbour's below:
+    the texels that start a distinct ray (:func:`distinct_rays`)."""
+    first = np.ones(nu.shape, bool)
+    first[..., 1:] = nu[..., 1:] != nu[..., :-1]
+    return first
+
+
+def distinct_ray_count(nu: np.ndarray) -> int:
+    """How many distinct (μ_s, ν) rays the texels' (clamped) ν, last axis increasing, hold
+    (:func:`distinct_rays`): what a chunk of texel rows costs to integrate."""
+    return int(np.count_nonzero(_ray_starts(nu)))
+
+
 def distinct_rays(nu: np.ndarray, mu_s_axis: np.ndarray):
     """The distinct (μ_s, ν) rays of each μ row of texels, and where each texel's is.
 
@@ -586,9 +600,7 @@ def distinct_rays(nu: np.ndarray, mu_s_axis: np.ndarray):
     rows padded with their last ray, so that the rows stay one array).
     """
     n_m, n_a, n_b = nu.shape
-    first = np.ones(nu.shape, bool)
-    first[..., 1:] = nu[..., 1:] != nu[..., :-1]
-    first = first.reshape(n_m, -1)
+    first = _ray_starts(nu).reshape(n_m, -1)
     rays = np.cumsum(first, axis=1) - 1                          # (m, A·B)
     count = rays[:, -1] + 1
     n_u = int(count.max())
@@ -647,12 +659,12 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
     # into spectral transmittance: fewer values to gather than a spectral table.
     ol_c = np.ascontiguousarray(np.moveaxis(optical_length, -1, 0), np.float32)   # (C, H, W)
     beta_ext32 = beta_ext.astype(np.float32)
-    mu_s_axis = mu_s4[0, 0, :, 0][:, None, None]           # (n_μs, 1, 1)
-    nu_all = nu4[:, :, :, :, None]                          # ν is clamped per (μ, μ_s)
+    mu_s_axis = mu_s4[0, 0, :, 0]                          # (n_μs,)
     # The view path depends on (r, μ) only: march it once and share it over (μ_s, ν) —
-    # the distinct rays of each μ row (distinct_rays), about half its texels.
-    distinct = np.count_nonzero(np.diff(nu4, axis=-1) != 0.0) + nu4[..., 0].size
-    per_mu = max(1, int(4_000_000 * n_r * n_mu // (distinct * (steps + 1) * n_lambda)))
+    # the distinct rays of each μ row (distinct_rays; ν is clamped per (μ, μ_s)), about
+    # half its texels.
+    per_mu = max(1, int(4_000_000 * n_r * n_mu
+                        // (distinct_ray_count(nu4) * (steps + 1) * n_lambda)))
 
     def chunk(kj):
         k, js = kj
@@ -681,7 +693,7 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
         # outside it, so the half of the texels that lie outside (51 % at production on
         # Earth, 54 % on Mars) repeat its two edge rays; each (μ_s, ν) ray that differs
         # from its ν neighbour below is integrated once and copied to its repeats.
-        rays, mus_u, nu_u = distinct_rays(nu_all[k, js][..., 0], mu_s_axis[:, 0, 0])
+        rays, mus_u, nu_u = distinct_rays(nu4[k, js], mu_s_axis)
         n_m, n_u = mus_u.shape
         # Sun cosine at every sample of every distinct ray: (m, 1, N, S+1).
         mu_s = np.clip((r * mus_u[:, None, :, None] + m.d * nu_u[:, None, :, None]) / m.r,
