@@ -48,7 +48,9 @@ def test_bake_cli_has_no_matplotlib_notice(no_matplotlib_env, tmp_path):
     out = _python(no_matplotlib_env, "-m", "mie_core", "bake", "--tier", "preview", "-q",
                   "--output", str(tmp_path / "b"))
     assert out.returncode == 0, out.stderr
-    assert (tmp_path / "b" / "metadata.json").is_file()  # colour-science was used
+    # The bake no longer imports colour-science (its CMFs ship in presets/data); should it
+    # ever again, the notice must stay quiet.
+    assert (tmp_path / "b" / "metadata.json").is_file()
     assert NOTICE not in out.stderr, out.stderr
 
 

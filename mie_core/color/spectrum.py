@@ -20,7 +20,6 @@ import functools
 import numpy as np
 
 from mie_core import PRESETS_DIR
-from mie_core.color.colour_science import import_colour
 from mie_core.errors import MieSkyError
 
 #: Maximum luminous efficacy [lm/W].
@@ -83,19 +82,46 @@ def solar_irradiance(source, wavelengths_nm: np.ndarray, distance_au: float = 1.
     return e / distance_au ** 2
 
 
+#: colour-science's CIE 1931 2° colour-matching functions and its XYZ → sRGB matrix, as
+#: shipped data (``presets/data``): importing colour-science costs 1–2.5 s (SciPy, and its
+#: plotting package where Matplotlib is installed) — most of a preview bake's 2–2.8 s and of
+#: every CLI call — for two constant tables. tests/test_colour_data.py checks both against
+#: the library, value for value.
+CMFS_FILE = "cie1931_2deg_cmfs.csv"
+XYZ_TO_RGB_FILE = "srgb_xyz_to_rgb_matrix.csv"
+
+
+def _data_table(name: str, columns: int) -> np.ndarray:
+    """The numbers of a shipped CSV (``#`` comments, then a line of column names)."""
+    path = PRESETS_DIR / "data" / name
+    try:
+        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines()
+                 if ln.strip() and not ln.startswith("#")][1:]
+        table = np.array([[float(x) for x in ln.split(",")] for ln in lines], float)
+        if table.ndim != 2 or table.shape[1] != columns:
+            raise ValueError(f"expected {columns} columns, found shape {table.shape}")
+    except (OSError, ValueError) as exc:
+        raise MieSkyError(f"cannot read the colour data {path}: {exc} (it ships with Mie Sky "
+                          "in presets/data; reinstall or restore it)") from exc
+    return table
+
+
 @functools.lru_cache(maxsize=1)
 def _cmfs():
-    colour = import_colour()
+    """(wavelengths [nm] (W,), x̄ ȳ z̄ (W, 3)): the CIE 1931 2° observer at 1 nm."""
+    table = _data_table(CMFS_FILE, 4)
+    return table[:, 0], table[:, 1:]
 
-    cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
-    return np.asarray(cmfs.wavelengths, float), np.asarray(cmfs.values, float)
+
+@functools.lru_cache(maxsize=1)
+def _xyz_to_rgb():
+    return _data_table(XYZ_TO_RGB_FILE, 3)
 
 
 def xyz_to_rgb_matrix() -> np.ndarray:
-    """CIE XYZ → linear Rec.709/sRGB (Blender's scene-linear default), from colour-science."""
-    colour = import_colour()
-
-    return np.asarray(colour.RGB_COLOURSPACES["sRGB"].matrix_XYZ_to_RGB, float)
+    """CIE XYZ → linear Rec.709/sRGB (Blender's scene-linear default), colour-science's
+    ``RGB_COLOURSPACES["sRGB"].matrix_XYZ_to_RGB`` (shipped, see :data:`CMFS_FILE`)."""
+    return _xyz_to_rgb().copy()
 
 
 def spectral_to_xyz_weights(wavelengths_nm, solar_source, distance_au: float = 1.0) -> np.ndarray:
