@@ -92,13 +92,11 @@ XYZ_TO_RGB_FILE = "srgb_xyz_to_rgb_matrix.csv"
 
 
 def _data_table(name: str, columns: int) -> np.ndarray:
-    """The numbers of a shipped CSV (``#`` comments, then a line of column names)."""
+    """:func:`read_data_table` of a shipped colour table, with ``columns`` columns."""
     path = PRESETS_DIR / "data" / name
     try:
-        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines()
-                 if ln.strip() and not ln.startswith("#")][1:]
-        table = np.array([[float(x) for x in ln.split(",")] for ln in lines], float)
-        if table.ndim != 2 or table.shape[1] != columns:
+        table = read_data_table(path)
+        if table.shape[1] != columns:
             raise ValueError(f"expected {columns} columns, found shape {table.shape}")
     except (OSError, ValueError) as exc:
         raise MieSkyError(f"cannot read the colour data {path}: {exc} (it ships with Mie Sky "
