@@ -236,6 +236,28 @@ def test_mars_second_order_matches_the_quadrature(second_order_mars, direction):
     assert np.all(np.abs(err) < 0.06), (direction, err)
 
 
+# Views in the sun's vertical plane lie on the (μ, ν) band's edge: 1° above the horizon
+# away from a sun 4° high (175° from it, where the ν texels lie 15° apart) and towards a
+# sun 15° high.
+MARS_O2_EDGE = [(0.0, 86.0, 89.0, 180.0), (0.0, 75.0, 89.0, 0.0)]
+
+
+@pytest.mark.parametrize("direction", MARS_O2_EDGE)
+def test_mars_second_order_on_the_band_edge(second_order_mars, direction):
+    """The Martian second order in the sun's vertical plane near the horizon within 4.5 % of
+    the order-2 quadrature: the tables' filter must read the edge's light on the edge
+    (``parametrisation.fit_nu_edge``). Before, the filter blended it with the texel inside
+    the band (R/G/B): away from the 4° sun −4.3/−4.6/−3.0 %, towards the 15° sun
+    −6.2/−6.8/−7.1 % (the Monte Carlo's order 2: −5.9/−6.8/−7.1 %, 1σ 0.5–0.7 %); with
+    the fit +2.6/+2.9/+3.7 % and −3.4/−3.3/−3.3 %."""
+    from tests.truth.order2_quadrature import order2_cached as order2
+
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    err = second_order_mars(*direction) / order2(truth, *direction) - 1.0
+    print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.045), (direction, err)
+
+
 def test_mars_second_order_at_the_zenith(second_order_mars):
     """The Martian second order at the zenith under a sun 60° high within 2 % of the
     order-2 quadrature: the view-ray integral of J weights each segment by its exact

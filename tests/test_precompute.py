@@ -338,3 +338,56 @@ def test_mu_s_levels_refine_only_where_the_sun_is_low():
     assert levels.size == elevations.size + refined * (ms.MU_S_REFINE - 1)
     assert np.allclose(np.diff(levels)[:refined * ms.MU_S_REFINE], 1.0 / ms.MU_S_REFINE)
     assert np.allclose(np.diff(levels)[refined * ms.MU_S_REFINE:], 1.0)
+
+
+@pytest.mark.parametrize("preset", ["earth-bruneton", "mars-dust"])
+def test_band_edge_is_read_on_the_edge(preset):
+    """``parametrisation.fit_nu_edge``: for a light linear in ν along each (r, μ, μ_s) row
+    (an analytic case: the true light near the band's edge, ν − ν_edge ∝ ψ², is linear
+    in ν), whose texels outside the band hold their edge's value as the tables' do, the
+    table's own linear filter in u_ν must then read the exact light on both edges of
+    every row whose edge lies at least NU_EDGE_MIN_SHARE of a texel interval beyond its
+    last texel inside; the texels inside stay untouched. Before the fit, the filter on the
+    edge blended the edge's value with the inside texel's."""
+    shape = precompute.table_shape(load_preset(preset), resolve_settings("production"))
+    r4, mu4, mu_s4, nu4, _ = geo.scattering_coordinates(shape)
+    nominal = geo.nominal_scattering_coordinates(shape)[3]
+    valid = np.abs(nu4 - nominal) < 1e-9
+
+    def light(nu):                     # two channels, both linear in ν
+        return np.stack([2.0 + nu, 5.0 - 3.0 * nu], axis=-1)
+
+    table = light(nu4)                 # outside: the clamped ν, the edge's light
+    before = table.copy()
+    geo.fit_nu_edge(table, mu4, mu_s4, valid, ~valid)
+    assert np.array_equal(table[valid], before[valid])
+    n_nu = shape.scattering[3]
+    th_v, th_s = np.arccos(mu4[..., 0]), np.arccos(mu_s4[..., 0])
+    worst = {}
+    for name, theta in (("far", np.minimum(th_v + th_s, 2 * np.pi - th_v - th_s)),
+                        ("near", np.abs(th_v - th_s))):
+        x = geo.nu_unit(np.cos(theta)) * (n_nu - 1)          # the edge in texel units
+        k = np.clip(np.floor(x).astype(int), 0, n_nu - 2)
+        f = x - k
+        lo = np.take_along_axis(table, k[..., None, None], axis=3)[..., 0, :]
+        hi = np.take_along_axis(table, k[..., None, None] + 1, axis=3)[..., 0, :]
+        read = lo + (hi - lo) * f[..., None]
+        # The rows whose edge lies between two texels, one inside and one outside, far
+        # enough beyond the inside one.
+        k_in = np.where(name == "far", k + 1, k)
+        inside = np.take_along_axis(valid, k_in[..., None], axis=-1)[..., 0]
+        share = np.where(name == "far", 1.0 - f, f)
+        rows = inside & (share >= geo.NU_EDGE_MIN_SHARE) & valid.any(axis=-1)
+        rows &= (f > 1e-6) & (f < 1 - 1e-6)
+        assert rows.sum() > 100
+        err = np.abs(read - light(np.cos(theta)))[rows]
+        worst[name] = float(err.max())
+        raw_lo = np.take_along_axis(before, k[..., None, None], axis=3)[..., 0, :]
+        raw_hi = np.take_along_axis(before, k[..., None, None] + 1, axis=3)[..., 0, :]
+        raw = raw_lo + (raw_hi - raw_lo) * f[..., None]
+        worst[name + " before"] = float(np.abs(raw - light(np.cos(theta)))[rows].max())
+    print(preset, worst)
+    # (The edge's angle from arccos near the sun and the zenith: rounding ~1e-5 of the
+    # light's scale of 1; the blend before the fit missed it by 0.15.)
+    assert worst["far"] < 1e-4 and worst["near"] < 1e-4, worst
+    assert worst["far before"] > 1e-2 and worst["near before"] > 1e-2, worst

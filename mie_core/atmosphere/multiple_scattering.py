@@ -831,8 +831,10 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     is marched at the clamped ν outside the band (the edge's direction; J there from the
     nearest of ``SUB`` θ' samples per ν texel) — or, within ``NOMINAL_NU_WITHIN`` of the
     sun, at its own ν, where that is no direction but a smooth extension (the sun at angle
-    θ' in its own vertical plane, ψ clamped) — and the two texels nearest the band on
-    either side are then replaced by a linear extrapolation from inside it
+    θ' in its own vertical plane, ψ clamped). The first texel beyond each end of the band
+    in ν is then refitted so that the filter reads the edge's light on the edge
+    (:func:`~mie_core.atmosphere.parametrisation.fit_nu_edge`), and the texels near the
+    sun outside the band are replaced by a linear extrapolation along μ from inside it
     (:func:`_extend_beyond_band`).
 
     The view path depends on (r, μ) only, so it is marched once and shared over (μ_s, ν);
@@ -1019,7 +1021,13 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
 
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)])
-    return _extend_beyond_band(out, np.abs(nu4 - nominal) < 1e-9)
+    valid = np.abs(nu4 - nominal) < 1e-9
+    # The texels marched at their band edge (not those near the sun, marched at their own
+    # ν): refitted along ν so that the filter reads the edge's light on the edge
+    # (parametrisation.fit_nu_edge), and kept by the extrapolation along μ.
+    edge = ~valid & (nu_rays == nu4)
+    geo.fit_nu_edge(out, mu4, mu_s4, valid, edge)
+    return _extend_beyond_band(out, valid | edge)
 
 
 R_REFINE_LEVELS = 24        # r intervals the J lookup of _integrate_density aims at

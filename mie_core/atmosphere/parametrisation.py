@@ -756,3 +756,68 @@ def sun_visibility(shape: TableShape, r, mu_s, sun_angular_radius: float):
     e = sin_h * sun_angular_radius
     x = np.clip((mu_s - cos_h + e) / (2.0 * e), 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+#: The smallest share of a ν texel interval, inside the band, that :func:`fit_nu_edge`
+#: extrapolates over: closer to the edge the lookup reads mostly the inside texel anyway,
+#: and a secant over a sliver would amplify the edge value's own error.
+NU_EDGE_MIN_SHARE = 0.25
+
+
+def fit_nu_edge(table, mu4, mu_s4, valid, fit):
+    """The first texel beyond each end of the valid ν band, set so that the filter reads the
+    band edge's own value on the edge.
+
+    A texel outside the (μ, ν) band holds the light of the band's edge (the clamped ν: the
+    view in the sun's vertical plane). The lookup on the edge, between the last texel
+    inside (u_in) and that one (u_out), then blends the edge's value with the inside
+    texel's: where the light changes much across the interval (ν texels 15° apart near the
+    antisolar point, u = 1 − √(θ/π)), it missed the edge's value by the blend — the
+    Martian second order 9 % low on the horizon 1° up, away from a 4° sun, where the
+    texels themselves were within 2.7 %. Near the edge the light is linear in ν (ν − ν_edge
+    ∝ ψ², ψ the azimuth from the sun's vertical plane, and the light is even in ψ), so the
+    outside texel gets the line through the inside texel and the edge, evaluated at u_out
+    (held ≥ 0; the secant over at least :data:`NU_EDGE_MIN_SHARE` of the interval).
+
+    Parameters
+    ----------
+    table : ndarray
+        (n_r, n_μ, n_μs, n_ν, L) values, any unit; the outside texels hold their band
+        edge's value.
+    mu4, mu_s4 : ndarray
+        (n_r, n_μ, n_μs, n_ν) the texels' μ and μ_s [unitless].
+    valid : ndarray of bool
+        (n_r, n_μ, n_μs, n_ν): texels inside the band.
+    fit : ndarray of bool
+        (n_r, n_μ, n_μs, n_ν): the outside texels that may be replaced (holding their
+        edge's value).
+
+    Returns
+    -------
+    ndarray
+        ``table`` with those texels replaced (in place).
+    """
+    n_nu = table.shape[3]
+    u = np.arange(n_nu) / (n_nu - 1)
+    th_v = np.arccos(np.clip(mu4[..., 0], -1.0, 1.0))
+    th_s = np.arccos(np.clip(mu_s4[..., 0], -1.0, 1.0))
+    th_far = np.minimum(th_v + th_s, 2.0 * np.pi - th_v - th_s)
+    u_far, u_near = nu_unit(np.cos(th_far)), nu_unit(np.cos(np.abs(th_v - th_s)))
+    has = valid.any(axis=-1)
+    first = np.argmax(valid, axis=-1)
+    last = n_nu - 1 - np.argmax(valid[..., ::-1], axis=-1)
+    for k_in, step, u_edge in ((first, -1, u_far), (last, 1, u_near)):
+        k_out = k_in + step
+        ok = has & (k_out >= 0) & (k_out < n_nu)
+        k_out = np.clip(k_out, 0, n_nu - 1)
+        ok &= np.take_along_axis(fit, k_out[..., None], axis=-1)[..., 0]
+        if not ok.any():
+            continue
+        r_in = np.take_along_axis(table, k_in[..., None, None], axis=3)[..., 0, :]
+        r_edge = np.take_along_axis(table, k_out[..., None, None], axis=3)[..., 0, :]
+        span = np.where(ok, u[k_out] - u[k_in], 1.0)
+        share = np.clip((u_edge - u[k_in]) / span, NU_EDGE_MIN_SHARE, 1.0)
+        value = np.maximum(r_in + (r_edge - r_in) / share[..., None], 0.0)
+        idx = np.nonzero(ok)
+        table[idx + (k_out[idx],)] = value[idx]
+    return table
