@@ -534,7 +534,9 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     # :func:`sun_quadrature`), and the irradiance integrated on the same directions.
     quad = sun_quadrature(*settings.directions)
     t_nodes, _ = _sun_t_nodes(settings.directions[0])
-    kernels = phase_kernels(atm, quad, _sun_cell_subsamples(*settings.directions))  # C × (L, Q, Q)
+    cell_vec, cell_w = _sun_cell_subsamples(*settings.directions)
+    kernels = phase_kernels(atm, quad, (cell_vec, cell_w))  # C × (L, Q, Q)
+    far_from_sun = (quad.mu < np.cos(CELL_MEAN_FROM_SUN))[None, :]  # cells whose light is a mean
     beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
     r_irr, mu_s_irr = irradiance_coordinates(shape)
 
@@ -565,13 +567,41 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             r_q = np.full(nu_q.shape, r)
             mu_s_q = np.broadcast_to(mu_s_axis[:, None], nu_q.shape)
             incident = order_radiance_directions(prev, r_q[:, 0], mu_s_axis, mu_q, nu_q)
-            hits = geo.ray_hits_ground(shape, r_q, mu_q) > 0.5
-            if albedo > 0 and hits.any():
-                d = geo.distance_to_bottom(shape, r_q[hits], mu_q[hits])
-                mu_s_g = np.clip((r * mu_s_q[hits] + d * nu_q[hits]) / R0, -1.0, 1.0)
-                incident[hits] += (transmittance_to_ground(atm, optical_length, r_q[hits],
-                                                           mu_q[hits], d)
-                                   * ground_irradiance(mu_s_g) * (albedo / np.pi))
+
+            def add_ground(light, mu, mu_s, nu):
+                """The ground's reflected light added to the rays (μ, μ_s, ν) that hit it."""
+                hits = geo.ray_hits_ground(shape, r, mu) > 0.5
+                if albedo > 0 and hits.any():
+                    d = geo.distance_to_bottom(shape, r, mu[hits])
+                    mu_s_g = np.clip((r * mu_s[hits] + d * nu[hits]) / R0, -1.0, 1.0)
+                    light[hits] += (transmittance_to_ground(atm, optical_length,
+                                                            np.full(d.shape, r), mu[hits], d)
+                                    * ground_irradiance(mu_s_g) * (albedo / np.pi))
+
+            add_ground(incident, mu_q, mu_s_q, nu_q)
+            # Near the horizon the light changes much within a cell (the sky brightens
+            # towards it, the ground below is darker or brighter), and its node's light
+            # missed the cell's mean by −12…+13 % (Earth haze, 6.6 km, sun 30°, against the
+            # truth's order 1 over 15 × 15 sub-directions; +4 to +5 % in the cells across the
+            # horizon, weighted by their light): those cells take the mean of their 3 × 3
+            # sub-directions (within 1.7 %). Not within CELL_MEAN_FROM_SUN of the sun, where
+            # the cells are small and the forward-peaked aureole is better served by the node.
+            mu_sub = np.clip(cell_vec[None, :, :, 2] * mu_s_axis[:, None, None]
+                             - cell_vec[None, :, :, 0]
+                             * np.sqrt(np.maximum(1.0 - mu_s_axis ** 2, 0.0))[:, None, None],
+                             -1.0, 1.0)                                          # (S, Q, n)
+            mu_h = -np.sqrt(max(1.0 - (R0 / r) ** 2, 0.0))                   # the horizon
+            near = (np.abs(mu_sub - mu_h).min(axis=-1) < CELL_MEAN_NEAR_HORIZON) & far_from_sun
+            n_sub = mu_sub.shape[-1]
+            for si in np.flatnonzero(near.any(axis=1)):
+                qs = np.flatnonzero(near[si])
+                mu_c = mu_sub[si, qs].reshape(1, -1)
+                nu_c = cell_vec[qs, :, 2].reshape(1, -1)
+                light = order_radiance_directions(prev, r_q[si:si + 1, 0], mu_s_axis[si:si + 1],
+                                                  mu_c, nu_c)[0]
+                add_ground(light, mu_c[0], np.full(mu_c.shape[1], mu_s_axis[si]), nu_c[0])
+                incident[si, qs] = np.einsum("qk,qkl->ql", cell_w[qs],
+                                             light.reshape(qs.size, n_sub, -1))
             h = r - R0
             coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
             # J at the quadrature directions: Σ_c coef_c(λ) Σ_q K_c[λ,p,q] L_q(λ), one
@@ -808,6 +838,14 @@ def _ground_lookup(shape, r_irr, mu_s_irr, table):
 #: (5° below a sun 30° high −9/−14/−20 % → −2/−2/+1 %), 4.8 % with 30°; Earth unchanged.
 NOMINAL_NU_WITHIN = np.radians(10.0)
 TINY_RADIANCE = 1e-30   # floor of J/σ_s before its logarithm (no light: the night side)
+#: J's incident light in the quadrature cells within this μ of the horizon and at least
+#: CELL_MEAN_FROM_SUN from the sun is the mean over the cell's 3 × 3 sub-directions
+#: (:func:`compute_multiple_scattering`). Chosen against the Monte Carlo (production, daytime
+#: mean / max %): within 0.26 (≈ 15°) and 20° mars-dust 0.86 / 7.21 → 0.69 / 3.10,
+#: earth-haze 0.45 / 3.43 → 0.47 / 3.42; every cell 20° from the sun 0.68 / 3.10, 0.46 / 3.09
+#: at twice the cost; every cell 0.95 / 4.56 with the Martian twilight 1.6 → 3.2 % mean.
+CELL_MEAN_NEAR_HORIZON = 0.26
+CELL_MEAN_FROM_SUN = np.radians(20.0)
 SUB = 4   # θ' samples per ν texel of the J lookup (:func:`_integrate_density`)
 
 
