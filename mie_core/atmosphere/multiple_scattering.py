@@ -25,7 +25,9 @@ How the work is shared (what makes it fast in numpy):
   K is normalised to sum to 1, so the quadrature
   conserves energy even for phase functions whose forward peak is narrower than the
   quadrature spacing: the unresolved part of the peak stays in its own direction, which is
-  what the δ-M method of Wiscombe (1977) does on purpose.
+  what the δ-M method of Wiscombe (1977) does on purpose. The light L_q of a cell is
+  its node's, but near the horizon (where it changes much within a cell) the mean over the
+  cell's 3 × 3 sub-directions (:data:`CELL_MEAN_NEAR_HORIZON`).
 - All wavelengths go through every step at once (the last array axis).
 
 Units: radiance W·m⁻²·sr⁻¹·nm⁻¹, irradiance W·m⁻²·nm⁻¹, lengths m.
@@ -1060,9 +1062,11 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     run_chunks(chunk, [(k, slice(j0, min(j0 + per_mu, n_mu)))
                        for k in range(n_r) for j0 in range(0, n_mu, per_mu)])
     valid = np.abs(nu4 - nominal) < 1e-9
-    # The texels marched at their band edge (not those near the sun, marched at their own
-    # ν): refitted along ν so that the filter reads the edge's light on the edge
-    # (parametrisation.fit_nu_edge), and kept by the extrapolation along μ.
+    # The texels marched at their band edge (all outside but those near the sun, marched at
+    # their own ν): the first beyond each end refitted along ν so that the filter reads the
+    # edge's light on the edge (parametrisation.fit_nu_edge); the extrapolation along μ
+    # then fills only the texels near the sun (over the edge texels too it undid the ν fit:
+    # mars-dust twilight mean 1.57 → 1.76 %, earth-haze daytime max 3.43 → 4.21 %).
     edge = ~valid & (nu_rays == nu4)
     geo.fit_nu_edge(out, mu4, mu_s4, valid, edge)
     return _extend_beyond_band(out, valid | edge)
