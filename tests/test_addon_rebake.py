@@ -167,4 +167,7 @@ def test_panel_shows_the_expected_time_before_bake(bpy_module, addon, cache_dir,
     print("estimates [s]: whole", round(total, 2), "re-run stages", round(rerun, 2),
           "panel", after[0])
     assert seconds(after[0]) == pytest.approx(rerun, abs=0.06)   # the label rounds to 0.1 s
-    assert rerun < 0.5 * total
+    # The optics and single scattering left out: well short of the whole bake. (The orders
+    # ≥ 2 are 50–60 % of this small bake since J's light near the horizon is a cell mean,
+    # 2026-12-24; the re-run stages were 2.96 s of 4.95 s on the CI machine.)
+    assert rerun < 0.75 * total
