@@ -539,6 +539,10 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     cell_vec, cell_w = _sun_cell_subsamples(*settings.directions)
     kernels = phase_kernels(atm, quad, (cell_vec, cell_w))  # C × (L, Q, Q)
     far_from_sun = (quad.mu < np.cos(CELL_MEAN_FROM_SUN))[None, :]  # cells whose light is a mean
+    # The cells' sub-directions as sun-frame directions (cos θ', ψ), for sun_frame_directions.
+    cell_dirs = SphereQuadrature(cell_vec[..., 2].ravel(),
+                                 np.arctan2(cell_vec[..., 1], cell_vec[..., 0]).ravel(),
+                                 cell_w.ravel())
     beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
     r_irr, mu_s_irr = irradiance_coordinates(shape)
 
@@ -588,10 +592,8 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             # horizon, weighted by their light): those cells take the mean of their 3 × 3
             # sub-directions (within 1.7 %). Not within CELL_MEAN_FROM_SUN of the sun, where
             # the cells are small and the forward-peaked aureole is better served by the node.
-            mu_sub = np.clip(cell_vec[None, :, :, 2] * mu_s_axis[:, None, None]
-                             - cell_vec[None, :, :, 0]
-                             * np.sqrt(np.maximum(1.0 - mu_s_axis ** 2, 0.0))[:, None, None],
-                             -1.0, 1.0)                                          # (S, Q, n)
+            mu_sub = sun_frame_directions(cell_dirs, mu_s_axis)[0].reshape(
+                mu_s_axis.size, *cell_w.shape)                                   # (S, Q, n)
             mu_h = -np.sqrt(max(1.0 - (R0 / r) ** 2, 0.0))                   # the horizon
             near = (np.abs(mu_sub - mu_h).min(axis=-1) < CELL_MEAN_NEAR_HORIZON) & far_from_sun
             n_sub = mu_sub.shape[-1]

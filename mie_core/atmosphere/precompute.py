@@ -725,13 +725,9 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
             phase = sum(np.moveaxis(o.phase_at(nu), 0, -1) * w for o, w in zip(molecular, weights))
             ratio = phase / weights.sum(axis=0) / geo.rayleigh_phase(nu)[..., None]
             outputs[0][k] *= ratio
-    if SS_NU_EDGE_FIT:
-        # The texels beyond the band hold its edge's light: refitted so that the run time's
-        # ν filter reads that light on the edge (parametrisation.fit_nu_edge).
-        valid = np.abs(nu4 - geo.nominal_scattering_coordinates(shape)[3]) < 1e-9
-        for table in outputs:
-            geo.fit_nu_edge(table, mu4, mu_s4, valid, ~valid)
+    # The texels beyond the band hold its edge's light: the first beyond each end refitted
+    # so that the run time's ν filter reads that light on the edge (fit_nu_edge).
+    valid = np.abs(nu4 - geo.nominal_scattering_coordinates(shape)[3]) < 1e-9
+    for table in outputs:
+        geo.fit_nu_edge(table, mu4, mu_s4, valid, ~valid)
     return outputs[0], outputs[1:]
-
-
-SS_NU_EDGE_FIT = True
