@@ -570,9 +570,6 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             r = r4[i, 0, 0, 0]
             mu_s_axis = mu_s4[i, 0, :, 0]                                  # (S,)
             mu_q, nu_q = sun_frame_directions(quad, mu_s_axis)             # (S, Q)
-            r_q = np.full(nu_q.shape, r)
-            mu_s_q = np.broadcast_to(mu_s_axis[:, None], nu_q.shape)
-            incident = order_radiance_directions(prev, r_q[:, 0], mu_s_axis, mu_q, nu_q)
 
             def add_ground(light, mu, mu_s, nu):
                 """The ground's reflected light added to the rays (μ, μ_s, ν) that hit it."""
@@ -584,7 +581,6 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
                                                             np.full(d.shape, r), mu[hits], d)
                                     * ground_irradiance(mu_s_g) * (albedo / np.pi))
 
-            add_ground(incident, mu_q, mu_s_q, nu_q)
             # Near the horizon the light changes much within a cell (the sky brightens
             # towards it, the ground below is darker or brighter), and its node's light
             # missed the cell's mean by −12…+13 % (Earth haze, 6.6 km, sun 30°, against the
@@ -592,20 +588,35 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             # horizon, weighted by their light): those cells take the mean of their 3 × 3
             # sub-directions (within 1.7 %). Not within CELL_MEAN_FROM_SUN of the sun, where
             # the cells are small and the forward-peaked aureole is better served by the node.
+            n_s, n_q = mu_q.shape
             mu_sub = sun_frame_directions(cell_dirs, mu_s_axis)[0].reshape(
-                mu_s_axis.size, *cell_w.shape)                                   # (S, Q, n)
+                n_s, *cell_w.shape)                                              # (S, Q, n)
             mu_h = -np.sqrt(max(1.0 - (R0 / r) ** 2, 0.0))                   # the horizon
             near = (np.abs(mu_sub - mu_h).min(axis=-1) < CELL_MEAN_NEAR_HORIZON) & far_from_sun
-            n_sub = mu_sub.shape[-1]
-            for si in np.flatnonzero(near.any(axis=1)):
-                qs = np.flatnonzero(near[si])
-                mu_c = mu_sub[si, qs].reshape(1, -1)
-                nu_c = cell_vec[qs, :, 2].reshape(1, -1)
-                light = order_radiance_directions(prev, r_q[si:si + 1, 0], mu_s_axis[si:si + 1],
-                                                  mu_c, nu_c)[0]
-                add_ground(light, mu_c[0], np.full(mu_c.shape[1], mu_s_axis[si]), nu_c[0])
-                incident[si, qs] = np.einsum("qk,qkl->ql", cell_w[qs],
-                                             light.reshape(qs.size, n_sub, -1))
+            # The near cells of each μ_s, padded to the same count M with its first one (the
+            # band holds about the same number of cells at every μ_s), so that the nodes and
+            # all the sub-directions are one lookup: each (r, μ_s) slab is filtered once
+            # (the lookup's cost per point), not once more per μ_s for the cells.
+            count = near.sum(axis=1)
+            n_m = int(count.max())
+            order_q = np.argsort(~near, axis=1, kind="stable")[:, :max(n_m, 1)]  # near first
+            slot = np.arange(order_q.shape[1])[None, :] < count[:, None]         # (S, M)
+            q_pad = np.where(slot, order_q, order_q[:, :1])
+            n_sub = cell_w.shape[1]
+            mu_c = np.take_along_axis(mu_sub, q_pad[..., None], axis=1).reshape(n_s, -1)
+            nu_c = cell_vec[q_pad, :, 2].reshape(n_s, -1)                        # (S, M·n)
+            if n_m == 0:
+                mu_c, nu_c = mu_c[:, :0], nu_c[:, :0]
+            mu_all = np.concatenate([mu_q, mu_c], axis=1)
+            nu_all = np.concatenate([nu_q, nu_c], axis=1)
+            light = order_radiance_directions(prev, np.full(n_s, r), mu_s_axis, mu_all, nu_all)
+            add_ground(light, mu_all, np.broadcast_to(mu_s_axis[:, None], mu_all.shape), nu_all)
+            incident = light[:, :n_q]
+            if n_m:
+                cell_light = np.einsum("smk,smkl->sml", cell_w[q_pad],
+                                       light[:, n_q:].reshape(n_s, n_m, n_sub, -1))
+                s_near, m_near = np.nonzero(slot)
+                incident[s_near, q_pad[s_near, m_near]] = cell_light[s_near, m_near]
             h = r - R0
             coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
             # J at the quadrature directions: Σ_c coef_c(λ) Σ_q K_c[λ,p,q] L_q(λ), one
