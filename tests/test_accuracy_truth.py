@@ -274,6 +274,25 @@ def test_mars_second_order_at_the_zenith(second_order_mars):
     assert np.all(np.abs(err) < 0.02), (direction, err)
 
 
+@pytest.mark.parametrize("direction", [(10000.0, 60.0, 0.0, 0.0),     # 10 km, the zenith
+                                       (10000.0, 60.0, 60.0, 180.0)])  # and 60° antisolar
+def test_mars_second_order_above_the_ground(second_order_mars, direction):
+    """The Martian second order seen from 10 km (sun 30° high) within 3 % of the order-2
+    quadrature. The orders ≥ 2 are integrated on the full grid's r texels (16 at
+    production; ``multiple_scattering.result_shape``), from J resampled in r
+    (``density_on_r``): on the coarse grid's 8, whose texels lie at 7.0 and 15.7 km here,
+    the radiance blended linearly between them was +9.4/+9.8/+10.1 % (R/G/B) at the
+    zenith and +2.3/+3.0/+4.7 % at 60° (Earth haze: +7.3/+7.6/+6.6 %), the sky's light
+    falling about exponentially with the observer's altitude; measured after:
+    −2.2/−2.0/−1.3 % and +0.2/+0.2/+0.2 % (Earth haze −0.1/−0.1/−0.3 %)."""
+    from tests.truth.order2_quadrature import order2_cached as order2
+
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    err = second_order_mars(*direction) / order2(truth, *direction) - 1.0
+    print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.03), (direction, err)
+
+
 def test_mars_second_order_takes_the_full_grids_nu_axis(second_order_mars):
     """A full grid finer in ν than the coarse one gets orders ≥ 2 that fine (production:
     the full grid's ν 24, the coarse grid's 16): 10° above the horizon away from a Martian

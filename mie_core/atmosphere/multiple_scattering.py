@@ -463,7 +463,7 @@ class MultipleScatteringResult:
         The shape of ``scattering``: :func:`result_shape`.
     scattering : ndarray
         (n_r, n_μ, n_μs, n_ν, L) radiance of orders 2..N on :func:`result_shape` (the coarse
-        grid with the full grid's ν axis).
+        grid with the full grid's r and ν axes).
     irradiance : ndarray
         (n_r, n_μs, L) indirect irradiance of orders 1..N−1 on the irradiance grid.
     order_energy : list
@@ -722,10 +722,10 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         q_e = np.minimum(e_last / np.maximum(e_prev, 1e-30), cap_e)
         total_e += e_last * (q_e / (1.0 - q_e))
     # The sum of orders ≥ 2 is the view-ray integral of the sum of their J (the integral is
-    # linear): done once, on the result grid, whose ν axis is as fine as the full grid's
-    # (:func:`result_shape`).
+    # linear): done once, on the result grid, whose r and ν axes are the full grid's
+    # (:func:`result_shape`; J resampled onto its r texels).
     out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
-    total_s = _integrate_density(out_atm, J_total, t_nodes,
+    total_s = _integrate_density(out_atm, density_on_r(atm, J_total, out_atm.shape), t_nodes,
                                  *scattering_coordinates(out_atm.shape),
                                  settings.multiple_scattering_steps)
     return MultipleScatteringResult(out_atm.shape, total_s, total_e, energies, order)
@@ -820,7 +820,8 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     # Isotropic: one value per (r, μ_s), the sun's frame with one node in t and in ψ.
     J = (sigma[:, None, :] * psi)[:, :, None, None, :]
     out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
-    total_s = _integrate_density(out_atm, J, np.zeros(1), *scattering_coordinates(out_atm.shape),
+    total_s = _integrate_density(out_atm, density_on_r(atm, J, out_atm.shape), np.zeros(1),
+                                 *scattering_coordinates(out_atm.shape),
                                  steps)
     # Ground and sky irradiance: hemisphere of single + multiple scattering.
     single = OrderTables(shape, 1, single_coarse[0], tuple(single_coarse[1]), atm.particles)
@@ -1113,6 +1114,46 @@ def _r_refinement(n_r: int, size: int) -> int:
     return max(1, min(want, afford))
 
 
+def density_on_r(atm: AtmosphereOptics, J: np.ndarray, target) -> np.ndarray:
+    """The scattering density J on ``atm``'s r texels resampled onto those of ``target``
+    (the same ρ bounds), as :func:`_integrate_density` refines it: ln(J/σ_s) by a monotone
+    cubic (:func:`pchip`) in the texel index (ρ), times σ_s at the new texels.
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The grid J was computed on (its densities give σ_s).
+    J : ndarray
+        (n_r, ...) scattering density [W·m⁻³·sr⁻¹·nm⁻¹], wavelengths last.
+    target : TableShape
+        The grid whose r texels are wanted.
+
+    Returns
+    -------
+    ndarray
+        (target's n_r, ...) float32, the same unit; ``J`` itself where the r axes agree.
+    """
+    r_c = scattering_coordinates(atm.shape)[0][:, 0, 0, 0]
+    r_f = scattering_coordinates(target)[0][:, 0, 0, 0]
+    if r_c.size == r_f.size and np.allclose(r_c, r_f):
+        return J
+    R0 = atm.shape.bottom_radius
+    rho_c, rho_f = (np.sqrt(np.maximum(r * r - R0 * R0, 0.0)) for r in (r_c, r_f))
+    x = np.interp(rho_f, rho_c, np.arange(r_c.size, dtype=float))
+    beta_sca = np.array([o.beta_sca for o in atm.optics])                 # (C, L)
+
+    def sigma(r):
+        rho = np.stack([dens(r - R0) for dens in atm.densities], axis=-1)   # (n, C)
+        return np.maximum(rho @ beta_sca, 1e-30)                            # (n, L)
+
+    extra = (1,) * (J.ndim - 2)
+    log_ratio = (np.log(np.maximum(J, TINY_RADIANCE))
+                 - np.log(sigma(r_c)).reshape((r_c.size,) + extra + (-1,)))
+    out = np.exp(pchip(np.arange(r_c.size, dtype=float), log_ratio, x))
+    out *= sigma(r_f).reshape((r_f.size,) + extra + (-1,))
+    return out.astype(np.float32)
+
+
 def resampling_coordinates(shape):
     """(r, μ, μ_s, ν, hits_ground) at which the full grid samples the coarse grid's orders ≥ 2.
 
@@ -1267,15 +1308,20 @@ def _extend_beyond_band(table, valid, passes: int = 2):
 
 def result_shape(shape, settings):
     """The grid of the multiple-scattering result: the coarse grid (``shape``) with as many
-    ν texels as the full grid (or the coarse grid, if it has more).
+    r and ν texels as the full grid (or the coarse grid, if it has more).
 
-    Why: the orders ≥ 2 of forward-peaked particles keep an aureole and the dust's
+    Why ν: the orders ≥ 2 of forward-peaked particles keep an aureole and the dust's
     backscatter lobe, both sharper than the coarse ν axis; the full grid resampled from 16
     coarse ν texels is piecewise linear between them whatever its own ν count (the horizon
     away from a Martian sun 4° high, in the 157–180° texel: order 2 18 % low; 17° from a sun
-    30° high 6–16 % high, against the order-2 quadrature). The iteration itself stays on the
-    coarse grid (the next order's incident light is integrated over the sphere, which
-    smooths it); only the sum of J over the orders is integrated on this grid.
+    30° high 6–16 % high, against the order-2 quadrature). Why r: the sky's light falls
+    about exponentially with the observer's altitude, and the full grid blended it linearly
+    between the coarse r texels (production: 8, at 6.6 and 14.8 km around 10 km on Earth):
+    the order 2 seen from 10 km +7 % (Earth haze) and +10 % (Mars dust) at the zenith
+    against the order-2 quadrature; on the full grid's 16 within 2.2 %. The iteration itself
+    stays on the coarse grid (the next order's incident light is integrated over the
+    sphere, which smooths it); only the sum of J over the orders is integrated on this
+    grid, J resampled onto its r texels by :func:`density_on_r`.
 
     Parameters
     ----------
@@ -1289,6 +1335,7 @@ def result_shape(shape, settings):
     TableShape
     """
     n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    n_r = max(n_r, int(settings.scattering_size[0]))
     n_nu = max(n_nu, int(settings.scattering_size[3]))
     return dataclasses.replace(shape, scattering=(n_r, n_mu, n_mu_s, n_nu))
 
