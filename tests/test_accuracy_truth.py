@@ -280,7 +280,7 @@ def test_mars_second_order_above_the_ground(second_order_mars, direction):
     """The Martian second order seen from 10 km (sun 30° high) within 3 % of the order-2
     quadrature. The orders ≥ 2 are integrated on the full grid's r texels (16 at
     production; ``multiple_scattering.result_shape``), from J resampled in r
-    (``density_on_r``): on the coarse grid's (then 8, whose texels lie at 7.0 and 15.7 km here),
+    (``density_on_r``): on the coarse grid's 8, whose texels lie at 7.0 and 15.7 km here,
     the radiance blended linearly between them was +9.4/+9.8/+10.1 % (R/G/B) at the
     zenith and +2.3/+3.0/+4.7 % at 60° (Earth haze: +7.3/+7.6/+6.6 %), the sky's light
     falling about exponentially with the observer's altitude; measured after:

@@ -1106,8 +1106,7 @@ def _mu_s_levels(mu_s_axis: np.ndarray) -> np.ndarray:
 
 def _r_refinement(n_r: int, size: int) -> int:
     """Levels per coarse r interval of the view-ray integral's J table: enough for about
-    R_REFINE_LEVELS intervals in all (production's coarse 10 texels: 3 per interval, 28
-    levels; its result grid's 16: 2, 31),
+    R_REFINE_LEVELS intervals in all (production's 8 texels: 4 per interval, 29 levels),
     within R_REFINE_BYTES for a table of ``size`` values on the n_r coarse levels (the
     reference tier's larger table gets fewer)."""
     want = max(1, -(-R_REFINE_LEVELS // max(n_r - 1, 1)))
@@ -1317,7 +1316,7 @@ def result_shape(shape, settings):
     away from a Martian sun 4° high, in the 157–180° texel: order 2 18 % low; 17° from a sun
     30° high 6–16 % high, against the order-2 quadrature). Why r: the sky's light falls
     about exponentially with the observer's altitude, and the full grid blended it linearly
-    between the coarse r texels (production then: 8, at 6.6 and 14.8 km around 10 km on Earth):
+    between the coarse r texels (production: 8, at 6.6 and 14.8 km around 10 km on Earth):
     the order 2 seen from 10 km +7 % (Earth haze) and +10 % (Mars dust) at the zenith
     against the order-2 quadrature; on the full grid's 16 within 2.2 %. The iteration itself
     stays on the coarse grid (the next order's incident light is integrated over the

@@ -103,17 +103,7 @@ class BakeSettings:
     # earth-bruneton 0.26 / 0.98, 1.12 → 0.24 / 2.15, 0.99 (the max: 1° above the horizon
     # away from a sun 1.2° high, where Earth's order 2 is 5–6 % too bright against the
     # order-2 quadrature and the coarser μ_s had hidden it).
-    # r 10 rather than 8 (issue 13): J near the ground changes within the first coarse r
-    # interval (0–1.6 km on Earth with 8 texels) in a way no interpolation between its ends
-    # follows — earth-haze, 0.5° above the horizon towards a sun 30° high, J −6…−10 % at
-    # 0.1–0.8 km against the order-2 quadrature's. All orders against the Monte Carlo,
-    # daytime mean / max %: earth-bruneton 0.22 / 1.25 → 0.21 / 0.93, earth-clear 0.26 / 1.64
-    # → 0.23 / 1.29, earth-haze 0.39 / 3.41 → 0.33 / 2.90, mars-dust 0.67 / 3.11 → 0.67 /
-    # 3.39, mars-costa 0.26 / 1.95 → 0.24 / 1.69, mars-collienne 0.22 / 1.06 → 0.21 / 1.06
-    # (r 12: 0.21 / 0.82, 0.22 / 1.13, 0.33 / 2.52, 0.67 / 4.60 — the Martian horizon away
-    # from a high sun, whose J crosses the horizon's knee between θ' nodes, got worse);
-    # the bake +2.5–3 s (mars-dust 20.6 → 23.1 s, earth-haze 22.6 → 25.9 s).
-    multiple_scattering_size: tuple[int, int, int, int] = (10, 64, 32, 16)
+    multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 32, 16)
     multiple_scattering_steps: int = 24
     directions: tuple[int, int] = (24, 48)
     order_threshold: float = 1e-4
