@@ -1107,7 +1107,8 @@ def _mu_s_levels(mu_s_axis: np.ndarray) -> np.ndarray:
 def _r_refinement(n_r: int, size: int) -> int:
     """Levels per coarse r interval of the view-ray integral's J table: enough for about
     R_REFINE_LEVELS intervals in all (production's coarse 8 texels: 4 per interval, 29
-    levels; its result grid's 16: 2, 31),
+    levels; its result grid's 16 with ν 24: 1, the bound below already met by 16 levels
+    of J resampled by :func:`density_on_r`),
     within R_REFINE_BYTES for a table of ``size`` values on the n_r coarse levels (the
     reference tier's larger table gets fewer)."""
     want = max(1, -(-R_REFINE_LEVELS // max(n_r - 1, 1)))
