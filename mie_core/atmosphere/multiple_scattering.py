@@ -986,7 +986,12 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
                        else pchip(np.arange(n_r, dtype=float), log_ratio[:, j], x_fine))
     del log_ratio
     flat = table.reshape(-1, n_lambda)
-    out = np.zeros(r4.shape + (n_lambda,))
+    # float32, as the sums it receives and the single scattering's tables: float64 held the
+    # same values at twice the memory (the result grid's, 16 r: 94 MB) and the next order's
+    # lookups of it ran on float64 slabs. Bundles within 2.2e-6 relative; the bake's peak
+    # 815–822 → 754–771 MiB, its multiple scattering 11.5–15.4 → 9.9–14.2 s (×2 interleaved,
+    # mars-dust and earth-haze at production).
+    out = np.zeros(r4.shape + (n_lambda,), np.float32)
     n_samples = steps + 1
     dpsi = 2.0 * np.pi / n_psi
     nominal = geo.nominal_scattering_coordinates(shape)[3]
