@@ -599,24 +599,21 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             # (the lookup's cost per point), not once more per μ_s for the cells.
             count = near.sum(axis=1)
             n_m = int(count.max())
-            order_q = np.argsort(~near, axis=1, kind="stable")[:, :max(n_m, 1)]  # near first
+            order_q = np.argsort(~near, axis=1, kind="stable")[:, :n_m]          # near first
             slot = np.arange(order_q.shape[1])[None, :] < count[:, None]         # (S, M)
             q_pad = np.where(slot, order_q, order_q[:, :1])
             n_sub = cell_w.shape[1]
             mu_c = np.take_along_axis(mu_sub, q_pad[..., None], axis=1).reshape(n_s, -1)
             nu_c = cell_vec[q_pad, :, 2].reshape(n_s, -1)                        # (S, M·n)
-            if n_m == 0:
-                mu_c, nu_c = mu_c[:, :0], nu_c[:, :0]
             mu_all = np.concatenate([mu_q, mu_c], axis=1)
             nu_all = np.concatenate([nu_q, nu_c], axis=1)
             light = order_radiance_directions(prev, np.full(n_s, r), mu_s_axis, mu_all, nu_all)
             add_ground(light, mu_all, np.broadcast_to(mu_s_axis[:, None], mu_all.shape), nu_all)
             incident = light[:, :n_q]
-            if n_m:
-                cell_light = np.einsum("smk,smkl->sml", cell_w[q_pad],
-                                       light[:, n_q:].reshape(n_s, n_m, n_sub, -1))
-                s_near, m_near = np.nonzero(slot)
-                incident[s_near, q_pad[s_near, m_near]] = cell_light[s_near, m_near]
+            cell_light = np.einsum("smk,smkl->sml", cell_w[q_pad],
+                                   light[:, n_q:].reshape(n_s, n_m, n_sub, -1))
+            s_near, m_near = np.nonzero(slot)
+            incident[s_near, q_pad[s_near, m_near]] = cell_light[s_near, m_near]
             h = r - R0
             coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
             # J at the quadrature directions: Σ_c coef_c(λ) Σ_q K_c[λ,p,q] L_q(λ), one
@@ -932,18 +929,12 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     _, _, n_t, n_psi, n_lambda = J.shape
     beta_sca = np.array([o.beta_sca for o in atm.optics])             # (C, L)
 
-    def sigma(rho):
-        """σ_s (..., L) [1/m] from the constituents' densities (..., C)."""
-        return np.maximum(rho @ beta_sca, 1e-30)
-
     # J at the θ' of each ν texel and of SUB − 1 more between two (_log_interpolate_t), per
     # unit σ_s: (n_r, n_μs, n_θ, n_ψ, L). A ray inside the band is at its texel's ν; one
     # outside (clamped, see below) takes the nearest of these.
     n_theta = SUB * (n_nu - 1) + 1
     theta_axis = np.arccos(np.clip(geo.nu_from_unit(np.arange(n_theta) / (n_theta - 1)), -1.0, 1.0))
     t_theta = np.sqrt(theta_axis / np.pi)
-    rho_texels = np.stack([dens(r4[:, 0, 0, 0] - shape.bottom_radius)
-                           for dens in atm.densities], axis=-1)
     # Interpolated in ln(J/σ_s): geometric in ψ and μ_s, and in r on a finer axis. J/σ_s,
     # the phase-weighted mean radiance, changes exponentially with altitude where the air
     # is optically thick (the sunlight that reaches down into a dust storm, τ ≈ 5, falls
@@ -970,7 +961,7 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     refine = _r_refinement(n_r, n_r * n_sf * n_theta * n_half * n_lambda)
     n_rf = (n_r - 1) * refine + 1
     x_fine = np.arange(n_rf) / refine                     # coarse texel index of each level
-    log_sig = np.log(sigma(rho_texels))                                   # (n_r, L)
+    log_sig = np.log(_scattering_coefficient(atm, r4[:, 0, 0, 0]))       # (n_r, L)
     # One coarse r texel at a time, then one μ_s level at a time, into the float32 table:
     # the float64 temporaries stay small.
     log_ratio = np.empty((n_r, n_sf, n_theta, n_half, n_lambda), np.float32)
@@ -1147,18 +1138,20 @@ def density_on_r(atm: AtmosphereOptics, J: np.ndarray, target) -> np.ndarray:
     R0 = atm.shape.bottom_radius
     rho_c, rho_f = (np.sqrt(np.maximum(r * r - R0 * R0, 0.0)) for r in (r_c, r_f))
     x = np.interp(rho_f, rho_c, np.arange(r_c.size, dtype=float))
-    beta_sca = np.array([o.beta_sca for o in atm.optics])                 # (C, L)
-
-    def sigma(r):
-        rho = np.stack([dens(r - R0) for dens in atm.densities], axis=-1)   # (n, C)
-        return np.maximum(rho @ beta_sca, 1e-30)                            # (n, L)
-
     extra = (1,) * (J.ndim - 2)
     log_ratio = (np.log(np.maximum(J, TINY_RADIANCE))
-                 - np.log(sigma(r_c)).reshape((r_c.size,) + extra + (-1,)))
+                 - np.log(_scattering_coefficient(atm, r_c)).reshape((r_c.size,) + extra + (-1,)))
     out = np.exp(pchip(np.arange(r_c.size, dtype=float), log_ratio, x))
-    out *= sigma(r_f).reshape((r_f.size,) + extra + (-1,))
+    out *= _scattering_coefficient(atm, r_f).reshape((r_f.size,) + extra + (-1,))
     return out.astype(np.float32)
+
+
+def _scattering_coefficient(atm: AtmosphereOptics, r) -> np.ndarray:
+    """σ_s (n, L) [1/m] of all constituents at radii ``r`` (n,) [m], at least 1e-30 (its
+    logarithm is taken: J/σ_s is what the view-ray integral interpolates)."""
+    rho = np.stack([dens(np.asarray(r) - atm.shape.bottom_radius) for dens in atm.densities],
+                   axis=-1)                                                  # (n, C)
+    return np.maximum(rho @ np.array([o.beta_sca for o in atm.optics]), 1e-30)
 
 
 def resampling_coordinates(shape):
