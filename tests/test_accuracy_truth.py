@@ -279,18 +279,43 @@ def test_mars_second_order_at_the_zenith(second_order_mars):
 def test_mars_second_order_above_the_ground(second_order_mars, direction):
     """The Martian second order seen from 10 km (sun 30° high) within 3 % of the order-2
     quadrature. The orders ≥ 2 are integrated on the full grid's r texels (16 at
-    production; ``multiple_scattering.result_shape``), from J resampled in r
-    (``density_on_r``): on the coarse grid's 8, whose texels lie at 7.0 and 15.7 km here,
+    production; ``multiple_scattering.result_shape``), from J on the coarse grid's r
+    texels refined in r by the integral: on the coarse grid's 8, at 7.0 and 15.7 km here,
     the radiance blended linearly between them was +9.4/+9.8/+10.1 % (R/G/B) at the
     zenith and +2.3/+3.0/+4.7 % at 60° (Earth haze: +7.3/+7.6/+6.6 %), the sky's light
     falling about exponentially with the observer's altitude; measured after:
-    −2.2/−2.0/−1.3 % and +0.2/+0.2/+0.2 % (Earth haze −0.1/−0.1/−0.3 %)."""
+    −2.0/−1.9/−1.3 % and +0.2/+0.2/+0.2 % (Earth haze −0.2/−0.2/−0.3 %)."""
     from tests.truth.order2_quadrature import order2_cached as order2
 
     truth = from_preset("mars-dust", WAVELENGTHS)
     err = second_order_mars(*direction) / order2(truth, *direction) - 1.0
     print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
     assert np.all(np.abs(err) < 0.03), (direction, err)
+
+
+@pytest.fixture(scope="module")
+def second_order_earth(stage_cache, single_earth):
+    """Order 2 alone of the production tables of ``earth-clear``."""
+    orders_2 = _sky("earth-clear", stage_cache, 2)
+    return lambda *d: orders_2(*d) - single_earth(*d)
+
+
+def test_earth_second_order_at_the_horizon(second_order_earth):
+    """Earth's second order 1° above the horizon towards a sun 30° high within 2 % of the
+    order-2 quadrature (``earth-clear``). The haze (scale height 1.2 km) lives within the
+    coarse grid's lowest r interval (0–1.6 km), where J changes its shape with the altitude
+    beyond any interpolation between the interval's ends: interpolated, order 2 was
+    −3.0/−2.9/−1.9 % (R/G/B; earth-haze −7.0/−7.2/−6.2 %); with J and each order's
+    radiance also at the interval's midpoint
+    (``multiple_scattering.splits_ground_interval``) −1.0/−1.1/−1.0 % (earth-haze
+    −3.1/−2.9/−2.6 %)."""
+    from tests.truth.order2_quadrature import order2_cached as order2
+
+    direction = (0.0, 60.0, 89.0, 0.0)
+    truth = from_preset("earth-clear", WAVELENGTHS)
+    err = second_order_earth(*direction) / order2(truth, *direction) - 1.0
+    print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.02), (direction, err)
 
 
 def test_mars_second_order_takes_the_full_grids_nu_axis(second_order_mars):

@@ -531,7 +531,14 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     prev = OrderTables(shape, 1, single_coarse[0], tuple(single_coarse[1]), atm.particles)
 
     r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
+    # J and each order's radiance at the coarse grid's r rows ``rows`` (all but where the
+    # lowest interval is split: density_rows); the rows between are blended (_fill_rows).
     n_r = shape.scattering[0]
+    rows = density_rows(n_r, n_r != settings.multiple_scattering_size[0])
+    j_r = r4[rows, 0, 0, 0].copy()
+    n_j = j_r.size
+    coarse_rows = tuple(a[rows] for a in (r4, mu4, mu_s4, nu4, ground4))
+    mu_s_axis = mu_s4[0, 0, :, 0]                                          # (S,)
     # J is gathered and interpolated on a quadrature centred on the sun (see
     # :func:`sun_quadrature`), and the irradiance integrated on the same directions.
     quad = sun_quadrature(*settings.directions)
@@ -551,24 +558,24 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         return direct_irradiance(atm, optical_length, np.full_like(mu_s_g, R0), mu_s_g)
 
     ground_irradiance = ground_irradiance_direct
-    J_total = np.zeros((n_r, mu_s4.shape[2]) + tuple(settings.directions) + (n_lambda,),
+    J_total = np.zeros((n_j, mu_s_axis.size) + tuple(settings.directions) + (n_lambda,),
                        np.float32)
     total_e = np.zeros(r_irr.shape + (n_lambda,))
     single_energy = float(np.mean(single_coarse[0] @ lum))
     energies = []
-    j_mean = []                  # mean J of each order over directions, (n_r, n_μs, L)
+    j_mean = []                  # mean J of each order over directions, (n_j, n_μs, L)
     e_prev = e_last = None       # the last two orders' irradiance, for the tail's ratio
     n_orders = settings.orders
     steps_total = max(n_orders - 1, 1)
     order = 1
     while order < n_orders:
         order += 1
-        # 1. scattering density J_n on the coarse grid.
-        J = np.zeros((n_r, mu_s4.shape[2]) + tuple(settings.directions) + (n_lambda,), np.float32)
+        # 1. scattering density J_n at J's r levels and the coarse μ_s texels.
+        J = np.zeros((n_j, mu_s_axis.size) + tuple(settings.directions) + (n_lambda,),
+                     np.float32)
         def density(i, prev=prev, ground_irradiance=ground_irradiance):
-            # J at the r texel i, one per thread (lookups and BLAS release the GIL).
-            r = r4[i, 0, 0, 0]
-            mu_s_axis = mu_s4[i, 0, :, 0]                                  # (S,)
+            # J at the r level i, one per thread (lookups and BLAS release the GIL).
+            r = j_r[i]
             mu_q, nu_q = sun_frame_directions(quad, mu_s_axis)             # (S, Q)
 
             def add_ground(light, mu, mu_s, nu):
@@ -642,7 +649,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
                 j_quad += part * coef[c]
             J[i] = j_quad.reshape(J.shape[1:])
 
-        run_chunks(density, range(n_r))
+        run_chunks(density, range(n_j))
         J_total += J
         J_prev, J_last = (None, J) if order == 2 else (J_last, J)
         j_mean.append(J.mean(axis=(2, 3), dtype=np.float64))                # (R, S, L)
@@ -683,8 +690,9 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             if progress is not None:
                 progress(1.0)
             break
-        delta_s = _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4,
-                                     settings.multiple_scattering_steps)
+        delta_s = _fill_rows(_integrate_density(atm, J, j_r, t_nodes, *coarse_rows,
+                                                settings.multiple_scattering_steps, rows=rows),
+                             rows, n_r)
         energies.append(float(np.mean(delta_s @ lum)))
         # The next order reflects this order's irradiance at the ground.
         ground_irradiance = _ground_lookup(shape, r_irr, mu_s_irr, delta_e)
@@ -719,10 +727,10 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         q_e = np.minimum(e_last / np.maximum(e_prev, 1e-30), cap_e)
         total_e += e_last * (q_e / (1.0 - q_e))
     # The sum of orders ≥ 2 is the view-ray integral of the sum of their J (the integral is
-    # linear): done once, on the result grid, whose r and ν axes are the full grid's
-    # (:func:`result_shape`; J resampled onto its r texels).
+    # linear): done once, for the observers of the result grid, whose r and ν axes are the
+    # full grid's (:func:`result_shape`), from J on its own r axis.
     out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
-    total_s = _integrate_density(out_atm, density_on_r(atm, J_total, out_atm.shape), t_nodes,
+    total_s = _integrate_density(out_atm, J_total, j_r, t_nodes,
                                  *scattering_coordinates(out_atm.shape),
                                  settings.multiple_scattering_steps)
     return MultipleScatteringResult(out_atm.shape, total_s, total_e, energies, order)
@@ -817,7 +825,7 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     # Isotropic: one value per (r, μ_s), the sun's frame with one node in t and in ψ.
     J = (sigma[:, None, :] * psi)[:, :, None, None, :]
     out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
-    total_s = _integrate_density(out_atm, density_on_r(atm, J, out_atm.shape), np.zeros(1),
+    total_s = _integrate_density(out_atm, J, r_axis, np.zeros(1),
                                  *scattering_coordinates(out_atm.shape),
                                  steps)
     # Ground and sky irradiance: hemisphere of single + multiple scattering.
@@ -862,7 +870,7 @@ CELL_MEAN_FROM_SUN = np.radians(20.0)
 SUB = 4   # θ' samples per ν texel of the J lookup (:func:`_integrate_density`)
 
 
-def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
+def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps, rows=None):
     """ΔS_n at every coarse texel: ∫ T(observer → x) J(x) ds along the view ray, segment by
     segment with the energy-conserving factor of :func:`mie_core.atmosphere.precompute.segment_transmittance`.
 
@@ -907,13 +915,20 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     atm : AtmosphereOptics
         On the coarse grid.
     J : ndarray
-        (n_r, n_μs, n_t, n_ψ, L) scattering density [W·m⁻³·sr⁻¹·nm⁻¹] in the sun's frame.
+        (n_j, n_μs, n_t, n_ψ, L) scattering density [W·m⁻³·sr⁻¹·nm⁻¹] in the sun's frame,
+        on the μ_s texels of ``atm``'s grid.
+    j_r : ndarray
+        (n_j,) increasing radii [m] of J's first axis (:func:`density_rows`), from the
+        ground to the top: J's own r axis, not necessarily the observers' (``r4``).
     t_nodes : ndarray
         (n_t,) increasing t = √(θ'/π) of J's third axis (held constant beyond the ends).
     r4, mu4, mu_s4, nu4, ground4 : ndarray
-        The coarse texels (:func:`~mie_core.atmosphere.parametrisation.scattering_coordinates`).
+        The observers' texels (:func:`~mie_core.atmosphere.parametrisation.scattering_coordinates`
+        of ``atm``'s grid, or its r rows ``rows``).
     steps : int
         Integration steps along each view ray.
+    rows : ndarray, optional
+        The texel indices along r of ``r4`` … in ``atm``'s grid (default: all).
 
     Returns
     -------
@@ -925,7 +940,7 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
                                                 segment_transmittance, segment_weights)
 
     shape = atm.shape
-    n_r, n_mu, n_mu_s, n_nu = shape.scattering
+    n_r, n_mu, n_mu_s, n_nu = r4.shape
     _, _, n_t, n_psi, n_lambda = J.shape
     beta_sca = np.array([o.beta_sca for o in atm.optics])             # (C, L)
 
@@ -958,14 +973,19 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     # Only the azimuths ψ ∈ [0, π] about the sun: J is even in ψ (the sun's vertical plane is
     # a mirror, sun_quadrature's ψ_i and ψ_{n−1−i} are mirror images), half the table.
     n_half = n_psi // 2 + n_psi % 2
-    refine = _r_refinement(n_r, n_r * n_sf * n_theta * n_half * n_lambda)
-    n_rf = (n_r - 1) * refine + 1
-    x_fine = np.arange(n_rf) / refine                     # coarse texel index of each level
-    log_sig = np.log(_scattering_coefficient(atm, r4[:, 0, 0, 0]))       # (n_r, L)
-    # One coarse r texel at a time, then one μ_s level at a time, into the float32 table:
+    n_j = j_r.size
+    refine = _r_refinement(n_j, n_j * n_sf * n_theta * n_half * n_lambda)
+    n_rf = (n_j - 1) * refine + 1
+    # The refined levels: ``refine`` per interval of J's r axis, equally spaced in
+    # ρ = √(r² − R²) (the grid's own r coordinate) within each.
+    R0 = shape.bottom_radius
+    rho_j = np.sqrt(np.maximum(j_r * j_r - R0 * R0, 0.0))
+    rho_fine = np.interp(np.arange(n_rf) / refine, np.arange(n_j, dtype=float), rho_j)
+    log_sig = np.log(_scattering_coefficient(atm, j_r))                  # (n_j, L)
+    # One J level at a time, then one μ_s level at a time, into the float32 table:
     # the float64 temporaries stay small.
-    log_ratio = np.empty((n_r, n_sf, n_theta, n_half, n_lambda), np.float32)
-    for i in range(n_r):
+    log_ratio = np.empty((n_j, n_sf, n_theta, n_half, n_lambda), np.float32)
+    for i in range(n_j):
         part = _log_interpolate_t(J[i, :, :, :n_half], t_nodes, t_theta) - log_sig[i]
         np.maximum(part, np.log(TINY_RADIANCE), out=part)
         log_ratio[i] = (part if n_sf == n_mu_s
@@ -974,7 +994,7 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     table = np.empty((n_rf,) + log_ratio.shape[1:], np.float32)
     for j in range(n_sf):
         table[:, j] = (log_ratio[:, j] if refine == 1
-                       else pchip(np.arange(n_r, dtype=float), log_ratio[:, j], x_fine))
+                       else pchip(rho_j, log_ratio[:, j], rho_fine))
     del log_ratio
     flat = table.reshape(-1, n_lambda)
     # float32, as the sums it receives and the single scattering's tables: float64 held the
@@ -986,6 +1006,8 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
     n_samples = steps + 1
     dpsi = 2.0 * np.pi / n_psi
     nominal = geo.nominal_scattering_coordinates(shape)[3]
+    if rows is not None:
+        nominal = nominal[rows]
     nu_rays = np.where(nominal > np.cos(NOMINAL_NU_WITHIN), nominal, nu4)    # each texel's ray
     per_mu = max(1, int(1_000_000 * n_r * n_mu
                         // (distinct_ray_count(nu_rays) * n_samples * n_lambda)))
@@ -1011,11 +1033,10 @@ def _integrate_density(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
         ends[..., :-1, :] += w0 * g
         ends[..., 1:, :] += w1 * g
         middles = (wm * g).astype(np.float32)
-        # r filter of each sample (shared by all its (μ_s, ν)).
-        _, _, _, u_r = geo.scattering_uvwz(shape, m.r, m.mu, 1.0, 1.0,
-                                           np.broadcast_to(ground, m.r.shape))
-        # The refined r level: the coarse texel coordinate (texel-centred) times ``refine``.
-        x_r = np.clip(u_r * n_r - 0.5, 0.0, n_r - 1.0) * refine
+        # r filter of each sample (shared by all its (μ_s, ν)): its refined level, linear
+        # in ρ between them.
+        rho = np.sqrt(np.maximum(m.r * m.r - R0 * R0, 0.0))
+        x_r = np.interp(rho, rho_fine, np.arange(n_rf, dtype=float))
         i_r = np.minimum(np.floor(x_r), n_rf - 2).astype(np.intp)       # (m, 1, 1, S+1)
         f_r = x_r - i_r
         # Only each μ row's distinct rays (precompute.distinct_rays): outside the band and
@@ -1101,49 +1122,78 @@ def _mu_s_levels(mu_s_axis: np.ndarray) -> np.ndarray:
 
 
 def _r_refinement(n_r: int, size: int) -> int:
-    """Levels per coarse r interval of the view-ray integral's J table: enough for about
-    R_REFINE_LEVELS intervals in all (production's coarse 8 texels: 4 per interval, 29
-    levels; its result grid's 16 with ν 24: 1, the bound below already met by 16 levels
-    of J resampled by :func:`density_on_r`),
-    within R_REFINE_BYTES for a table of ``size`` values on the n_r coarse levels (the
-    reference tier's larger table gets fewer)."""
+    """Levels per interval of J's r axis (n_r levels) in the view-ray integral's J table:
+    enough for about R_REFINE_LEVELS intervals in all (production's 8: 4 per interval, 29
+    levels, for the coarse orders and the result grid's sum alike), within R_REFINE_BYTES
+    for a table of ``size`` values on the n_r levels (the reference tier's larger table
+    gets fewer)."""
     want = max(1, -(-R_REFINE_LEVELS // max(n_r - 1, 1)))
     afford = int(R_REFINE_BYTES // (4.0 * size / n_r) - 1) // max(n_r - 1, 1)
     return max(1, min(want, afford))
 
 
-def density_on_r(atm: AtmosphereOptics, J: np.ndarray, target) -> np.ndarray:
-    """The scattering density J on ``atm``'s r texels resampled onto those of ``target``
-    (the same ρ bounds), as :func:`_integrate_density` refines it: ln(J/σ_s) by a monotone
-    cubic (:func:`pchip`) in the texel index (ρ), times σ_s at the new texels.
+def splits_ground_interval(atm: AtmosphereOptics, n_r: int) -> bool:
+    """Whether the lowest interval of the orders ≥ 2's r axis (``n_r`` texels, uniform in
+    ρ = √(r² − R²)) is split in two: when some constituent's density falls by more than a
+    factor e within it (a haze of scale height 1.2 km under Earth's first interval, 0–1.6
+    km at production; no Martian dust or gas, H ≥ 3.2 km).
+
+    Why: J changes its shape with the altitude within such a layer in a way no
+    interpolation between the interval's ends follows — against the order-2 quadrature's
+    J, earth-haze (sun 1°, 175° from it) +7…+9 % at 0.1–0.6 km, J at the texels within
+    0.3 %. With J and each order's radiance also at the midpoint, the Earth presets'
+    daytime maxima against the Monte Carlo 1.27 / 1.66 / 3.42 → 0.88 / 1.03 / 2.30 %
+    (earth-bruneton, -clear, -haze). On Mars the same split took mars-dust's maximum 3.10
+    → 5.12 % and its twilight mean 1.53 → 1.95 %: its horizon's J errs at the θ' nodes
+    themselves (+4.5 % 13° above the horizon away from a sun 60° high), which the
+    interval's interpolation had partly offset — and no Martian layer calls for the split.
 
     Parameters
     ----------
     atm : AtmosphereOptics
-        The grid J was computed on (its densities give σ_s).
-    J : ndarray
-        (n_r, ...) scattering density [W·m⁻³·sr⁻¹·nm⁻¹], wavelengths last.
-    target : TableShape
-        The grid whose r texels are wanted.
+        The atmosphere (its densities and radii [m]).
+    n_r : int
+        r texels of the orders ≥ 2's grid (``settings.multiple_scattering_size[0]``).
 
     Returns
     -------
-    ndarray
-        (target's n_r, ...) float32, the same unit; ``J`` itself where the r axes agree.
+    bool
     """
-    r_c = scattering_coordinates(atm.shape)[0][:, 0, 0, 0]
-    r_f = scattering_coordinates(target)[0][:, 0, 0, 0]
-    if r_c.size == r_f.size and np.allclose(r_c, r_f):
-        return J
-    R0 = atm.shape.bottom_radius
-    rho_c, rho_f = (np.sqrt(np.maximum(r * r - R0 * R0, 0.0)) for r in (r_c, r_f))
-    x = np.interp(rho_f, rho_c, np.arange(r_c.size, dtype=float))
-    extra = (1,) * (J.ndim - 2)
-    log_ratio = (np.log(np.maximum(J, TINY_RADIANCE))
-                 - np.log(_scattering_coefficient(atm, r_c)).reshape((r_c.size,) + extra + (-1,)))
-    out = np.exp(pchip(np.arange(r_c.size, dtype=float), log_ratio, x))
-    out *= _scattering_coefficient(atm, r_f).reshape((r_f.size,) + extra + (-1,))
-    return out.astype(np.float32)
+    if n_r < 2:
+        return False
+    R0, R1 = atm.shape.bottom_radius, atm.shape.top_radius
+    rho_1 = np.sqrt(R1 * R1 - R0 * R0) / (n_r - 1)
+    h_1 = np.sqrt(rho_1 * rho_1 + R0 * R0) - R0             # top of the lowest interval [m]
+    for dens in atm.densities:
+        ground, top = (float(np.ravel(dens(np.array([h])))[0]) for h in (0.0, h_1))
+        if ground > 0.0 and top < ground / np.e:
+            return True
+    return False
+
+
+def density_rows(n_r: int, split: bool) -> np.ndarray:
+    """The texel indices along r (of a coarse grid of ``n_r`` texels) where the orders ≥ 2
+    compute J and their own radiance: every one, or — on a grid doubled by
+    :func:`coarse_optics` for a split lowest interval — the first three (the interval's
+    ends and its midpoint) and every other one above."""
+    if not split:
+        return np.arange(n_r)
+    return np.concatenate([[0, 1], np.arange(2, n_r, 2)])
+
+
+def _fill_rows(table: np.ndarray, rows: np.ndarray, n_r: int) -> np.ndarray:
+    """(n_r, ...) from ``table`` on the texel rows ``rows`` (increasing, the first and the
+    last included): each row between two computed ones their linear blend in the texel
+    index — what the lookup's own linear r filter of the undoubled grid gives there."""
+    if rows.size == n_r:
+        return table
+    out = np.empty((n_r,) + table.shape[1:], table.dtype)
+    out[rows] = table
+    for i in np.setdiff1d(np.arange(n_r), rows):
+        k = int(np.searchsorted(rows, i))
+        f = (i - rows[k - 1]) / (rows[k] - rows[k - 1])
+        out[i] = (1.0 - f) * table[k - 1] + f * table[k]
+    return out
 
 
 def _scattering_coefficient(atm: AtmosphereOptics, r) -> np.ndarray:
@@ -1320,8 +1370,9 @@ def result_shape(shape, settings):
     the order 2 seen from 10 km +7 % (Earth haze) and +10 % (Mars dust) at the zenith
     against the order-2 quadrature; on the full grid's 16 within 2.2 %. The iteration itself
     stays on the coarse grid (the next order's incident light is integrated over the
-    sphere, which smooths it); only the sum of J over the orders is integrated on this
-    grid, J resampled onto its r texels by :func:`density_on_r`.
+    sphere, which smooths it); only the sum of J over the orders is integrated for this
+    grid's observers, from J on its own r axis (:func:`density_rows`), refined in r by the
+    integral as every order's.
 
     Parameters
     ----------
@@ -1334,8 +1385,8 @@ def result_shape(shape, settings):
     -------
     TableShape
     """
-    n_r, n_mu, n_mu_s, n_nu = shape.scattering
-    n_r = max(n_r, int(settings.scattering_size[0]))
+    _, n_mu, n_mu_s, n_nu = shape.scattering
+    n_r = max(int(settings.multiple_scattering_size[0]), int(settings.scattering_size[0]))
     n_nu = max(n_nu, int(settings.scattering_size[3]))
     return dataclasses.replace(shape, scattering=(n_r, n_mu, n_mu_s, n_nu))
 
@@ -1358,6 +1409,10 @@ def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
     """
     # Orders ≥ 2 need the light at every altitude, whatever band the observer stays in.
     size = tuple(settings.multiple_scattering_size)
+    if settings.multiple_scattering == "bruneton" and splits_ground_interval(atm, size[0]):
+        # The lowest r interval split (splits_ground_interval): the grid doubled in r, its
+        # orders computed at density_rows only.
+        size = (2 * size[0] - 1,) + size[1:]
     shape = dataclasses.replace(atm.shape, scattering=size, rho_range=None, mu_s_start=0.0)
     if atm.shape.mu_s_start > 0.0:
         # A cropped μ_s axis: the coarse grid's own texels from the last one at or below the
