@@ -618,7 +618,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             add_ground(light, mu_all, np.broadcast_to(mu_s_axis[:, None], mu_all.shape), nu_all)
             incident = light[:, :n_q]
             cell_light = np.einsum("smk,smkl->sml", cell_w[q_pad],
-                                   light[:, n_q:].reshape(n_s, n_m, n_sub, -1))
+                                   light[:, n_q:].reshape(n_s, n_m, n_sub, n_lambda))
             s_near, m_near = np.nonzero(slot)
             incident[s_near, q_pad[s_near, m_near]] = cell_light[s_near, m_near]
             h = r - R0
@@ -1182,9 +1182,10 @@ def density_rows(n_r: int, split: bool) -> np.ndarray:
 
 
 def _fill_rows(table: np.ndarray, rows: np.ndarray, n_r: int) -> np.ndarray:
-    """(n_r, ...) from ``table`` on the texel rows ``rows`` (increasing, the first and the
-    last included): each row between two computed ones their linear blend in the texel
-    index — what the lookup's own linear r filter of the undoubled grid gives there."""
+    """(n_r, ...) from ``table`` (any unit) on the texel rows ``rows`` along r (increasing,
+    the first and the last included): each row between two computed ones their linear
+    blend in the texel index — what the lookup's own linear r filter gives there on the
+    grid of the computed rows alone (:func:`density_rows`)."""
     if rows.size == n_r:
         return table
     out = np.empty((n_r,) + table.shape[1:], table.dtype)
@@ -1409,7 +1410,7 @@ def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
     """
     # Orders ≥ 2 need the light at every altitude, whatever band the observer stays in.
     size = tuple(settings.multiple_scattering_size)
-    if settings.multiple_scattering == "bruneton" and splits_ground_interval(atm, size[0]):
+    if splits_ground_interval(atm, size[0]):
         # The lowest r interval split (splits_ground_interval): the grid doubled in r, its
         # orders computed at density_rows only.
         size = (2 * size[0] - 1,) + size[1:]
