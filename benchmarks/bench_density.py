@@ -51,11 +51,11 @@ def captured_density(preset: str, tier: str):
     captured = {}
     integrate = ms._integrate_density
 
-    def spy(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps):
-        if not captured:   # the first call is order 2's
-            captured.update(J=J.copy(), t=t_nodes.copy(), r=r4[:, 0, 0, 0].copy(),
+    def spy(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps, **kw):
+        if not captured:   # the first call is order 2's; J at its own radii j_r
+            captured.update(J=J.copy(), t=t_nodes.copy(), r=j_r.copy(),
                             mu_s=mu_s4[0, 0, :, 0].copy())
-        return integrate(atm, J, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps)
+        return integrate(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps, **kw)
 
     ms._integrate_density = spy
     cache = tempfile.mkdtemp()
