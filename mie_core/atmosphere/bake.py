@@ -154,7 +154,8 @@ def _stage_keys(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
     single = _hash("single", optics, amounts, transmittance, sun, s["scattering_size"],
                    s["single_scattering_steps"], s["observer_altitude_range"],
                    s["min_sun_elevation"])
-    coarse = _hash("coarse_single", single, s["multiple_scattering_size"])
+    coarse = _hash("coarse_single", single, s["multiple_scattering_size"],
+                   s["split_ground_interval"])
     multiple = _hash("multiple", coarse, planet["ground_albedo"], s["orders"],
                      s["geometric_tail"], s["multiple_scattering_steps"],
                      s["directions"], s["order_threshold"], s["irradiance_size"],

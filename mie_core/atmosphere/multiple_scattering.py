@@ -1410,7 +1410,7 @@ def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
     """
     # Orders ≥ 2 need the light at every altitude, whatever band the observer stays in.
     size = tuple(settings.multiple_scattering_size)
-    if splits_ground_interval(atm, size[0]):
+    if settings.split_ground_interval and splits_ground_interval(atm, size[0]):
         # The lowest r interval split (splits_ground_interval): the grid doubled in r, its
         # orders computed at density_rows only.
         size = (2 * size[0] - 1,) + size[1:]

@@ -48,6 +48,10 @@ class BakeSettings:
         smooth) before being interpolated to ``scattering_size``.
     multiple_scattering_steps : int
         Integration steps along a ray for orders ≥ 2.
+    split_ground_interval : bool
+        Where a constituent's density falls by more than e within the lowest r interval of
+        that grid (Earth's haze), also compute the orders ≥ 2 at its midpoint
+        (:func:`mie_core.atmosphere.multiple_scattering.splits_ground_interval`).
     directions : (int, int)
         Sphere quadrature for the scattering density: Gauss-Legendre nodes in μ and even
         steps in azimuth.
@@ -105,6 +109,12 @@ class BakeSettings:
     # order-2 quadrature and the coarser μ_s had hidden it).
     multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 32, 16)
     multiple_scattering_steps: int = 24
+    # Measured against the Monte Carlo (issue 13): production's Earth daytime maxima 1.25 /
+    # 1.64 / 3.41 → 0.88 / 1.03 / 2.30 % (earth-bruneton, -clear, -haze). Not in the
+    # preview tier, whose coarse 6 r put the lowest interval at 0–3.2 km (Martian dust of
+    # H = 3.2 km splits there too): mixed, earth-clear's max 4.85 → 5.22 %, mars-collienne's
+    # 4.17 → 5.00 %, earth-haze's 7.12 → 6.39 %, for 5 more coarse r texels.
+    split_ground_interval: bool = True
     directions: tuple[int, int] = (24, 48)
     order_threshold: float = 1e-4
     multiple_scattering: str = "bruneton"
@@ -126,7 +136,7 @@ TIERS: dict[str, BakeSettings] = {
         scattering_size=(8, 40, 26, 16), irradiance_size=(32, 8), theta_samples=512,
         orders=4, transmittance_steps=200, single_scattering_steps=32,
         multiple_scattering_size=(6, 32, 12, 8), multiple_scattering_steps=16,
-        directions=(12, 16)),
+        split_ground_interval=False, directions=(12, 16)),
     "production": BakeSettings(),
     # The paper's sizes (transmittance 1024 × 512, r 16, ν 64), more steps, orders and a
     # finer grid and quadrature for the higher orders; μ 96 × μ_s 64 instead of the
@@ -245,8 +255,9 @@ def validate_settings(s: BakeSettings) -> None:
         raise MieSkyError(f"order_threshold = {s.order_threshold}: allowed 0 <= threshold < 1")
     _positive_ints("theta_samples", (s.theta_samples,), 2)
     _positive_ints("orders", (s.orders,), 1)
-    if not isinstance(s.geometric_tail, (bool, np.bool_)):
-        raise MieSkyError(f"geometric_tail = {s.geometric_tail!r}: allowed True or False")
+    for name in ("geometric_tail", "split_ground_interval"):
+        if not isinstance(getattr(s, name), (bool, np.bool_)):
+            raise MieSkyError(f"{name} = {getattr(s, name)!r}: allowed True or False")
     _positive_ints("transmittance_steps", (s.transmittance_steps,), 2)
     _positive_ints("single_scattering_steps", (s.single_scattering_steps,), 2)
     _check_bounds(s)
