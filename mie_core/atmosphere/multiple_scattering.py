@@ -15,6 +15,9 @@ How the work is shared (what makes it fast in numpy):
 - Orders ≥ 2 are smooth, so they are computed on a coarser 4D grid of the same
   parametrisation (``settings.multiple_scattering_size``) and interpolated to the full grid
   at the end; the single scattering that renders the sharp detail keeps the full grid.
+  Where a layer thinner than that grid's lowest r interval lives (Earth's haze), the
+  orders are also computed at its midpoint (:func:`splits_ground_interval`,
+  :func:`density_rows`); J has its own r axis in the view-ray integral (``j_r``).
 - J is computed by a fixed quadrature centred on the sun (:func:`sun_quadrature`:
   θ' = πt², Gauss-Legendre in t, even azimuths ψ about the sun), where the light of the
   previous order has its aureole. The directions are the same in the sun's frame at every
