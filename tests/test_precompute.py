@@ -391,3 +391,63 @@ def test_band_edge_is_read_on_the_edge(preset):
     # light's scale of 1; the blend before the fit missed it by 0.15.)
     assert worst["far"] < 1e-4 and worst["near"] < 1e-4, worst
     assert worst["far before"] > 1e-2 and worst["near before"] > 1e-2, worst
+
+
+def _layered_optics(scale_heights, tier="production"):
+    """AtmosphereOptics of an 80 km Earth-sized shell with one manual constituent per
+    density (``scale_heights``: metres for an exponential, None for a constant density)."""
+    spec = parse_spec({
+        "name": "layers", "body": "earth",
+        "planet": {"bottom_radius": 6360000.0, "top_radius": 6440000.0, "ground_albedo": 0.1,
+                   "solar_irradiance": 1.0},
+        "constituents": [{"name": f"c{i}", "optics": {
+            "model": "manual", "beta_sca": 1e-5, "beta_abs": 0.0, "phase": "rayleigh"},
+            "density": ({"kind": "exponential", "scale_height": h} if h is not None else
+                        {"kind": "tabulated", "altitudes": [0.0, 1e6], "values": [1.0, 1.0]})}
+            for i, h in enumerate(scale_heights)],
+    })
+    settings = resolve_settings(tier)
+    return precompute.build_optics(spec, settings, optics=()), settings
+
+
+def test_ground_interval_splits_only_under_a_layer_thinner_than_it():
+    """``splits_ground_interval``: true exactly where an exponential layer's scale height
+    is below the lowest r interval's height h₁ (its density then falls by more than e
+    within it), h₁ from the ρ-uniform r axis: h₁ = √(ρ₁² + R²) − R, ρ₁ = √(R_top² − R²)/(n − 1)."""
+    from mie_core.atmosphere import multiple_scattering as ms
+
+    R0, R1, n_r = 6360000.0, 6440000.0, 8
+    rho_1 = np.sqrt(R1 ** 2 - R0 ** 2) / (n_r - 1)
+    h_1 = np.sqrt(rho_1 ** 2 + R0 ** 2) - R0                      # 1.64 km
+    assert 1600.0 < h_1 < 1700.0
+    for heights, split in [((8000.0,), False), ((8000.0, 0.95 * h_1), True),
+                           ((8000.0, 1.05 * h_1), False), ((None,), False)]:
+        atm, _ = _layered_optics(heights)
+        assert ms.splits_ground_interval(atm, n_r) is split, heights
+    # The doubled coarse grid, and the rows its orders are computed at.
+    atm, settings = _layered_optics((8000.0, 1200.0))
+    assert ms.coarse_optics(atm, settings).shape.scattering[0] == 2 * n_r - 1
+    off = dataclasses.replace(settings, split_ground_interval=False)
+    assert ms.coarse_optics(atm, off).shape.scattering[0] == n_r
+    # The coarse stage's grid depends on the setting, so its cache key does (not the full
+    # grid's single scattering).
+    from mie_core.atmosphere.bake import _stage_keys
+
+    spec = load_preset("earth-haze")
+    on, no = (_stage_keys(spec, s)["stages"] for s in (settings, off))
+    assert on["single_scattering"] == no["single_scattering"]
+    assert on["coarse_single_scattering"] != no["coarse_single_scattering"]
+    assert ms.density_rows(15, True).tolist() == [0, 1, 2, 4, 6, 8, 10, 12, 14]
+    assert ms.density_rows(8, False).tolist() == list(range(8))
+
+
+def test_filled_rows_are_the_undoubled_grids_linear_blend():
+    """``_fill_rows``: a table linear in the texel index along r is reproduced exactly from
+    the computed rows, which are kept as they are."""
+    from mie_core.atmosphere import multiple_scattering as ms
+
+    rows = ms.density_rows(15, True)
+    full = (np.arange(15.0)[:, None] * np.array([2.0, -0.5]) + 3.0).astype(np.float32)
+    filled = ms._fill_rows(full[rows], rows, 15)
+    assert np.array_equal(filled[rows], full[rows])
+    assert np.allclose(filled, full, rtol=0, atol=1e-6)
