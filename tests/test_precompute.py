@@ -411,24 +411,30 @@ def _layered_optics(scale_heights, tier="production"):
 
 
 def test_ground_interval_splits_only_under_a_layer_thinner_than_it():
-    """``splits_ground_interval``: true exactly where an exponential layer's scale height
-    is below the lowest r interval's height h₁ (its density then falls by more than e
-    within it), h₁ from the ρ-uniform r axis: h₁ = √(ρ₁² + R²) − R, ρ₁ = √(R_top² − R²)/(n − 1)."""
+    """``split_intervals``: some exactly where an exponential layer's scale height H is
+    below the lowest r interval's height h₁ (its density then falls by more than e within
+    it), h₁ from the ρ-uniform r axis: h₁ = √(ρ₁² + R²) − R, ρ₁ = √(R_top² − R²)/(n − 1);
+    then the intervals whose bottom lies below 2H."""
     from mie_core.atmosphere import multiple_scattering as ms
 
     R0, R1, n_r = 6360000.0, 6440000.0, 8
     rho_1 = np.sqrt(R1 ** 2 - R0 ** 2) / (n_r - 1)
     h_1 = np.sqrt(rho_1 ** 2 + R0 ** 2) - R0                      # 1.64 km
     assert 1600.0 < h_1 < 1700.0
-    for heights, split in [((8000.0,), False), ((8000.0, 0.95 * h_1), True),
-                           ((8000.0, 1.05 * h_1), False), ((None,), False)]:
+    h_2 = np.sqrt(4.0 * rho_1 ** 2 + R0 ** 2) - R0                # 6.6 km: interval 2's bottom
+    for heights, split in [((8000.0,), 0), ((8000.0, 0.95 * h_1), 2), ((8000.0, 0.45 * h_1), 1),
+                           ((8000.0, 1.05 * h_1), 0), ((None,), 0)]:
         atm, _ = _layered_optics(heights)
-        assert ms.splits_ground_interval(atm, n_r) is split, heights
+        assert ms.split_intervals(atm, n_r) == split, heights
+    assert 2.0 * 0.95 * h_1 < h_2                                  # so interval 2 is not split
     # The doubled coarse grid, and the rows its orders are computed at.
     atm, settings = _layered_optics((8000.0, 1200.0))
-    assert ms.coarse_optics(atm, settings).shape.scattering[0] == 2 * n_r - 1
+    coarse = ms.coarse_optics(atm, settings)
+    assert coarse.shape.scattering[0] == 2 * n_r - 1
+    assert ms.density_rows(coarse, settings).tolist() == [0, 1, 2, 3, 4, 6, 8, 10, 12, 14]
     off = dataclasses.replace(settings, split_ground_interval=False)
     assert ms.coarse_optics(atm, off).shape.scattering[0] == n_r
+    assert ms.density_rows(ms.coarse_optics(atm, off), off).tolist() == list(range(n_r))
     # The coarse stage's grid depends on the setting, so its cache key does (not the full
     # grid's single scattering).
     from mie_core.atmosphere.bake import _stage_keys
@@ -437,8 +443,6 @@ def test_ground_interval_splits_only_under_a_layer_thinner_than_it():
     on, no = (_stage_keys(spec, s)["stages"] for s in (settings, off))
     assert on["single_scattering"] == no["single_scattering"]
     assert on["coarse_single_scattering"] != no["coarse_single_scattering"]
-    assert ms.density_rows(15, True).tolist() == [0, 1, 2, 4, 6, 8, 10, 12, 14]
-    assert ms.density_rows(8, False).tolist() == list(range(8))
 
 
 def test_filled_rows_are_the_undoubled_grids_linear_blend():
@@ -446,7 +450,7 @@ def test_filled_rows_are_the_undoubled_grids_linear_blend():
     the computed rows, which are kept as they are."""
     from mie_core.atmosphere import multiple_scattering as ms
 
-    rows = ms.density_rows(15, True)
+    rows = np.array([0, 1, 2, 3, 4, 6, 8, 10, 12, 14])
     full = (np.arange(15.0)[:, None] * np.array([2.0, -0.5]) + 3.0).astype(np.float32)
     filled = ms._fill_rows(full[rows], rows, 15)
     assert np.array_equal(filled[rows], full[rows])

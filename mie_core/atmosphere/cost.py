@@ -117,14 +117,15 @@ def work_units(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
         "assemble": float(fine * groups * n_lam),
     }
     if settings.orders >= 2:
-        coarse_shape = ms.coarse_optics(base, settings).shape
+        coarse_atm = ms.coarse_optics(base, settings)
+        coarse_shape = coarse_atm.shape
         coarse = _texels(coarse_shape.scattering)
         units["coarse_single_scattering"] = float(
             coarse * (settings.single_scattering_steps + 1) * (groups * n_lam + n_c))
         # The orders themselves only at their r rows (ms.density_rows: fewer on a grid
         # doubled for a split lowest interval).
         n_r = coarse_shape.scattering[0]
-        coarse *= ms.density_rows(n_r, n_r != settings.multiple_scattering_size[0]).size / n_r
+        coarse *= ms.density_rows(coarse_atm, settings).size / n_r
         # J of each order over the directions; view-ray integrals of J: each order's own
         # radiance but the last's (order 2's where it is the last) and the sum's, once, on
         # the result grid.

@@ -16,7 +16,7 @@ How the work is shared (what makes it fast in numpy):
   parametrisation (``settings.multiple_scattering_size``) and interpolated to the full grid
   at the end; the single scattering that renders the sharp detail keeps the full grid.
   Where a layer thinner than that grid's lowest r interval lives (Earth's haze), the
-  orders are also computed at its midpoint (:func:`splits_ground_interval`,
+  orders are also computed at the midpoints of the intervals it lives in (:func:`split_intervals`,
   :func:`density_rows`); J has its own r axis in the view-ray integral (``j_r``).
 - J is computed by a fixed quadrature centred on the sun (:func:`sun_quadrature`:
   θ' = πt², Gauss-Legendre in t, even azimuths ψ about the sun), where the light of the
@@ -535,9 +535,9 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
 
     r4, mu4, mu_s4, nu4, ground4 = scattering_coordinates(shape)
     # J and each order's radiance at the coarse grid's r rows ``rows`` (all but where the
-    # lowest interval is split: density_rows); the rows between are blended (_fill_rows).
+    # lowest intervals are split: density_rows); the rows between are blended (_fill_rows).
     n_r = shape.scattering[0]
-    rows = density_rows(n_r, n_r != settings.multiple_scattering_size[0])
+    rows = density_rows(atm, settings)
     j_r = r4[rows, 0, 0, 0].copy()
     n_j = j_r.size
     coarse_rows = tuple(a[rows] for a in (r4, mu4, mu_s4, nu4, ground4))
@@ -1135,21 +1135,24 @@ def _r_refinement(n_r: int, size: int) -> int:
     return max(1, min(want, afford))
 
 
-def splits_ground_interval(atm: AtmosphereOptics, n_r: int) -> bool:
-    """Whether the lowest interval of the orders ≥ 2's r axis (``n_r`` texels, uniform in
-    ρ = √(r² − R²)) is split in two: when some constituent's density falls by more than a
-    factor e within it (a haze of scale height 1.2 km under Earth's first interval, 0–1.6
-    km at production; no Martian dust or gas, H ≥ 3.2 km).
+def split_intervals(atm: AtmosphereOptics, n_r: int) -> int:
+    """How many of the lowest intervals of the orders ≥ 2's r axis (``n_r`` texels, uniform
+    in ρ = √(r² − R²)) are split in two: none, unless some constituent's density falls by
+    more than a factor e within the lowest one (a haze of scale height 1.2 km under
+    Earth's first interval, 0–1.6 km at production; no Martian dust or gas, H ≥ 3.2 km);
+    then every interval whose bottom that layer's density still reaches e⁻² of its ground
+    value at (for an exponential: below 2H — Earth's haze: 0–1.6 and 1.6–6.6 km).
 
     Why: J changes its shape with the altitude within such a layer in a way no
     interpolation between the interval's ends follows — against the order-2 quadrature's
     J, earth-haze (sun 1°, 175° from it) +7…+9 % at 0.1–0.6 km, J at the texels within
-    0.3 %. With J and each order's radiance also at the midpoint, the Earth presets'
-    daytime maxima against the Monte Carlo 1.27 / 1.66 / 3.42 → 0.88 / 1.03 / 2.30 %
-    (earth-bruneton, -clear, -haze). On Mars the same split took mars-dust's maximum 3.10
-    → 5.12 % and its twilight mean 1.53 → 1.95 %: its horizon's J errs at the θ' nodes
-    themselves (+4.5 % 13° above the horizon away from a sun 60° high), which the
-    interval's interpolation had partly offset — and no Martian layer calls for the split.
+    0.3 %. With J and each order's radiance also at the midpoints, the Earth presets'
+    daytime maxima against the Monte Carlo 1.27 / 1.66 / 3.42 → 0.87 / 0.94 / 2.15 %
+    (earth-bruneton, -clear, -haze; the lowest interval alone: 0.88 / 1.03 / 2.30). On
+    Mars the same split took mars-dust's maximum 3.10 → 5.12 % and its twilight mean
+    1.53 → 1.95 %: its horizon's J errs at the θ' nodes themselves (+4.5 % 13° above the
+    horizon away from a sun 60° high), which the interval's interpolation had partly
+    offset — and no Martian layer calls for the split.
 
     Parameters
     ----------
@@ -1160,28 +1163,33 @@ def splits_ground_interval(atm: AtmosphereOptics, n_r: int) -> bool:
 
     Returns
     -------
-    bool
+    int
+        The number of intervals split, from the ground up (0: none).
     """
     if n_r < 2:
-        return False
+        return 0
     R0, R1 = atm.shape.bottom_radius, atm.shape.top_radius
-    rho_1 = np.sqrt(R1 * R1 - R0 * R0) / (n_r - 1)
-    h_1 = np.sqrt(rho_1 * rho_1 + R0 * R0) - R0             # top of the lowest interval [m]
+    rho = np.sqrt(R1 * R1 - R0 * R0) * np.arange(n_r) / (n_r - 1)
+    h = np.sqrt(rho * rho + R0 * R0) - R0                      # the texels' altitudes [m]
+    count = 0
     for dens in atm.densities:
-        ground, top = (float(np.ravel(dens(np.array([h])))[0]) for h in (0.0, h_1))
-        if ground > 0.0 and top < ground / np.e:
-            return True
-    return False
+        d = np.ravel(dens(h))
+        if d[0] > 0.0 and d[1] < d[0] / np.e:                  # thinner than the lowest interval
+            count = max(count, int(np.count_nonzero(d[:-1] >= d[0] / np.e ** 2)))
+    return count
 
 
-def density_rows(n_r: int, split: bool) -> np.ndarray:
-    """The texel indices along r (of a coarse grid of ``n_r`` texels) where the orders ≥ 2
-    compute J and their own radiance: every one, or — on a grid doubled by
-    :func:`coarse_optics` for a split lowest interval — the first three (the interval's
-    ends and its midpoint) and every other one above."""
-    if not split:
+def density_rows(atm: AtmosphereOptics, settings) -> np.ndarray:
+    """The texel indices along r of ``atm``'s (coarse) grid where the orders ≥ 2 compute J
+    and their own radiance: every one, or — on a grid doubled by :func:`coarse_optics` for
+    split intervals (:func:`split_intervals`) — each split interval's ends and midpoint and
+    every other texel above."""
+    n_r = atm.shape.scattering[0]
+    n_set = int(settings.multiple_scattering_size[0])
+    if n_r == n_set:
         return np.arange(n_r)
-    return np.concatenate([[0, 1], np.arange(2, n_r, 2)])
+    k = split_intervals(atm, n_set)
+    return np.concatenate([np.arange(2 * k + 1), np.arange(2 * k + 2, n_r, 2)])
 
 
 def _fill_rows(table: np.ndarray, rows: np.ndarray, n_r: int) -> np.ndarray:
@@ -1413,8 +1421,8 @@ def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
     """
     # Orders ≥ 2 need the light at every altitude, whatever band the observer stays in.
     size = tuple(settings.multiple_scattering_size)
-    if settings.split_ground_interval and splits_ground_interval(atm, size[0]):
-        # The lowest r interval split (splits_ground_interval): the grid doubled in r, its
+    if settings.split_ground_interval and split_intervals(atm, size[0]):
+        # The lowest r intervals split (split_intervals): the grid doubled in r, its
         # orders computed at density_rows only.
         size = (2 * size[0] - 1,) + size[1:]
     shape = dataclasses.replace(atm.shape, scattering=size, rho_range=None, mu_s_start=0.0)

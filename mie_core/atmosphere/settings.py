@@ -51,7 +51,7 @@ class BakeSettings:
     split_ground_interval : bool
         Where a constituent's density falls by more than e within the lowest r interval of
         that grid (Earth's haze), also compute the orders ≥ 2 at its midpoint
-        (:func:`mie_core.atmosphere.multiple_scattering.splits_ground_interval`).
+        (:func:`mie_core.atmosphere.multiple_scattering.split_intervals`).
     directions : (int, int)
         Sphere quadrature for the scattering density: Gauss-Legendre nodes in μ and even
         steps in azimuth.
