@@ -306,9 +306,9 @@ def test_earth_second_order_at_the_horizon(second_order_earth):
     coarse grid's lowest r interval (0–1.6 km), where J changes its shape with the altitude
     beyond any interpolation between the interval's ends: interpolated, order 2 was
     −3.0/−2.9/−1.9 % (R/G/B; earth-haze −7.0/−7.2/−6.2 %); with J and each order's
-    radiance also at the interval's midpoint
-    (``multiple_scattering.splits_ground_interval``) −1.0/−1.1/−1.0 % (earth-haze
-    −3.1/−2.9/−2.6 %)."""
+    radiance also at the midpoint of the intervals the haze lives in
+    (``multiple_scattering.split_intervals``: 0–1.6 and 1.6–6.6 km) −1.2/−1.2/−1.0 %
+    (earth-haze −3.2/−3.0/−2.6 %; the lowest interval alone −1.0/−1.1/−1.0 %)."""
     from tests.truth.order2_quadrature import order2_cached as order2
 
     direction = (0.0, 60.0, 89.0, 0.0)

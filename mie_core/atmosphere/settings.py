@@ -110,7 +110,7 @@ class BakeSettings:
     multiple_scattering_size: tuple[int, int, int, int] = (8, 64, 32, 16)
     multiple_scattering_steps: int = 24
     # Measured against the Monte Carlo (issue 13): production's Earth daytime maxima 1.25 /
-    # 1.64 / 3.41 → 0.88 / 1.03 / 2.30 % (earth-bruneton, -clear, -haze). Not in the
+    # 1.64 / 3.41 → 0.87 / 0.94 / 2.15 % (earth-bruneton, -clear, -haze). Not in the
     # preview tier, whose coarse 6 r put the lowest interval at 0–3.2 km (Martian dust of
     # H = 3.2 km splits there too): mixed, earth-clear's max 4.85 → 5.22 %, mars-collienne's
     # 4.17 → 5.00 %, earth-haze's 7.12 → 6.39 %, for 5 more coarse r texels.
