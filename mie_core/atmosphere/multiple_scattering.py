@@ -1370,7 +1370,8 @@ def _extend_beyond_band(table, valid, passes: int = 2):
 
 def result_shape(shape, settings):
     """The grid of the multiple-scattering result: the coarse grid (``shape``) with as many
-    r and ν texels as the full grid (or the coarse grid, if it has more).
+    r and ν texels as the full grid (or as the orders' own grid, if it has more: in r
+    ``settings.multiple_scattering_size``, not a grid doubled for split intervals).
 
     Why ν: the orders ≥ 2 of forward-peaked particles keep an aureole and the dust's
     backscatter lobe, both sharper than the coarse ν axis; the full grid resampled from 16
