@@ -401,3 +401,42 @@ def test_fog_tables_are_never_negative(stage_cache):
               + list(sky.stages["single_particles"]))
     for table in tables:
         assert np.isfinite(table).all() and float(np.min(table)) >= 0.0
+
+
+def test_j_nodes_interpolate_the_truths_j_across_the_horizon():
+    """J's lookup between its θ' nodes (``multiple_scattering._log_interpolate_t``, a
+    monotone cubic of ln J in t) resolves the horizon: the truth's own scattering density
+    (``truth.order2_quadrature.scattering_density``, Martian dust, the ground, the sun 30°
+    high, views in the sun's vertical plane below the sun from 15° above the horizon to
+    15° below it), taken at the production tier's 24 t nodes (``sun_quadrature``) and
+    interpolated to the directions between them, within 2 % of its value there. The light
+    steps at the horizon (sky above, ground below) and the dust's forward peak turns that
+    step into a kink of J a few degrees wide. With θ' = π t² at Gauss-Legendre nodes (9–10°
+    apart there) it was off by −2.9 % 5° above the horizon and +3.9/+4.3 % 2.5° below it
+    (550/440 nm); with even t nodes and θ' mirrored near the antisolar point
+    (``multiple_scattering.theta_of_t``) 1.1 % at most."""
+    from mie_core.atmosphere.multiple_scattering import (_log_interpolate_t, _sun_t_nodes,
+                                                         t_of_theta, theta_of_t)
+    from mie_core.atmosphere.settings import resolve_settings
+    from tests.truth.order2_quadrature import SunTable, scattering_density
+
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    table = SunTable(truth)
+    x = np.array([0.0, 0.0, truth.bottom_radius])
+    th_s = math.radians(60.0)
+    s = np.array([math.sin(th_s), 0.0, math.cos(th_s)])
+    e1 = np.array([math.cos(th_s), 0.0, -math.sin(th_s)])     # ψ = 0: below the sun
+
+    def J(theta):
+        v = math.cos(theta) * s + math.sin(theta) * e1
+        return scattering_density(truth, x, v, s, table, symmetric=True)[0]
+
+    t_nodes, _ = _sun_t_nodes(resolve_settings("production").directions[0])
+    theta = np.radians(np.linspace(15.0, 45.0, 13))            # the horizon at θ' = 30°
+    t = t_of_theta(theta)
+    near = np.flatnonzero((t_nodes > t[0] - 0.1) & (t_nodes < t[-1] + 0.1))
+    nodes = np.array([J(a) for a in theta_of_t(t_nodes[near])])  # (n, L)
+    est = np.exp(_log_interpolate_t(nodes[:, None, :], t_nodes[near], t))[:, 0, :]
+    err = est / np.array([J(a) for a in theta]) - 1.0
+    print("J interpolated/truth − 1 (%):", np.round(100 * err, 2))
+    assert np.all(np.abs(err) < 0.02), err

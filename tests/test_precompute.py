@@ -455,3 +455,29 @@ def test_filled_rows_are_the_undoubled_grids_linear_blend():
     filled = ms._fill_rows(full[rows], rows, 15)
     assert np.array_equal(filled[rows], full[rows])
     assert np.allclose(filled, full, rtol=0, atol=1e-6)
+
+
+def test_sun_quadrature_cells_tile_the_sphere():
+    """J's quadrature (``multiple_scattering.sun_quadrature``): the weights are the cells'
+    solid angles, which tile the sphere (4π, analytic), the cells' 3 × 3 sub-directions
+    lie inside their own cell, and t ↔ θ' round-trips with θ' one smooth, increasing map
+    of [0, 1] onto [0, π] (its slope continuous where the two quadratics meet)."""
+    from mie_core.atmosphere import multiple_scattering as ms
+
+    n_t, n_psi = 24, 48
+    q = ms.sun_quadrature(n_t, n_psi)
+    assert q.weight.sum() == pytest.approx(4.0 * np.pi, rel=1e-12)
+    _, edges = ms._sun_t_nodes(n_t)
+    vec, wts = ms._sun_cell_subsamples(n_t, n_psi)
+    theta_sub = np.arccos(np.clip(vec[..., 2], -1.0, 1.0)).reshape(n_t, n_psi, -1)
+    lo, hi = ms.theta_of_t(edges[:-1]), ms.theta_of_t(edges[1:])
+    assert np.all((theta_sub >= lo[:, None, None]) & (theta_sub <= hi[:, None, None]))
+    assert np.allclose(wts.sum(axis=1), 1.0)
+    t = np.linspace(0.0, 1.0, 1001)
+    theta = ms.theta_of_t(t)
+    assert theta[0] == 0.0 and theta[-1] == pytest.approx(np.pi)
+    assert np.all(np.diff(theta) > 0)
+    assert np.allclose(ms.t_of_theta(theta), t, atol=1e-12)
+    a = ms.SUN_SIDE_SHARE
+    assert ms._dtheta_dt(a - 1e-12) == pytest.approx(ms._dtheta_dt(a + 1e-12))
+    assert np.allclose(np.gradient(theta, t)[1:-1], ms._dtheta_dt(t)[1:-1], rtol=1e-2)

@@ -19,7 +19,7 @@ How the work is shared (what makes it fast in numpy):
   orders are also computed at the midpoints of the intervals it lives in (:func:`split_intervals`,
   :func:`density_rows`); J has its own r axis in the view-ray integral (``j_r``).
 - J is computed by a fixed quadrature centred on the sun (:func:`sun_quadrature`:
-  θ' = πt², Gauss-Legendre in t, even azimuths ψ about the sun), where the light of the
+  θ'(t) crowded towards the sun at even t nodes, even azimuths ψ about the sun), where the light of the
   previous order has its aureole. The directions are the same in the sun's frame at every
   point, so the phase-function kernel K_c[λ, p, q] = P_c,λ(ω_p·ω_q) w_q is built once per
   bake and J at all quadrature directions is one matrix product per (r, μ_s). J stays in
@@ -193,19 +193,60 @@ def sphere_quadrature(n_mu: int, n_phi: int, hemisphere: bool = False) -> Sphere
     return SphereQuadrature(mu2.ravel(), phi2.ravel(), w2.ravel().copy())
 
 
+#: Share of :func:`sun_quadrature`'s t nodes on the sun's side of the θ' mapping
+#: (:func:`theta_of_t`): θ' = π t²/a there, mirrored near the antisolar point.
+SUN_SIDE_SHARE = 0.8
+
+
+def theta_of_t(t):
+    """θ' [rad] (angle from the sun) of :func:`sun_quadrature`'s coordinate t in [0, 1].
+
+    Two quadratics meeting with one slope at t = a (:data:`SUN_SIDE_SHARE`): θ' = π t²/a
+    below, π (1 − (1 − t)²/(1 − a)) above (a = 0.8: θ' = 0.8π = 144° there). Even nodes in t
+    then crowd quadratically towards the sun, where the light of forward-peaked particles
+    has its aureole, and towards the antisolar point, and are even in between, where the
+    horizon crosses the sun's frame. Why not θ' = π t² with Gauss-Legendre nodes (the first
+    layout): Gauss-Legendre nodes lie π/2 times farther apart in the middle than even ones,
+    and there, across the horizon's kink, the truth's own J (the order-2 quadrature's
+    scattering density, Mars dust, sun 30° high, ground) interpolated from its values at
+    the 24 nodes erred by up to 3.9 % (1.1 % now), 2.5° above the horizon −2.9 % (−0.3 %);
+    without the mirrored end, even nodes leave the antisolar 15° to one node (Earth haze,
+    sun 10°: 13.7 %; now 1.5 %, Gauss-Legendre 1.3 %).
+    """
+    t = np.asarray(t, float)
+    a = SUN_SIDE_SHARE
+    return np.pi * np.where(t < a, t * t / a, 1.0 - (1.0 - t) ** 2 / (1.0 - a))
+
+
+def t_of_theta(theta):
+    """The inverse of :func:`theta_of_t`: t in [0, 1] of θ' [rad] in [0, π]."""
+    x = np.clip(np.asarray(theta, float) / np.pi, 0.0, 1.0)
+    a = SUN_SIDE_SHARE
+    return np.where(x < a, np.sqrt(a * x), 1.0 - np.sqrt((1.0 - a) * (1.0 - x)))
+
+
+def _dtheta_dt(t):
+    """dθ'/dt of :func:`theta_of_t` [rad]."""
+    t = np.asarray(t, float)
+    a = SUN_SIDE_SHARE
+    return 2.0 * np.pi * np.where(t < a, t / a, (1.0 - t) / (1.0 - a))
+
+
 def _sun_t_nodes(n_theta: int):
-    """Gauss-Legendre nodes and weights over t in [0, 1] of :func:`sun_quadrature`
-    (θ' = π t²)."""
-    x, w = np.polynomial.legendre.leggauss(n_theta)
-    return 0.5 * (x + 1.0), 0.5 * w
+    """The t nodes of :func:`sun_quadrature`, the midpoints of ``n_theta`` even cells of
+    [0, 1], and the cells' edges."""
+    edges = np.arange(n_theta + 1) / n_theta
+    return 0.5 * (edges[1:] + edges[:-1]), edges
 
 
 def sun_quadrature(n_theta: int, n_psi: int) -> SphereQuadrature:
-    """Directions around the sun: θ' = π t² with Gauss-Legendre nodes in t, times azimuths ψ.
+    """Directions around the sun: θ'(t) at even t nodes, times even azimuths ψ.
 
-    θ' (angle from the sun) = π t² with Gauss-Legendre nodes in t over [0, 1], times
-    ``n_psi`` even azimuths ψ about the sun (midpoints), flattened. In this frame ``mu``
-    holds cos θ' and ``phi`` holds ψ; the weights [sr] sum to 4π.
+    θ' (angle from the sun) = :func:`theta_of_t` at the midpoints of ``n_theta`` even cells
+    of t in [0, 1], times ``n_psi`` even azimuths ψ about the sun (midpoints), flattened. In
+    this frame ``mu`` holds cos θ' and ``phi`` holds ψ; each weight [sr] is its cell's solid
+    angle (bounded by the t cell's edges and ±Δψ/2), so they sum to 4π exactly and match
+    the cells the kernels average over (:func:`_sun_cell_subsamples`).
 
     Why around the sun: the light of order n − 1 (the single scattering above all) of
     forward-peaked particles has a sharp aureole centred on the sun, a few degrees wide for
@@ -225,25 +266,24 @@ def sun_quadrature(n_theta: int, n_psi: int) -> SphereQuadrature:
     SphereQuadrature
         The n_theta · n_psi directions (cos θ', ψ) and weights [sr].
     """
-    t, w = _sun_t_nodes(n_theta)
-    theta = np.pi * t * t
+    t, edges = _sun_t_nodes(n_theta)
+    theta = theta_of_t(t)
+    band = -np.diff(np.cos(theta_of_t(edges)))                 # ∫ sin θ' dθ' over each cell
     psi = (np.arange(n_psi) + 0.5) * (2.0 * np.pi / n_psi)
     th2, psi2 = np.meshgrid(theta, psi, indexing="ij")
-    w2 = np.broadcast_to((w * np.sin(theta) * 2.0 * np.pi * t)[:, None] * (2.0 * np.pi / n_psi),
-                         th2.shape)
+    w2 = np.broadcast_to(band[:, None] * (2.0 * np.pi / n_psi), th2.shape)
     return SphereQuadrature(np.cos(th2).ravel(), psi2.ravel(), w2.ravel().copy())
 
 
 def _sun_cell_subsamples(n_theta: int, n_psi: int, sub: int = 3):
     """``sub`` × ``sub`` sub-directions inside each cell of :func:`sun_quadrature` (bounded by
-    the midpoints between the t nodes and by ±Δψ/2) and their solid-angle weights normalised
+    its t cell's edges and by ±Δψ/2) and their solid-angle weights normalised
     per cell: (Q, sub², 3) vectors, (Q, sub²) weights."""
-    t, _ = _sun_t_nodes(n_theta)
-    edges = np.concatenate([[0.0], 0.5 * (t[1:] + t[:-1]), [1.0]])
+    _, edges = _sun_t_nodes(n_theta)
     frac = (np.arange(sub) + 0.5) / sub
     t_sub = edges[:-1, None] + (edges[1:] - edges[:-1])[:, None] * frac            # (M, sub)
-    th_sub = np.pi * t_sub * t_sub
-    area = np.sin(th_sub) * t_sub                                                   # dΩ ∝ sin θ' t dt
+    th_sub = theta_of_t(t_sub)
+    area = np.sin(th_sub) * _dtheta_dt(t_sub)                                       # dΩ ∝ sin θ' dθ'/dt dt
     area = area / area.sum(axis=1, keepdims=True)
     dpsi = 2.0 * np.pi / n_psi
     psi = (np.arange(n_psi) + 0.5) * dpsi
@@ -952,7 +992,7 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
     # outside (clamped, see below) takes the nearest of these.
     n_theta = SUB * (n_nu - 1) + 1
     theta_axis = np.arccos(np.clip(geo.nu_from_unit(np.arange(n_theta) / (n_theta - 1)), -1.0, 1.0))
-    t_theta = np.sqrt(theta_axis / np.pi)
+    t_theta = t_of_theta(theta_axis)
     # Interpolated in ln(J/σ_s): geometric in ψ and μ_s, and in r on a finer axis. J/σ_s,
     # the phase-weighted mean radiance, changes exponentially with altitude where the air
     # is optically thick (the sunlight that reaches down into a dust storm, τ ≈ 5, falls
@@ -1245,7 +1285,7 @@ def resampling_coordinates(shape):
 
 
 def _log_interpolate_t(J, t_nodes, t):
-    """ln J at t = √(θ'/π) from J (..., n_t, n_ψ, L) on the t nodes (axis −3): a monotone
+    """ln J at t (:func:`t_of_theta`) from J (..., n_t, n_ψ, L) on the t nodes (axis −3): a monotone
     cubic (PCHIP, Fritsch & Carlson 1980, :func:`pchip`) of ln J, float64.
 
     Between the quadrature's t nodes the Martian dust's J is strongly convex (its forward
