@@ -174,3 +174,18 @@ def test_we_read_blenders_exr_files(bpy_module, tmp_path):
     np.testing.assert_array_equal(ours[key], _blender_pixels(bpy, tmp_path / "blender.exr")[..., :len(key)])
     # and what the file holds is what was set, to the file's precision (half or float)
     np.testing.assert_allclose(ours[key][..., :3], rgba[..., :3], rtol=1e-3, atol=0.0)
+
+
+def test_blocks_compressed_on_threads_give_the_same_file(tmp_path):
+    """The bake compresses an image's blocks on its worker threads: the bytes (and so the
+    SHA-256 the bundle records) are those of one thread, and read back exactly."""
+    import hashlib
+
+    rng = np.random.default_rng(7)
+    channels = {"R": rng.random((97, 41), np.float32), "G": np.zeros((97, 41), np.float32)}
+    one = exr.encode_exr(channels)
+    assert exr.encode_exr(channels, threads=4) == one
+    digest = write_exr(tmp_path / "t.exr", channels, threads=3)
+    assert digest == hashlib.sha256((tmp_path / "t.exr").read_bytes()).hexdigest()
+    back = read_exr(tmp_path / "t.exr")
+    assert all(np.array_equal(back[k], channels[k]) for k in channels)

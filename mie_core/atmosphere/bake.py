@@ -59,7 +59,7 @@ from mie_core.atmosphere import parametrisation as geo
 from mie_core.atmosphere import precompute
 from mie_core.atmosphere.settings import BakeSettings
 from mie_core.atmosphere.spec import AtmosphereSpec
-from mie_core.atmosphere.workers import bake_heap, run_chunks
+from mie_core.atmosphere.workers import bake_heap, run_chunks, thread_count
 from mie_core.color.spectrum import spectral_to_rgb_weights, spectral_to_xyz_weights
 from mie_core.errors import MieSkyError
 from mie_core.lut.bundle import (bundle_lock, check_bundle_target, is_stale_temp,
@@ -711,7 +711,7 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
         "timings_s": timings,
         "work_units": units,
     }
-    path = write_bundle(out_dir, metadata, images)
+    path = write_bundle(out_dir, metadata, images, threads=thread_count())
     report("done", 1.0)
     return path
 

@@ -67,7 +67,7 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
+def write_exr(path: Path, channels: dict[str, np.ndarray], threads: int = 1) -> str:
     """Write float32 channels to an EXR (:mod:`mie_core.lut.exr`), flipping rows so that
     row 0 is the bottom scanline.
 
@@ -77,6 +77,13 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
         The EXR file.
     channels : dict of str to ndarray
         Arrays [row, column] or an ``RGB`` [row, column, 3], by channel name.
+    threads : int, optional
+        Threads that compress its blocks (:func:`~mie_core.lut.exr.encode_exr`).
+
+    Returns
+    -------
+    str
+        The SHA-256 hex digest of the file's bytes.
 
     Raises
     ------
@@ -84,7 +91,9 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
         Channels an EXR cannot hold (OSError, e.g. a full disk, passes through).
     """
     try:
-        write_exr_file(path, {name: np.asarray(a, np.float32)[::-1] for name, a in channels.items()})
+        data = write_exr_file(path, {name: np.asarray(a, np.float32)[::-1]
+                                     for name, a in channels.items()}, threads)
+        return hashlib.sha256(data).hexdigest()
     except ExrError as exc:
         raise MieSkyError(f"cannot write the table {str(path)!r}: {exc}") from None
 
@@ -431,7 +440,8 @@ def _unlock_and_close(lock) -> None:
     lock.close()  # closing releases a flock
 
 
-def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.ndarray]]) -> Path:
+def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.ndarray]],
+                 threads: int = 1) -> Path:
     """Atomically write a bundle folder at ``target`` (replacing an existing bundle; see
     :func:`check_bundle_target` for what it refuses to replace).
 
@@ -444,6 +454,8 @@ def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.nd
         names and SHA-256.
     images : dict of str to dict of str to ndarray
         Maps an image name (file stem) to its channels, each checked finite.
+    threads : int, optional
+        Threads that compress each image's blocks side by side.
 
     Returns
     -------
@@ -471,9 +483,8 @@ def write_bundle(target: Path, metadata: dict, images: dict[str, dict[str, np.nd
         meta = dict(metadata, format_version=FORMAT_VERSION, images={})
         for name, channels in images.items():
             path = tmp / f"{name}.exr"
-            write_exr(path, channels)
             meta["images"][name] = {"file": path.name, "channels": list(channels),
-                                    "sha256": sha256_file(path)}
+                                    "sha256": write_exr(path, channels, threads)}
         (tmp / METADATA).write_text(json.dumps(meta, indent=1, sort_keys=True), encoding="utf-8")
         old = None
         if target.exists():

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -90,7 +91,7 @@ def _attribute(name: str, kind: str, value: bytes) -> bytes:
     return name.encode() + b"\0" + kind.encode() + b"\0" + struct.pack("<i", len(value)) + value
 
 
-def encode_exr(channels: dict[str, np.ndarray]) -> bytes:
+def encode_exr(channels: dict[str, np.ndarray], threads: int = 1) -> bytes:
     """The bytes of a ZIP-compressed FLOAT scanline EXR holding ``channels``.
 
     Parameters
@@ -99,6 +100,9 @@ def encode_exr(channels: dict[str, np.ndarray]) -> bytes:
         Arrays [row, column] (row 0 the top scanline) by channel name, all the same shape;
         ``RGB`` / ``RGBA``, an array [row, column, 3 or 4], is written as the channels R, G, B
         (and A), as the OpenEXR wheel does.
+    threads : int, optional
+        Threads that compress the blocks side by side (zlib releases the interpreter lock;
+        the bytes are the same whatever the count).
 
     Returns
     -------
@@ -146,13 +150,20 @@ def encode_exr(channels: dict[str, np.ndarray]) -> bytes:
     # All scanlines at once: [row, channel, column] little-endian float32 is the raw layout.
     raw = np.stack([planes[n] for n in names], axis=1).astype("<f4")
     lines = _COMPRESSION[_ZIP][1]
-    blocks = []
-    for y in range(0, height, lines):
+
+    def block(y):
         data = raw[y:y + lines].tobytes()
         packed = _zip_pack(data)
         if len(packed) >= len(data):  # the format's rule: never store a block bigger
             packed = data
-        blocks.append(struct.pack("<ii", y, len(packed)) + packed)
+        return struct.pack("<ii", y, len(packed)) + packed
+
+    starts = range(0, height, lines)
+    if threads > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(min(threads, len(starts))) as pool:
+            blocks = list(pool.map(block, starts))
+    else:
+        blocks = [block(y) for y in starts]
     offset = len(header) + 8 * len(blocks)
     table = bytearray()
     for block in blocks:
@@ -161,12 +172,14 @@ def encode_exr(channels: dict[str, np.ndarray]) -> bytes:
     return header + bytes(table) + b"".join(blocks)
 
 
-def write_exr_file(path: Path, channels: dict[str, np.ndarray]) -> None:
+def write_exr_file(path: Path, channels: dict[str, np.ndarray], threads: int = 1) -> bytes:
     """Write :func:`encode_exr`'s file to ``path`` (one write; callers give a temporary
-    name and rename it into place). Raises :class:`ExrError` or OSError."""
-    data = encode_exr(channels)
+    name and rename it into place) and return its bytes. Raises :class:`ExrError` or
+    OSError."""
+    data = encode_exr(channels, threads)
     with open(path, "wb") as f:
         f.write(data)
+    return data
 
 
 # --- reading -------------------------------------------------------------------------------
