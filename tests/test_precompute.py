@@ -153,6 +153,31 @@ def test_stage_cache_reruns_only_what_changed(tmp_path):
     assert f.stat().st_size > 100  # rewritten whole
 
 
+
+def test_stage_files_saved_in_the_background_hold_the_results_and_report_failures(tmp_path,
+                                                                                  monkeypatch):
+    """The stage files are written on a background thread while the bake goes on
+    (``StageCache.save_later``): each file holds exactly the arrays the bake used, and a
+    write that fails (here: no space left) is the bake's error, not lost with its thread."""
+    from mie_core.atmosphere import bake as bake_mod
+    from mie_core.errors import MieSkyError
+
+    spec = load_preset("earth-rayleigh")
+    settings = resolve_settings("preview", **TINY)
+    st = compute_stages(spec, settings, tmp_path)
+    saved = np.load(tmp_path / f"single_scattering-{st['hashes']['single_scattering']}.npz")
+    assert np.array_equal(saved["molecular"], st["single_molecular"])
+    saved = np.load(tmp_path / f"transmittance-{st['hashes']['transmittance']}.npz")
+    assert np.array_equal(saved["optical_length"], st["optical_length"])
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(bake_mod.np, "savez", full_disk)
+    with pytest.raises(MieSkyError, match="cannot write the stage cache file.*No space left"):
+        compute_stages(spec, settings, tmp_path / "other")
+    assert not list((tmp_path / "other").glob("*.npz"))       # nothing half-written
+
 def _finite_nonneg(a):
     return np.all(np.isfinite(a)) and np.all(a >= 0)
 

@@ -47,6 +47,7 @@ import shutil
 import sys
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable
 
@@ -205,7 +206,8 @@ class StageCache:
     shapes or types: see ``check`` of :meth:`load`) is deleted with a one-line note on
     stderr and recomputed. ``written`` lists the files this cache wrote (a failed bake
     removes them again, see :func:`bake`). Temporary files are named
-    ``.STAGE-HASH.tmp-PID-HEX.npz``; :meth:`sweep` removes those a dead process left.
+    ``.STAGE-HASH.tmp-PID-HEX.npz``; :meth:`sweep` removes those a dead process left. A bake
+    saves on a background thread (:meth:`save_later`, :meth:`finish`).
 
     Parameters
     ----------
@@ -223,6 +225,8 @@ class StageCache:
     def __init__(self, folder: Path | None):
         self.folder = Path(folder) if folder is not None else None
         self.written: list[Path] = []
+        self._writer: ThreadPoolExecutor | None = None
+        self._pending: list = []
 
     def load(self, stage: str, key: str, check: Callable[[dict], None] | None = None) -> dict | None:
         """The arrays of a cached stage result, or None.
@@ -303,6 +307,34 @@ class StageCache:
             with contextlib.suppress(OSError):
                 tmp.unlink()
 
+    def save_later(self, stage: str, key: str, arrays: dict) -> None:
+        """:meth:`save` on a background thread, while the bake goes on with the next stage
+        (the files are hundreds of MB at the production tier: writing them took 0.9 s of a
+        bake in the calling thread). The arrays must not change until :meth:`finish`,
+        which waits for every save and raises the first one's error; no stage changes its
+        results in place."""
+        if self.folder is None:
+            return
+        if self._writer is None:
+            self._writer = ThreadPoolExecutor(1, thread_name_prefix="mie-sky-stage-save")
+        self._pending.append(self._writer.submit(self.save, stage, key, arrays))
+
+    def finish(self, raise_errors: bool = True) -> None:
+        """Wait for the saves of :meth:`save_later`; raise the first one's error
+        (:class:`MieSkyError`) unless ``raise_errors`` is False (a bake that fails anyway)."""
+        pending, self._pending = self._pending, []
+        errors = []
+        for future in pending:
+            try:
+                future.result()
+            except BaseException as exc:  # noqa: BLE001 - reported below, after every wait
+                errors.append(exc)
+        if self._writer is not None:
+            self._writer.shutdown()
+            self._writer = None
+        if errors and raise_errors:
+            raise errors[0]
+
     def sweep(self) -> None:
         """Remove temporary files that an interrupted (killed) bake left."""
         if self.folder is None or not self.folder.is_dir():
@@ -380,8 +412,19 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
         constituents loaded), ``optics_cached`` (per constituent), ``hashes``,
         ``order_energy``, ``orders_run``, ``xyz_weights``.
     """
-    report = progress or (lambda stage, fraction: None)
     cache = _cache if _cache is not None else StageCache(cache_dir)
+    try:
+        stages = _run_stages(spec, settings, cache, progress or (lambda stage, fraction: None))
+    except BaseException:
+        cache.finish(raise_errors=False)  # no stage file left half-written behind the error
+        raise
+    cache.finish()
+    return stages
+
+
+def _run_stages(spec: AtmosphereSpec, settings: BakeSettings, cache: StageCache, report) -> dict:
+    """The body of :func:`compute_stages`; the stage files are saved on ``cache``'s
+    background thread (:meth:`StageCache.save_later`)."""
     cache.sweep()
     hashes = stage_hashes(spec, settings)
     timings, cached = {}, {}
@@ -411,7 +454,7 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
         if arrays is not None:
             return arrays, True
         arrays = compute()
-        cache.save(name, key, arrays)
+        cache.save_later(name, key, arrays)
         return arrays, False
 
     def stage(name, compute):
