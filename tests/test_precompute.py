@@ -177,6 +177,12 @@ def test_stage_files_saved_in_the_background_hold_the_results_and_report_failure
     with pytest.raises(MieSkyError, match="cannot write the stage cache file.*No space left"):
         compute_stages(spec, settings, tmp_path / "other")
     assert not list((tmp_path / "other").glob("*.npz"))       # nothing half-written
+    # A bake waits for its last saves after the assembly: the error still ends it, and no
+    # bundle is left behind.
+    with pytest.raises(MieSkyError, match="cannot write the stage cache file.*No space left"):
+        bake_mod.bake(spec, settings, tmp_path / "bundle", cache_dir=tmp_path / "third")
+    assert not (tmp_path / "bundle").exists()
+    assert not list((tmp_path / "third").glob("*.npz"))
 
 def _finite_nonneg(a):
     return np.all(np.isfinite(a)) and np.all(a >= 0)

@@ -387,7 +387,8 @@ def _scaled_optics(c, settings: BakeSettings, arrays: dict) -> ConstituentOptics
 
 @bake_heap()   # the chunks' temporaries reuse their pages (workers.bake_heap: 2× faster)
 def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path | None = None,
-                   progress: ProgressFn | None = None, _cache: StageCache | None = None) -> dict:
+                   progress: ProgressFn | None = None, _cache: StageCache | None = None,
+                   _finish: bool = True) -> dict:
     """Run (or load from the cache) every stage; returns the arrays and per-stage facts.
 
     Parameters
@@ -402,6 +403,9 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
         Progress callback (may raise :class:`BakeCancelled`).
     _cache : StageCache, optional
         Internal: a cache to use instead of one on ``cache_dir``.
+    _finish : bool, optional
+        Internal: False leaves the wait for the stage files' background saves
+        (:meth:`StageCache.finish`) to the caller (:func:`bake`, after the assembly).
 
     Returns
     -------
@@ -418,7 +422,8 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
     except BaseException:
         cache.finish(raise_errors=False)  # no stage file left half-written behind the error
         raise
-    cache.finish()
+    if _finish:
+        cache.finish()
     return stages
 
 
@@ -706,11 +711,17 @@ def bake_locked(spec: AtmosphereSpec, settings: BakeSettings, path: Path,
 
 
 def _bake(spec, settings, out_dir, progress, cache) -> Path:
-    stages = compute_stages(spec, settings, progress=progress, _cache=cache)
+    # The last stages' files are still being saved while the images are assembled.
+    stages = compute_stages(spec, settings, progress=progress, _cache=cache, _finish=False)
     report = progress or (lambda stage, fraction: None)
     report("write", 0.0)
     t0 = time.perf_counter()
-    images, extra = assemble_images(stages, settings)
+    try:
+        images, extra = assemble_images(stages, settings)
+    except BaseException:
+        cache.finish(raise_errors=False)
+        raise
+    cache.finish()
     atm = stages["atm"]
     shape = atm.shape
     planet = spec.planet
