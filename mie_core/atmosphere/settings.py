@@ -142,12 +142,15 @@ TIERS: dict[str, BakeSettings] = {
     # The paper's sizes (transmittance 1024 × 512, r 16, ν 64), more steps, orders and a
     # finer grid and quadrature for the higher orders; μ 96 × μ_s 64 instead of the
     # paper's 128 × 32 (the same texels): the Martian twilight's single scattering 3.39 →
-    # 0.56 % mean, its worst −59.6 → 7.6 %, the daytime's 0.06 → 0.07 % (issue 13).
+    # 0.56 % mean, its worst −59.6 → 7.6 %, the daytime's 0.06 → 0.07 % (issue 13). The
+    # orders ≥ 2's coarse μ_s 32, as production's (it was 24, finer than no tier): all
+    # orders against the Monte Carlo, mars-dust's twilight mean 1.97 → 1.57 %, daytime
+    # 0.63 → 0.64 % (μ_s 48: 1.52 and 0.53 %, for a 15-λ bake of 342 s instead of 151 s).
     "reference": BakeSettings(
         transmittance_size=(1024, 512), scattering_size=(16, 96, 64, 64),
         irradiance_size=(128, 32), theta_samples=2048, orders=8,
         transmittance_steps=1000, single_scattering_steps=100,
-        multiple_scattering_size=(16, 96, 24, 32), multiple_scattering_steps=48,
+        multiple_scattering_size=(16, 96, 32, 32), multiple_scattering_steps=48,
         directions=(32, 48), order_threshold=0.0),
 }
 DEFAULT_TIER = "production"
