@@ -183,6 +183,19 @@ def test_stage_files_saved_in_the_background_hold_the_results_and_report_failure
         bake_mod.bake(spec, settings, tmp_path / "bundle", cache_dir=tmp_path / "third")
     assert not (tmp_path / "bundle").exists()
     assert not list((tmp_path / "third").glob("*.npz"))
+    monkeypatch.undo()
+    # Cancelled as the images are assembled: the stage files are written whole (waited
+    # for), and the next bake loads every stage.
+    BakeCancelled = bake_mod.BakeCancelled
+
+    def cancel_at_write(stage, fraction):
+        if stage == "write":
+            raise BakeCancelled()
+
+    with pytest.raises(BakeCancelled):
+        bake_mod.bake(spec, settings, tmp_path / "bundle", progress=cancel_at_write,
+                      cache_dir=tmp_path / "fourth")
+    assert all(compute_stages(spec, settings, tmp_path / "fourth")["cached"].values())
 
 def _finite_nonneg(a):
     return np.all(np.isfinite(a)) and np.all(a >= 0)

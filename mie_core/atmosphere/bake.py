@@ -714,9 +714,9 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
     # The last stages' files are still being saved while the images are assembled.
     stages = compute_stages(spec, settings, progress=progress, _cache=cache, _finish=False)
     report = progress or (lambda stage, fraction: None)
-    report("write", 0.0)
     t0 = time.perf_counter()
     try:
+        report("write", 0.0)  # may cancel: the saves are still waited for
         images, extra = assemble_images(stages, settings)
     except BaseException:
         cache.finish(raise_errors=False)
