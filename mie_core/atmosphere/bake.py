@@ -335,6 +335,19 @@ class StageCache:
         if errors and raise_errors:
             raise errors[0]
 
+    @contextlib.contextmanager
+    def saves_waited(self, on_success: bool = True):
+        """Within: a failure waits for the background saves (:meth:`finish`, their errors
+        not masking it: no stage file left half-written behind it); success waits for them
+        and raises their error, unless ``on_success`` is False (the caller waits later)."""
+        try:
+            yield
+        except BaseException:
+            self.finish(raise_errors=False)
+            raise
+        if on_success:
+            self.finish()
+
     def sweep(self) -> None:
         """Remove temporary files that an interrupted (killed) bake left."""
         if self.folder is None or not self.folder.is_dir():
@@ -417,14 +430,8 @@ def compute_stages(spec: AtmosphereSpec, settings: BakeSettings, cache_dir: Path
         ``order_energy``, ``orders_run``, ``xyz_weights``.
     """
     cache = _cache if _cache is not None else StageCache(cache_dir)
-    try:
-        stages = _run_stages(spec, settings, cache, progress or (lambda stage, fraction: None))
-    except BaseException:
-        cache.finish(raise_errors=False)  # no stage file left half-written behind the error
-        raise
-    if _finish:
-        cache.finish()
-    return stages
+    with cache.saves_waited(on_success=_finish):
+        return _run_stages(spec, settings, cache, progress or (lambda stage, fraction: None))
 
 
 def _run_stages(spec: AtmosphereSpec, settings: BakeSettings, cache: StageCache, report) -> dict:
@@ -715,13 +722,9 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
     stages = compute_stages(spec, settings, progress=progress, _cache=cache, _finish=False)
     report = progress or (lambda stage, fraction: None)
     t0 = time.perf_counter()
-    try:
+    with cache.saves_waited():
         report("write", 0.0)  # may cancel: the saves are still waited for
         images, extra = assemble_images(stages, settings)
-    except BaseException:
-        cache.finish(raise_errors=False)
-        raise
-    cache.finish()
     atm = stages["atm"]
     shape = atm.shape
     planet = spec.planet

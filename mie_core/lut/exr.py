@@ -151,7 +151,7 @@ def encode_exr(channels: dict[str, np.ndarray], threads: int = 1) -> bytes:
     raw = np.stack([planes[n] for n in names], axis=1).astype("<f4")
     lines = _COMPRESSION[_ZIP][1]
 
-    def block(y):
+    def pack_block(y):
         data = raw[y:y + lines].tobytes()
         packed = _zip_pack(data)
         if len(packed) >= len(data):  # the format's rule: never store a block bigger
@@ -161,9 +161,9 @@ def encode_exr(channels: dict[str, np.ndarray], threads: int = 1) -> bytes:
     starts = range(0, height, lines)
     if threads > 1 and len(starts) > 1:
         with ThreadPoolExecutor(min(threads, len(starts))) as pool:
-            blocks = list(pool.map(block, starts))
+            blocks = list(pool.map(pack_block, starts))
     else:
-        blocks = [block(y) for y in starts]
+        blocks = [pack_block(y) for y in starts]
     offset = len(header) + 8 * len(blocks)
     table = bytearray()
     for block in blocks:

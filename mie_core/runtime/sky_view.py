@@ -763,8 +763,7 @@ def _ensure_part(bundle: Bundle, layout: SkyViewLayout, key: str, part: str,
     for name in names:
         tmp = folder / f".{paths[name].name}.tmp-{tag}"
         try:
-            write_exr(tmp, {"RGB": images[name]})
-            sha[name] = sha256_file(tmp)
+            sha[name] = write_exr(tmp, {"RGB": images[name]})   # the digest of its bytes
             os.replace(tmp, paths[name])
         finally:
             tmp.unlink(missing_ok=True)
