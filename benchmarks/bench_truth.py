@@ -99,10 +99,11 @@ def directions(quick: bool = False):
         add(f"twilight {elev}°, horizon +1° away", 0, elev, 89, 180)
     # Suns chosen between the production tier's former μ_s texels (μ_s 48: Earth's at −6.1,
     # −5.0, −4.0, −3.1, −2.2, −1.35, −0.53, 0.25, 0.96, 1.67° …, Mars's at −5.3, −4.0, −2.8,
-    # −1.6, −0.4, 0.6, 1.6° …). On the present axis (μ_s 64) Earth's lie at −4.8, −4.05,
-    # −3.35, −2.67, −2.02, −1.39, −0.77, −0.17, 0.38, 0.91, 1.45° …, Mars's at −4.72, −3.75,
-    # −2.83, −1.93, −1.05, −0.19, 0.55, 1.26° …: the Martian −1° and −4.7° now fall next
-    # to texels. The directions stay as they are: the truth's cache is keyed by them.
+    # −1.6, −0.4, 0.6, 1.6° …). On the present axis (μ_s 68, gathered at the horizon)
+    # Earth's lie at −4.86, −4.14, −3.46, −2.81, −2.20, −1.63, −1.11, −0.65, −0.30, −0.05,
+    # 0.14, 0.40, 0.76, 1.17, 1.63° …, Mars's at −4.83, −3.90, −3.02, −2.20, −1.45, −0.81,
+    # −0.34, −0.05, 0.16, 0.49, 0.96, 1.53° …: the Martian −1° and −4.7° fall next to
+    # texels. The directions stay as they are: the truth's cache is keyed by them.
     add("sunset 1.2°, zenith", 0, 1.2, 0, 0)
     add("sunset 1.2°, horizon +1° toward", 0, 1.2, 89, 0)
     add("sunset 1.2°, horizon +1° away", 0, 1.2, 89, 180)

@@ -105,9 +105,9 @@ def _check_single_scattering(preset, request, directions, tolerance):
     print(f"{preset}: worst single-scattering error {100 * worst:.2f} %")
 
 
-# Twilight suns between the production tier's μ_s texels (Earth's lie at −4.8, −4.05,
-# −3.35, −2.67, −2.02, −1.39, −0.77°, Mars's at −4.72, −3.75, −2.83, −1.93, −1.05°), the
-# zenith and 60° towards and away from the sun.
+# Twilight suns between the production tier's μ_s texels (Earth's lie at −4.86, −4.14,
+# −3.46, −2.81, −2.20, −1.63, −1.11, −0.65°, Mars's at −4.83, −3.90, −3.02, −2.20, −1.45,
+# −0.81°), the zenith and 60° towards and away from the sun.
 TWILIGHT = [(0.0, 90.0 - e, vz, az) for e in (-1.5, -2.4, -4.3)
             for vz, az in ((0.0, 0.0), (60.0, 0.0), (60.0, 180.0))]
 
@@ -125,29 +125,35 @@ def test_twilight_single_scattering_between_the_sun_texels(preset, request):
     _check_single_scattering(preset, request, TWILIGHT, 0.035)
 
 
-# A Martian sun on the horizon and a quarter degree above and below it: the zenith, 60° and
-# 1° above the horizon towards and away from it.
+# A sun on the horizon and a quarter degree above and below it: the zenith, 60° and 1° above
+# the horizon towards and away from it.
 SUNSET = [(0.0, 90.0 - e, vz, az) for e in (-0.25, 0.0, 0.25)
           for vz, az in ((0.0, 0.0), (60.0, 0.0), (60.0, 180.0), (89.0, 0.0), (89.0, 180.0))]
 
 
-def test_sunset_single_scattering_on_mars(single_mars):
+@pytest.mark.parametrize("preset,worst,mean", [("mars-dust", 0.04, 0.006),
+                                               ("earth-clear", 0.06, 0.01)])
+def test_sunset_single_scattering(preset, worst, mean, request):
     """The setting sun's single scattering, where it changes fastest with the sun's height:
-    within 10 % of the direct integral everywhere and 2 % in the mean over these 15
-    directions. With the former table axes (μ 128 × μ_s 48, the sun's texels 1° apart here)
-    1° above the horizon away from the sun was −35.8 % with the sun on the horizon (mean
-    6.2 %); with μ 96 × μ_s 64 (0.7–0.9° apart, the same texel count) measured −8.0 %
-    (mean 1.3 %)."""
-    truth = from_preset("mars-dust", WAVELENGTHS)
+    within ``worst`` of the direct integral everywhere and ``mean`` in the mean over these
+    15 directions × 3 λ. Measured with production's μ_s axis gathered at the horizon (68
+    texels, 0.2–0.26° apart there): Mars 2.3 % worst (1° above the horizon away from a sun
+    0.25° high), 0.34 % mean; Earth 4.2 % (the same direction, the sun 0.25° below the
+    horizon, 440 nm), 0.52 %. With 64 texels 0.55° apart there: Mars −8.9 % (away from a
+    sun on the horizon), mean 1.36 %; Earth −21.4 % there, mean 1.87 %, and −2.4 % towards
+    the sun. With the older axes (μ 128 × μ_s 48, the sun's texels 1° apart) Mars's −35.8 %."""
+    ours = request.getfixturevalue({"mars-dust": "single_mars",
+                                    "earth-clear": "single_earth"}[preset])
+    truth = from_preset(preset, WAVELENGTHS)
     errors = []
     for d in SUNSET:
         ref = single_scattering(truth, *d, n=16, n_sun=16)
-        errors.append(np.abs(single_mars(*d) / ref - 1.0))
-        assert np.all(errors[-1] < 0.10), (d, errors[-1])
-    mean = float(np.mean(errors))
-    print(f"sunset single scattering: mean error {100 * mean:.2f} %, worst "
+        errors.append(np.abs(ours(*d) / ref - 1.0))
+        assert np.all(errors[-1] < worst), (d, errors[-1])
+    average = float(np.mean(errors))
+    print(f"{preset} sunset single scattering: mean error {100 * average:.2f} %, worst "
           f"{100 * float(np.max(errors)):.2f} %")
-    assert mean < 0.02, mean
+    assert average < mean, average
 
 
 # Observers above the ground, where the tables' r axis (uniform in ρ = √(r² − R²)) has

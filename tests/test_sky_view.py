@@ -90,6 +90,8 @@ def test_tiles_sit_on_the_table_texels_whatever_the_anchor(bundles):
 
     bundle = bundles["mars-dust"]
     shape = bundle_shape(bundle)
+    # The bundle keeps its μ_s axis's horizon term (the texels' positions depend on it).
+    assert shape.mu_s_horizon_weight == bundle.metadata["settings"]["mu_s_horizon_weight"] > 0
     n = shape.scattering[2]
     layout = sv.plan_layout(bundle, ALTITUDE, "lit", _sun_mu(math.sin(math.radians(12.3))))
     assert layout.grid_size == 3 * (n - 1) + 1 == layout.n_tiles

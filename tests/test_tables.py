@@ -236,3 +236,36 @@ def test_pchip_is_scipys_monotone_cubic():
     two = rng.normal(size=(2, 4))                        # two nodes: a straight line
     np.testing.assert_allclose(pchip(x[:2], two, xi[:5] * 0 + x[:2].mean()),
                                np.broadcast_to(two.mean(axis=0), (5, 4)), atol=1e-12)
+
+
+def test_mu_s_axis_gathers_texels_at_the_horizon():
+    """The production μ_s axis with its horizon term (``mu_s_horizon_weight``): increasing
+    from μ_s,min (0) to the zenith (1), its inverse exact at the texels, and within ±0.5° of
+    the horizon more than twice the texels per degree of the same axis without the term
+    (where a setting sun's single scattering changes fastest); the orders ≥ 2's coarse grid
+    keeps the plain axis."""
+    import dataclasses
+
+    from mie_core.atmosphere.multiple_scattering import coarse_optics
+
+    settings = resolve_settings("production")
+    shape = precompute.table_shape(load_preset("earth-clear"), settings)
+    assert shape.mu_s_horizon_weight == settings.mu_s_horizon_weight > 0
+    plain = dataclasses.replace(shape, mu_s_horizon_weight=0.0)
+    mu_s = np.cos(np.linspace(np.arccos(shape.mu_s_min), 0.0, 20001))
+    x = geo.mu_s_unit(shape, mu_s)
+    assert x[0] == pytest.approx(0.0, abs=1e-12) and x[-1] == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(x) > 0)
+    n = shape.scattering[2]
+    texels = np.arange(n) / (n - 1)
+    assert np.allclose(geo.mu_s_unit(shape, geo.mu_s_from_unit(shape, texels)), texels,
+                       atol=1e-9)
+    # Texels per degree of sun elevation within ±0.5° of the horizon.
+    band = np.sin(np.radians([-0.5, 0.5]))
+    with_term = np.diff(geo.mu_s_unit(shape, band))[0] * (n - 1)
+    without = np.diff(geo.mu_s_unit(plain, band))[0] * (n - 1)
+    assert with_term > 2.0 * without, (with_term, without)
+    preview = resolve_settings("preview", wavelengths_nm=(550.0,))
+    atm = precompute.build_optics(load_preset("earth-clear"), preview)
+    assert atm.shape.mu_s_horizon_weight > 0
+    assert coarse_optics(atm, preview).shape.mu_s_horizon_weight == 0.0

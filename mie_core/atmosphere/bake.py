@@ -153,6 +153,7 @@ def _stage_keys(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
                           s["transmittance_size"], s["transmittance_steps"])
     sun = {k: planet[k] for k in ("sun_angular_radius", "solar_irradiance", "sun_distance_au")}
     single = _hash("single", optics, amounts, transmittance, sun, s["scattering_size"],
+                   s["mu_s_horizon_weight"],
                    s["single_scattering_steps"], s["observer_altitude_range"],
                    s["min_sun_elevation"])
     coarse = _hash("coarse_single", single, s["multiple_scattering_size"],
@@ -757,7 +758,8 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
                   "mu_s_min": shape.mu_s_min, "transmittance": list(shape.transmittance),
                   "scattering": list(shape.scattering), "irradiance": list(shape.irradiance),
                   "rho_range": list(shape.rho_range) if shape.rho_range else None,
-                  "mu_s_start": shape.mu_s_start},
+                  "mu_s_start": shape.mu_s_start,
+                  "mu_s_horizon_weight": shape.mu_s_horizon_weight},
         "sun_angular_radius": planet.sun_angular_radius,
         "ground_albedo": planet.ground_albedo,
         "stage_hashes": stages["hashes"],

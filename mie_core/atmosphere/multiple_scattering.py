@@ -1466,7 +1466,8 @@ def coarse_optics(atm: AtmosphereOptics, settings) -> AtmosphereOptics:
         # The lowest r intervals split (split_intervals): the grid doubled in r, its
         # orders computed at density_rows only.
         size = (2 * size[0] - 1,) + size[1:]
-    shape = dataclasses.replace(atm.shape, scattering=size, rho_range=None, mu_s_start=0.0)
+    shape = dataclasses.replace(atm.shape, scattering=size, rho_range=None, mu_s_start=0.0,
+                                mu_s_horizon_weight=0.0)
     if atm.shape.mu_s_start > 0.0:
         # A cropped μ_s axis: the coarse grid's own texels from the last one at or below the
         # fine axis's start, so they are the full bake's coarse texels (same light there).

@@ -58,6 +58,11 @@ class TableShape:
         whole range down to μ_s,min). A bake for a sun that stays high drops the full axis's
         texels below the sun's lowest elevation (:func:`crop_mu_s`); the texels it keeps are
         the full bake's own, so it holds the same values there.
+    mu_s_horizon_weight : float
+        Weight of the μ_s axis's horizon term (:func:`mu_s_unit`): the share of texels
+        gathered within a few tenths of a degree of the horizon, where a setting sun's
+        single scattering changes fastest. 0 (the orders ≥ 2's coarse grid, and bundles
+        written before the term existed): none.
     """
 
     bottom_radius: float
@@ -68,6 +73,7 @@ class TableShape:
     irradiance: tuple[int, int]
     rho_range: tuple[float, float] | None = None
     mu_s_start: float = 0.0
+    mu_s_horizon_weight: float = 0.0
 
     @property
     def rho_bounds(self) -> tuple[float, float]:
@@ -408,6 +414,15 @@ def mu_from_view_coord(shape: TableShape, r, u_mu, n_mu: int):
 #: :func:`mu_s_unit`.
 MU_S_DAY_WEIGHT = 0.5
 
+#: Half width w [rad] of the μ_s axis's horizon term: half of its texels lie within ±w of
+#: the horizon (:func:`mu_s_unit`).
+MU_S_HORIZON_WIDTH = float(np.radians(0.5))
+
+
+def _horizon_term(e, w: float, ops=NUMPY):
+    """e / (|e| + w): odd, increasing, its slope w / (|e| + w)² peaked at the horizon."""
+    return ops.div(e, ops.maximum(e, e * -1.0) + w)
+
 
 def _mu_s_distance_unit(shape: TableShape, mu_s, ops=NUMPY):
     """Bruneton's μ_s mapping (his reference since 2020, without a horizon clamp): the
@@ -437,10 +452,21 @@ def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
     bright. Below the horizon the axis is Bruneton's, compressed by 1 + k (k =
     :data:`MU_S_DAY_WEIGHT`), so twilight keeps its shape on the texels.
 
+    With ``shape.mu_s_horizon_weight`` m > 0 (the full grid of the 4D tables) a horizon
+    term in the sun's elevation e is added, h(e) = e / (|e| + w) rescaled to 0 at μ_s,min
+    and m at the zenith (w = :data:`MU_S_HORIZON_WIDTH`), and the sum divided by 1 + k + m.
+    A setting sun's single scattering changes fastest with the sun: at the ground the
+    sunlight's path grazes the planet, and ln L is strongly curved in μ_s within a few
+    tenths of a degree of the horizon. With production's 64 texels 0.55° apart there the
+    run time's log-cubic blend left the sky 1° above the horizon towards a sun on the
+    horizon −2.5 % (``earth-haze``, 680 nm) and away from it −23 % (440 nm) against the
+    direct single-scattering integral, −8.9 % on Mars; with m = 0.1 and 68 texels (0.2–0.26°
+    apart there, twilight's 0.7° and the day's unchanged) −0.8 %, +6.6 % and +0.6 %.
+
     Parameters
     ----------
     shape : TableShape
-        The tables' shape (μ_s,min and ``mu_s_start``).
+        The tables' shape (μ_s,min, ``mu_s_start``, ``mu_s_horizon_weight``).
     mu_s : ops value
         Cosine of the sun zenith angle [unitless].
     ops : Ops, optional
@@ -451,9 +477,17 @@ def mu_s_unit(shape: TableShape, mu_s, ops=NUMPY):
     ops value
         The axis coordinate x in [0, 1].
     """
-    k = MU_S_DAY_WEIGHT
+    k, m = MU_S_DAY_WEIGHT, shape.mu_s_horizon_weight
     day = ops.maximum(1.0 - ops.arccos(mu_s) * (2.0 / np.pi), 0.0)
-    x = (_mu_s_distance_unit(shape, mu_s, ops) + day * k) * (1.0 / (1.0 + k))
+    x = _mu_s_distance_unit(shape, mu_s, ops) + day * k
+    if m > 0.0:
+        # The horizon term, 0 at μ_s,min and m at the zenith, on the sun's elevation e.
+        w = MU_S_HORIZON_WIDTH
+        lo = float(_horizon_term(np.pi / 2 - float(np.arccos(shape.mu_s_min)), w))
+        hi = float(_horizon_term(np.pi / 2, w))
+        e = (np.pi / 2) - ops.arccos(mu_s)
+        x = x + (_horizon_term(e, w, ops) - lo) * (m / (hi - lo))
+    x = x * (1.0 / (1.0 + k + m))
     x0 = shape.mu_s_start
     if x0 == 0.0:
         return x

@@ -136,7 +136,8 @@ def table_shape(spec: AtmosphereSpec, settings: BakeSettings) -> TableShape:
         rho_range = (rho_lo, rho_hi)
     shape = TableShape(p.bottom_radius, p.top_radius, mu_s_min,
                        tuple(settings.transmittance_size), tuple(settings.scattering_size),
-                       tuple(settings.irradiance_size), rho_range)
+                       tuple(settings.irradiance_size), rho_range,
+                       mu_s_horizon_weight=float(settings.mu_s_horizon_weight))
     if settings.min_sun_elevation is not None:
         lowest = settings.min_sun_elevation - sun_elevation_margin(p.bottom_radius, p.top_radius)
         if np.sin(lowest) > mu_s_min:

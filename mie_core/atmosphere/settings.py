@@ -31,6 +31,9 @@ class BakeSettings:
         Transmittance table (μ, r) texels.
     scattering_size : (int, int, int, int)
         Scattering tables (r, μ, μ_s, ν) texels; μ even.
+    mu_s_horizon_weight : float
+        Weight (≥ 0) of the scattering tables' μ_s texels gathered at the horizon
+        (:func:`~mie_core.atmosphere.parametrisation.mu_s_unit`); 0: none.
     irradiance_size : (int, int)
         Ground irradiance table (μ_s, r) texels.
     theta_samples : int
@@ -92,7 +95,18 @@ class BakeSettings:
     # but doubled the single scattering's error on the horizon towards a setting sun (a
     # scan of suns −6° … +5°, Earth 0.66 → 1.07 %; μ 80: 2.1 %), so μ stays 96: the bake
     # +30–40 % (earth-bruneton 24.9 / 32.0 → 35.3 / 40.5 s interleaved; issue 13).
-    scattering_size: tuple[int, int, int, int] = (16, 96, 64, 24)
+    # μ_s 68 with the axis's horizon term (``mu_s_horizon_weight`` 0.1,
+    # :func:`~mie_core.atmosphere.parametrisation.mu_s_unit`) rather than 64 without: the
+    # texels 0.2–0.26° apart within half a degree of the horizon instead of 0.55°, where a
+    # setting sun's single scattering changes fastest (issue 13). All orders against the
+    # Monte Carlo (bench_truth, 68 directions, 3 λ): the sun on the horizon, 1° above the
+    # horizon towards it, earth-haze −2.48 → −0.82 %, mars-dust −2.11 → −0.97 % (its single
+    # scattering −1.5 → −0.2 %; away from the sun −8.9 → +0.6 %); twilight means earth-haze
+    # 0.83 → 0.65 %, mars-dust 1.39 → 1.32 %; the daytime unchanged (0.29 / 1.87,
+    # 0.64 / 3.39 → 0.63 / 3.39 %). The orders ≥ 2's coarse grid keeps the plain axis (with
+    # the term its 32 texels left the day: mars-dust daytime 0.64 / 3.39 → 0.68 / 3.75 %).
+    scattering_size: tuple[int, int, int, int] = (16, 96, 68, 24)
+    mu_s_horizon_weight: float = 0.1
     irradiance_size: tuple[int, int] = (64, 16)
     theta_samples: int = 1024
     orders: int = 5
@@ -131,10 +145,12 @@ TIERS: dict[str, BakeSettings] = {
     # μ_s 26 rather than 64 × 16 (the same texels): all orders against the truth (68
     # directions, benchmarks/bench_accuracy_time.py), the twilight means 5.9–14.8 → 2.1–8.4 %
     # (earth-clear 9.0 → 5.3, mars-dust 14.8 → 8.4), the daytime means +0.00 … +0.19 point
-    # (issue 13).
+    # (issue 13). μ_s 28 with production's horizon term rather than 26 without: daytime mean
+    # / max, twilight mean % earth-haze 1.07 / 6.70, 4.99 → 1.01 / 3.66, 5.25; earth-clear
+    # 0.66 / 4.65, 4.23 → 0.64 / 3.09, 4.09; mars-dust 1.91 / 6.56, 3.32 → 1.92 / 6.55, 3.05.
     "preview": BakeSettings(
         wavelengths_nm=(680.0, 550.0, 440.0), transmittance_size=(128, 32),
-        scattering_size=(8, 40, 26, 16), irradiance_size=(32, 8), theta_samples=512,
+        scattering_size=(8, 40, 28, 16), irradiance_size=(32, 8), theta_samples=512,
         orders=4, transmittance_steps=200, single_scattering_steps=32,
         multiple_scattering_size=(6, 32, 12, 8), multiple_scattering_steps=16,
         split_ground_interval=False, directions=(12, 16)),
@@ -146,8 +162,11 @@ TIERS: dict[str, BakeSettings] = {
     # orders ≥ 2's coarse μ_s 32, as production's (it was 24, finer than no tier): all
     # orders against the Monte Carlo, mars-dust's twilight mean 1.97 → 1.57 %, daytime
     # 0.63 → 0.64 % (μ_s 48: 1.52 and 0.53 %, for a 15-λ bake of 342 s instead of 151 s).
+    # μ_s 68 with production's horizon term: twilight means mars-dust 1.57 → 1.45 %,
+    # earth-haze 0.54 → 0.41 %, the daytime's unchanged (0.64 / 3.94 → 3.95, 0.20 / 1.25 →
+    # 1.28 %).
     "reference": BakeSettings(
-        transmittance_size=(1024, 512), scattering_size=(16, 96, 64, 64),
+        transmittance_size=(1024, 512), scattering_size=(16, 96, 68, 64),
         irradiance_size=(128, 32), theta_samples=2048, orders=8,
         transmittance_steps=1000, single_scattering_steps=100,
         multiple_scattering_size=(16, 96, 32, 32), multiple_scattering_steps=48,
@@ -239,6 +258,11 @@ def validate_settings(s: BakeSettings) -> None:
     if s.scattering_size[1] % 2:
         raise MieSkyError(f"scattering_size mu = {s.scattering_size[1]} must be even "
                           f"(half the μ axis is for rays that hit the ground)")
+    m = s.mu_s_horizon_weight
+    if isinstance(m, bool) or not isinstance(m, (int, float)) or not np.isfinite(m) \
+            or not 0.0 <= m <= 10.0:
+        raise MieSkyError(f"bake setting mu_s_horizon_weight = {m!r}: must be a number "
+                          f"within 0–10 (0: no texels gathered at the horizon)")
     _positive_ints("multiple_scattering_size", s.multiple_scattering_size, 2)
     if len(s.multiple_scattering_size) != 4 or s.multiple_scattering_size[1] % 2:
         raise MieSkyError(f"multiple_scattering_size = {s.multiple_scattering_size}: 4 sizes "
