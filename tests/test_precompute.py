@@ -525,3 +525,28 @@ def test_sun_quadrature_cells_tile_the_sphere():
     a = ms.SUN_SIDE_SHARE
     assert ms._dtheta_dt(a - 1e-12) == pytest.approx(ms._dtheta_dt(a + 1e-12))
     assert np.allclose(np.gradient(theta, t)[1:-1], ms._dtheta_dt(t)[1:-1], rtol=1e-2)
+
+
+def test_extra_orders_only_while_the_order_ratio_still_grows():
+    """The thick-atmosphere rule of compute_multiple_scattering: one more order where the
+    whole grid's order ratio is above THICK_RATIO *and* still growing (a dust storm: red
+    0.73, 0.78, 0.81 over orders 4–6), not where it is falling (Earth's 360 nm: 0.506,
+    0.503 over orders 4–5, which a geometric tail fits); with no earlier pair to compare,
+    any ratio above it."""
+    from mie_core.atmosphere import multiple_scattering as ms
+
+    def orders(*ratios):
+        """Per-order J means (1, 1, L) with these successive ratios (one row per λ)."""
+        j = [np.ones((1, 1, len(ratios[0])))]
+        for q in ratios:
+            j.append(j[-1] * np.asarray(q))
+        return j
+
+    storm = orders([0.6, 0.2], [0.725, 0.2], [0.782, 0.2])
+    earth = orders([0.48, 0.2], [0.506, 0.2], [0.503, 0.2])
+    thin = orders([0.3, 0.2], [0.32, 0.2], [0.33, 0.2])
+    assert ms._still_thickening(storm)
+    assert not ms._still_thickening(earth)
+    assert not ms._still_thickening(thin)
+    assert ms._still_thickening(orders([0.55, 0.2]))
+    assert not ms._still_thickening(orders([0.45, 0.2]))

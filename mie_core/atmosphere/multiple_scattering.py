@@ -540,6 +540,23 @@ def _tail_cap(global_ratio):
     return np.clip(global_ratio, MAX_TAIL_RATIO, MAX_GLOBAL_TAIL_RATIO)
 
 
+def _still_thickening(j_mean) -> bool:
+    """Whether the orders' whole-grid ratio (:func:`_global_ratio` of the last two entries
+    of ``j_mean``, each order's J) is above THICK_RATIO at some wavelength where it is
+    still growing from the previous pair's (any ratio above it when there is no previous
+    pair).
+
+    Earth's 360 nm, the production tier's bluest wavelength, has ratios just above 0.5
+    (0.506, 0.503, 0.500 over orders 4–6, earth-haze; earth-bruneton 0.531, 0.523, 0.520):
+    falling, the tail's geometric series fits them, and the sixth order it used to add
+    cost ~3 s of a 25 s bake for a wavelength that hardly shows (CIE z̄ at 360 nm is 0.4 %
+    of its peak). A dust storm's rise (red 0.73, 0.78, 0.81, … 0.85 at the tenth) does not
+    fit a tail from the fifth."""
+    now = _global_ratio(j_mean[-1], j_mean[-2])
+    before = _global_ratio(j_mean[-2], j_mean[-3]) if len(j_mean) >= 3 else np.zeros_like(now)
+    return bool(np.any((now > THICK_RATIO) & (now > before)))
+
+
 def _global_ratio(last, prev):
     """The ratio of two orders' sums over the whole grid, per wavelength (last axis)."""
     axes = tuple(range(last.ndim - 1))
@@ -697,12 +714,12 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         J_prev, J_last = (None, J) if order == 2 else (J_last, J)
         j_mean.append(J.mean(axis=(2, 3), dtype=np.float64))                # (R, S, L)
         if (order == n_orders and settings.geometric_tail and n_orders < MAX_THICK_ORDERS
-                and order > 2 and np.max(_global_ratio(J_last, J_prev)) > THICK_RATIO):
+                and order > 2 and _still_thickening(j_mean)):
             # Optically thick (a dust storm): each order still a large part of the last
-            # one, and the ratio still growing order by order (the storm's red: 0.74 at
-            # the fifth, 0.85 at the tenth), so a tail from here would be too small.
-            # One more order, up to MAX_THICK_ORDERS; thin atmospheres (ratios 0.12–0.36
-            # on Earth and Mars) stop at the tier's count.
+            # one, and the ratio still growing order by order (the storm's red: 0.73, 0.78,
+            # 0.81 at the fourth to sixth, 0.85 at the tenth), so a tail from here would be
+            # too small. One more order, up to MAX_THICK_ORDERS; thin atmospheres (ratios
+            # 0.12–0.36 on Earth and Mars in the visible) stop at the tier's count.
             n_orders += 1
             steps_total += 1
         # 2. indirect irradiance of order n − 1 on the irradiance grid.
