@@ -754,12 +754,7 @@ def _bake(spec, settings, out_dir, progress, cache) -> Path:
                           "beta_sca": o.beta_sca.tolist(), "beta_abs": o.beta_abs.tolist()}
                          for o in atm.optics],
         "particles": extra["particles"],
-        "shape": {"bottom_radius": shape.bottom_radius, "top_radius": shape.top_radius,
-                  "mu_s_min": shape.mu_s_min, "transmittance": list(shape.transmittance),
-                  "scattering": list(shape.scattering), "irradiance": list(shape.irradiance),
-                  "rho_range": list(shape.rho_range) if shape.rho_range else None,
-                  "mu_s_start": shape.mu_s_start,
-                  "mu_s_horizon_weight": shape.mu_s_horizon_weight},
+        "shape": shape.to_dict(),
         "sun_angular_radius": planet.sun_angular_radius,
         "ground_albedo": planet.ground_albedo,
         "stage_hashes": stages["hashes"],

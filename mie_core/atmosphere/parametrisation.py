@@ -24,7 +24,7 @@ Units: radii and distances in metres; cosines and texture coordinates unitless.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -74,6 +74,24 @@ class TableShape:
     rho_range: tuple[float, float] | None = None
     mu_s_start: float = 0.0
     mu_s_horizon_weight: float = 0.0
+
+    def to_dict(self) -> dict:
+        """The fields as JSON values (a bundle's and a sky view's metadata)."""
+        d = asdict(self)
+        for k in ("transmittance", "scattering", "irradiance"):
+            d[k] = list(d[k])
+        d["rho_range"] = list(self.rho_range) if self.rho_range else None
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TableShape":
+        """The shape :meth:`to_dict` wrote; metadata written before a field existed takes
+        its default (``mu_s_start``, ``mu_s_horizon_weight``: 0)."""
+        rho = d.get("rho_range")
+        return cls(float(d["bottom_radius"]), float(d["top_radius"]), float(d["mu_s_min"]),
+                   tuple(d["transmittance"]), tuple(d["scattering"]), tuple(d["irradiance"]),
+                   tuple(rho) if rho else None, float(d.get("mu_s_start", 0.0)),
+                   float(d.get("mu_s_horizon_weight", 0.0)))
 
     @property
     def rho_bounds(self) -> tuple[float, float]:

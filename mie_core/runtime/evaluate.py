@@ -71,12 +71,7 @@ def bundle_shape(bundle: Bundle) -> TableShape:
     TableShape
         Radii [m], μ_s range, table sizes.
     """
-    s = bundle.metadata["shape"]
-    rho = s.get("rho_range")
-    return TableShape(s["bottom_radius"], s["top_radius"], s["mu_s_min"],
-                      tuple(s["transmittance"]), tuple(s["scattering"]), tuple(s["irradiance"]),
-                      tuple(rho) if rho else None, float(s.get("mu_s_start", 0.0)),
-                      float(s.get("mu_s_horizon_weight", 0.0)))
+    return TableShape.from_dict(bundle.metadata["shape"])
 
 
 def observer_radius(shape: TableShape, altitude: float) -> float:

@@ -221,13 +221,7 @@ class SkyViewLayout:
         -------
         SkyViewLayout
         """
-        s = dict(d["shape"])
-        shape = TableShape(s["bottom_radius"], s["top_radius"], s["mu_s_min"],
-                           tuple(s["transmittance"]), tuple(s["scattering"]),
-                           tuple(s["irradiance"]),
-                           tuple(s["rho_range"]) if s.get("rho_range") else None,
-                           float(s.get("mu_s_start", 0.0)),
-                           float(s.get("mu_s_horizon_weight", 0.0)))
+        shape = TableShape.from_dict(d["shape"])
         particles = tuple(tuple(p) for p in d["particles"])
         return cls(shape, float(d["altitude"]), int(d["n_nu"]), int(d["n_view"]),
                    int(d["n_tiles"]), int(d["steps"]), particles, d["ground"],
