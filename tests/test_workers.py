@@ -124,3 +124,38 @@ def test_bake_heap_is_a_no_op_without_glibc(monkeypatch):
     monkeypatch.setattr(workers, "_glibc", lambda: None)
     with workers.bake_heap():
         assert workers._heap_users == 0
+
+
+def test_blas_runs_one_thread_under_the_workers_and_gets_its_count_back(monkeypatch):
+    # The OpenBLAS numpy's wheel loads (Linux): one thread per caller while the bake's
+    # workers run (their BLAS threads spun: 8 s of system time in a 21 s bake), its own
+    # count again after, also after a chunk's error.
+    from mie_core.atmosphere import workers
+    controls = workers._openblas_controls()
+    if not controls:
+        pytest.skip("no OpenBLAS found in this process (not Linux, or another BLAS)")
+    before = [get() for _, get in controls]
+    for setter, _ in controls:
+        setter(2)
+    monkeypatch.setenv("MIE_SKY_THREADS", "2")
+    seen, lock = [], threading.Lock()
+
+    def work(c):
+        with lock:
+            seen.append([get() for _, get in controls])
+        if c == 3:
+            raise ValueError("chunk 3")
+
+    try:
+        with pytest.raises(ValueError, match="chunk 3"):
+            run_chunks(work, range(6))
+        assert seen and all(counts == [1] * len(controls) for counts in seen)
+        assert [get() for _, get in controls] == [2] * len(controls)
+        with workers.blas_single_threaded():                 # nested: restored by the outer
+            with workers.blas_single_threaded():
+                pass
+            assert [get() for _, get in controls] == [1] * len(controls)
+        assert [get() for _, get in controls] == [2] * len(controls)
+    finally:
+        for (setter, _), count in zip(controls, before):
+            setter(count)

@@ -1043,18 +1043,25 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
     rho_fine = np.interp(np.arange(n_rf) / refine, np.arange(n_j, dtype=float), rho_j)
     log_sig = np.log(_scattering_coefficient(atm, j_r))                  # (n_j, L)
     # One J level at a time, then one μ_s level at a time, into the float32 table:
-    # the float64 temporaries stay small.
+    # the float64 temporaries stay small. On the worker threads: serial, this was a third
+    # of the view-ray integral's time (earth-haze production: 0.5–0.75 s of each call's
+    # 1.4–3.2 s).
     log_ratio = np.empty((n_j, n_sf, n_theta, n_half, n_lambda), np.float32)
-    for i in range(n_j):
+
+    def level(i):
         part = _log_interpolate_t(J[i, :, :, :n_half], t_nodes, t_theta) - log_sig[i]
         np.maximum(part, np.log(TINY_RADIANCE), out=part)
         log_ratio[i] = (part if n_sf == n_mu_s
                         else pchip(np.arange(n_mu_s, dtype=float), part, x_s_fine))
-    del part
+
+    run_chunks(level, range(n_j))
     table = np.empty((n_rf,) + log_ratio.shape[1:], np.float32)
-    for j in range(n_sf):
+
+    def refine_r(j):
         table[:, j] = (log_ratio[:, j] if refine == 1
                        else pchip(rho_j, log_ratio[:, j], rho_fine))
+
+    run_chunks(refine_r, range(n_sf))
     del log_ratio
     flat = table.reshape(-1, n_lambda)
     # float32, as the sums it receives and the single scattering's tables: float64 held the

@@ -4,7 +4,8 @@ numpy releases the interpreter lock inside its array loops (ufuncs, ``take``, ``
 BLAS), so the chunks of a table — disjoint slices of one output array — can be computed
 on every core by plain threads, without copying the inputs into processes. The number of
 threads is :func:`thread_count`; each holds one chunk's temporaries (tens of MB), so it is
-capped. :func:`bake_heap` keeps those temporaries' memory mapped between chunks.
+capped. :func:`bake_heap` keeps those temporaries' memory mapped between chunks, and
+:func:`blas_single_threaded` keeps BLAS from starting threads of its own under them.
 """
 from __future__ import annotations
 
@@ -67,7 +68,7 @@ def run_chunks(work, chunks, progress=None) -> None:
             if progress is not None:
                 progress((i + 1) / len(chunks))
         return
-    with ThreadPoolExecutor(n, thread_name_prefix="mie-sky-bake") as pool:
+    with blas_single_threaded(), ThreadPoolExecutor(n, thread_name_prefix="mie-sky-bake") as pool:
         pending = {pool.submit(work, chunk) for chunk in chunks}
         done_count = 0
         try:
@@ -81,6 +82,76 @@ def run_chunks(work, chunks, progress=None) -> None:
         finally:
             for future in pending:
                 future.cancel()
+
+
+# --- BLAS under the worker threads -------------------------------------------------------
+
+_blas_lock = threading.Lock()
+_blas_users = 0
+_blas_saved: list = []
+#: The thread-count setters and getters OpenBLAS exports, by the symbol suffix of its
+#: build: numpy's wheels ship a 64-bit-integer OpenBLAS whose symbols end in ``64_``.
+_OPENBLAS_SYMBOLS = (("openblas_set_num_threads64_", "openblas_get_num_threads64_"),
+                     ("openblas_set_num_threads", "openblas_get_num_threads"),
+                     ("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"))
+
+
+def _openblas_controls() -> list:
+    """(set, get) of each OpenBLAS the process has loaded (Linux: found in
+    ``/proc/self/maps``; elsewhere none)."""
+    if not sys.platform.startswith("linux"):
+        return []
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as maps:
+            paths = sorted({line.split(None, 5)[5].strip() for line in maps
+                            if "openblas" in line.lower() and len(line.split(None, 5)) == 6})
+    except OSError:
+        return []
+    controls = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)     # already loaded: the same library, no second copy
+        except OSError:
+            continue
+        for set_name, get_name in _OPENBLAS_SYMBOLS:
+            if hasattr(lib, set_name) and hasattr(lib, get_name):
+                setter, getter = getattr(lib, set_name), getattr(lib, get_name)
+                setter.argtypes, setter.restype = [ctypes.c_int], None
+                getter.argtypes, getter.restype = [], ctypes.c_int
+                controls.append((setter, getter))
+                break
+    return controls
+
+
+@contextlib.contextmanager
+def blas_single_threaded():
+    """One BLAS thread per calling thread while the bake's worker threads run (OpenBLAS on
+    Linux; elsewhere nothing).
+
+    The chunks call BLAS (the J products, the single scattering's sums along the rays)
+    from every worker thread at once, and OpenBLAS would start its own threads for each
+    call — one per core again — which then wait for work by spinning: on this project's
+    2-core machine 8.3 s of a 21 s production bake (`earth-haze`) was system time, 2.0 s
+    with one BLAS thread, and the bake took 2 s less. The count is set back when the last
+    of nested or concurrent uses leaves, so the single-threaded parts of a bake (and the
+    host, Blender) keep BLAS's own threads.
+    """
+    global _blas_users, _blas_saved
+    with _blas_lock:
+        _blas_users += 1
+        if _blas_users == 1:
+            _blas_saved = [(setter, getter()) for setter, getter in _openblas_controls()]
+            for setter, _ in _blas_saved:
+                setter(1)
+    try:
+        yield
+    finally:
+        with _blas_lock:
+            _blas_users -= 1
+            if _blas_users == 0:
+                for setter, count in _blas_saved:
+                    setter(max(1, int(count)))
+                _blas_saved = []
 
 
 # --- the heap of the chunks' temporaries ---------------------------------------------------
