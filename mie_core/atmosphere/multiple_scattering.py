@@ -996,7 +996,7 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
         (n_r, n_μ, n_μs, n_ν, L) radiance [W·m⁻²·sr⁻¹·nm⁻¹].
     """
     from mie_core.atmosphere.precompute import (distinct_ray_count, distinct_rays,
-                                                geometric_middles, march,
+                                                fit_nu_edge_rows, geometric_middles, march,
                                                 segment_transmittance, segment_weights)
 
     shape = atm.shape
@@ -1166,7 +1166,7 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
     # then fills only the texels near the sun (over the edge texels too it undid the ν fit:
     # mars-dust twilight mean 1.57 → 1.76 %, earth-haze daytime max 3.43 → 4.21 %).
     edge = ~valid & (nu_rays == nu4)
-    geo.fit_nu_edge(out, mu4, mu_s4, valid, edge)
+    fit_nu_edge_rows(out, mu4, mu_s4, valid, edge)
     return _extend_beyond_band(out, valid | edge)
 
 

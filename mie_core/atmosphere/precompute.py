@@ -721,14 +721,26 @@ def compute_single_scattering(atm: AtmosphereOptics, optical_length: np.ndarray,
     molecular = [atm.optics[i] for i in molecular_idx if np.any(atm.optics[i].beta_sca > 0)]
     if molecular:
         weights = np.array([o.beta_sca for o in molecular])                # (M, L)
-        for k in range(n_r):
+
+        def fold(k):   # one r row, on the workers (serial: 0.3 s of a production bake)
             nu = nu4[k]
             phase = sum(np.moveaxis(o.phase_at(nu), 0, -1) * w for o, w in zip(molecular, weights))
-            ratio = phase / weights.sum(axis=0) / geo.rayleigh_phase(nu)[..., None]
-            outputs[0][k] *= ratio
+            outputs[0][k] *= phase / weights.sum(axis=0) / geo.rayleigh_phase(nu)[..., None]
+
+        run_chunks(fold, range(n_r))
     # The texels beyond the band hold its edge's light: the first beyond each end refitted
     # so that the run time's ν filter reads that light on the edge (fit_nu_edge).
     valid = np.abs(nu4 - geo.nominal_scattering_coordinates(shape)[3]) < 1e-9
     for table in outputs:
-        geo.fit_nu_edge(table, mu4, mu_s4, valid, ~valid)
+        fit_nu_edge_rows(table, mu4, mu_s4, valid, ~valid)
     return outputs[0], outputs[1:]
+
+
+def fit_nu_edge_rows(table, mu4, mu_s4, valid, fit):
+    """:func:`~mie_core.atmosphere.parametrisation.fit_nu_edge` one r row of the 4D
+    ``table`` at a time on the worker threads (each row's texels are fitted from that row
+    alone; serial, the fits of a production bake took 0.5 s). In place; returns ``table``."""
+    run_chunks(lambda k: geo.fit_nu_edge(table[k:k + 1], mu4[k:k + 1], mu_s4[k:k + 1],
+                                         valid[k:k + 1], fit[k:k + 1]),
+               range(table.shape[0]))
+    return table
