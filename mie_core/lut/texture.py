@@ -422,12 +422,23 @@ def sample_4d(table: np.ndarray, uvwz, geometric_mu_s: bool = False) -> np.ndarr
     u_nu, u_mu_s, u_mu, u_r = uvwz
     idx, frac = zip(axis_index(u_r, n_r), axis_index(u_mu, n_mu), axis_index(u_mu_s, n_mu_s),
                     axis_index(u_nu, n_nu, centred=False))
+    # An axis whose every coordinate sits on a texel (the multiple-scattering gather looks
+    # up at the grid's own r and μ_s; the full grid's resampling of the orders ≥ 2 at the
+    # same r and ν texels) needs only one corner: 4 or 8 gathers, not 16. The last texel
+    # of an axis comes as the one below it with weight 1: that corner is taken instead
+    # (the resampling's sky rays, ν on its texels: 8 → 4 gathers).
+    idx, frac = list(idx), list(frac)
+    on_texel = []
+    for axis, f in enumerate(frac):
+        top = f == 1.0
+        on = bool(np.all((f == 0.0) | top))
+        if on and top.any():
+            idx[axis] = idx[axis] + top
+            frac[axis] = np.zeros_like(f)
+        on_texel.append(on)
     strides = (n_mu * n_mu_s * n_nu, n_mu_s * n_nu, n_nu, 1)
     flat = table.reshape(-1, c)
     base = sum(i * s for i, s in zip(idx, strides))
-    # An axis whose every coordinate sits on a texel (the multiple-scattering gather looks
-    # up at the grid's own r and μ_s) needs only its lower corner: 4 or 8 gathers, not 16.
-    on_texel = [bool(np.all(f == 0.0)) for f in frac]
     geometric = geometric_mu_s and not on_texel[2]
     # With geometric_mu_s the two μ_s faces are filtered apart (out[0] lower, out[1] upper)
     # and then combined; otherwise both accumulate into out[0] with the μ_s weight.
