@@ -19,39 +19,23 @@ import json
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
-CHILD = r"""
-import json, resource, shutil, sys, time
-sys.path.insert(0, sys.argv[1])
-from mie_core.atmosphere.bake import bake
-from mie_core.atmosphere.settings import resolve_settings
-from mie_core.atmosphere.spec import load_preset
-out = sys.argv[4]
-t0 = time.perf_counter()
-path = bake(load_preset(sys.argv[2]), resolve_settings(sys.argv[3]), out + "/bundle",
-            cache_dir=out + "/stages")
-wall = time.perf_counter() - t0
-meta = json.load(open(str(path) + "/metadata.json"))
-use = resource.getrusage(resource.RUSAGE_SELF)
-print(json.dumps({"wall_s": wall, "timings_s": meta["timings_s"], "user_s": use.ru_utime,
-                  "system_s": use.ru_stime, "peak_mib": use.ru_maxrss / 1024}))
-"""
+from bench_precompute import bake_in_child  # noqa: E402
 
 
 def bake_once(root: Path, preset: str, tier: str) -> dict:
-    """One bake in a fresh process from the checkout ``root``; its figures."""
+    """One bake in a fresh process from the checkout ``root`` (bench_precompute's child);
+    its figures."""
     with tempfile.TemporaryDirectory(prefix="mie-sky-bench-") as tmp:
-        res = subprocess.run([sys.executable, "-c", CHILD, str(root), preset, tier, tmp],
-                             capture_output=True, text=True, cwd=tmp)
-    if res.returncode != 0:
-        raise RuntimeError(f"bake of {preset} from {root} failed:\n{res.stderr[-2000:]}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
+        r = bake_in_child(preset, tier, Path(tmp) / "bundle", root=root)
+    return {"wall_s": r["total"], "timings_s": r["timings"], "user_s": r["user_s"],
+            "system_s": r["system_s"], "peak_mib": r["peak_mib"]}
 
 
 def main(argv=None) -> int:

@@ -35,14 +35,18 @@ t0 = time.perf_counter()
 path = bake(load_preset({preset!r}), resolve_settings({tier!r}, **{overrides!r}), {out!r},
             cache_dir={out!r} + "-stages")  # a fresh, empty stage cache: everything is computed
 meta = json.load(open(str(path) + "/metadata.json"))
+use = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({{"timings": meta["timings_s"], "total": time.perf_counter() - t0,
-                  "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                  "cpu_s": sum(resource.getrusage(resource.RUSAGE_SELF)[:2])}}))
+                  "peak_mib": use.ru_maxrss / 1024, "cpu_s": use.ru_utime + use.ru_stime,
+                  "user_s": use.ru_utime, "system_s": use.ru_stime}}))
 """
 
 
-def bake_in_child(preset, tier, out, **overrides):
-    code = CHILD.format(root=str(ROOT), preset=preset, tier=tier, out=str(out), overrides=overrides)
+def bake_in_child(preset, tier, out, root=ROOT, **overrides):
+    """Bake ``preset`` at ``tier`` into ``out`` in a fresh process, with the code of the
+    checkout ``root`` first on its path and an empty stage cache (``out`` + "-stages");
+    its stage times, wall time (``total``), CPU times and peak RSS."""
+    code = CHILD.format(root=str(root), preset=preset, tier=tier, out=str(out), overrides=overrides)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
