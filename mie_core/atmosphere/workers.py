@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import sys
 import threading
@@ -96,17 +97,19 @@ _OPENBLAS_SYMBOLS = (("openblas_set_num_threads64_", "openblas_get_num_threads64
                      ("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"))
 
 
-def _openblas_controls() -> list:
+@functools.lru_cache(maxsize=1)
+def _openblas_controls() -> tuple:
     """(set, get) of each OpenBLAS the process has loaded (Linux: found in
-    ``/proc/self/maps``; elsewhere none)."""
+    ``/proc/self/maps``; elsewhere none). Looked up once: numpy, and with it its OpenBLAS,
+    is loaded before any bake, and every ``run_chunks`` asks."""
     if not sys.platform.startswith("linux"):
-        return []
+        return ()
     try:
         with open("/proc/self/maps", encoding="utf-8", errors="replace") as maps:
-            paths = sorted({line.split(None, 5)[5].strip() for line in maps
-                            if "openblas" in line.lower() and len(line.split(None, 5)) == 6})
+            fields = [line.split(None, 5) for line in maps if "openblas" in line.lower()]
     except OSError:
-        return []
+        return ()
+    paths = sorted({f[5].strip() for f in fields if len(f) == 6})
     controls = []
     for path in paths:
         try:
@@ -120,7 +123,7 @@ def _openblas_controls() -> list:
                 getter.argtypes, getter.restype = [], ctypes.c_int
                 controls.append((setter, getter))
                 break
-    return controls
+    return tuple(controls)
 
 
 @contextlib.contextmanager
