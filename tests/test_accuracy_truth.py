@@ -391,6 +391,25 @@ def test_storm_second_order_at_the_zenith(stage_cache, single_storm, direction):
     assert np.all(np.abs(err) < 0.05), (direction, err)
 
 
+@pytest.mark.parametrize("direction", [(0.0, 30.0, 0.0, 0.0), (0.0, 60.0, 0.0, 0.0)])
+def test_storm_all_orders_at_the_zenith_match_the_monte_carlo(stage_cache, direction):
+    """All orders of the dust storm's sky at the zenith (sun 60° and 30° high) within 5 %
+    (+ 3σ of the Monte Carlo, 2¹⁶ paths: σ 0.9–2.7 %). Measured (benchmarks/bench_truth.py --quick,
+    2¹⁹ paths): −3.1 / +2.4 / +3.0 % and −5.9 / +0.4 / +2.8 % at 680 / 550 / 440 nm. It
+    was −12.1 / −4.7 / −3.1 % and −19.4 / −11.2 / −7.4 %: each order the iteration passed
+    on lost a few per cent, compounding over the storm's orders, until its thick lowest
+    r intervals were split, its view rays took twice the steps and the tail took the
+    whole grid's rising ratio (``multiple_scattering.optically_thick``, issue 13)."""
+    all_orders = _sky("mars-storm", stage_cache, None)
+    truth = from_preset("mars-storm", WAVELENGTHS)
+    mc = monte_carlo(truth, *direction, paths=2 ** 16, seed=7)
+    ours = all_orders(*direction)
+    print(direction, "storm, all orders: ours/truth − 1 =", np.round(ours / mc.total - 1.0, 4),
+          "σ", np.round(mc.total_se / mc.total, 4))
+    assert np.all(np.abs(ours - mc.total) <= 0.05 * mc.total + 3.0 * mc.total_se), \
+        (direction, ours, mc.total, mc.total_se)
+
+
 def test_fog_tables_are_never_negative(stage_cache):
     """A hard case for the view-ray segment weights: a 700 m fog layer, where one segment
     can be many optical depths thick and the sunlight grows steeply along it as the ray

@@ -454,6 +454,35 @@ def _layered_optics(scale_heights, tier="production"):
     return precompute.build_optics(spec, settings, optics=()), settings
 
 
+def test_thick_intervals_split_and_their_optical_depth():
+    """``split_intervals``' optical-depth rule and ``interval_optical_depths``: a molecular
+    atmosphere of one exponential layer (H = 8 km) has, per interval [h_a, h_b] of the r
+    axis, τ = β H (e^(−h_a/H) − e^(−h_b/H)) (analytic), at its most opaque wavelength;
+    none of Earth's thin intervals splits by optical depth, the dust storm's lowest three
+    (τ ≈ 1.5, 1.8, 1.1 > 0.5) do, and only the storm and the fog count as thick."""
+    from mie_core.atmosphere import multiple_scattering as ms
+    from mie_core.atmosphere.spec import load_preset
+
+    settings = resolve_settings("production", theta_samples=64)
+    spec = load_preset("earth-rayleigh")
+    atm = precompute.build_optics(spec, settings)
+    n_r = settings.multiple_scattering_size[0]
+    R0, R1 = atm.shape.bottom_radius, atm.shape.top_radius
+    rho = np.sqrt(R1 ** 2 - R0 ** 2) * np.arange(n_r) / (n_r - 1)
+    h = np.sqrt(rho ** 2 + R0 ** 2) - R0
+    assert len(atm.optics) == 1
+    H = 8000.0
+    assert abs(float(np.ravel(atm.densities[0](np.array([H])))[0]) - np.exp(-1.0)) < 1e-9
+    beta = float(atm.beta_ext.max())
+    analytic = beta * H * (np.exp(-h[:-1] / H) - np.exp(-h[1:] / H))
+    np.testing.assert_allclose(ms.interval_optical_depths(atm, n_r), analytic, rtol=1e-3)
+    for preset, split, thick in (("earth-rayleigh", 0, False), ("mars-dust", 0, False),
+                                 ("mars-storm", 3, True), ("earth-fog", 2, True)):
+        atm = precompute.build_optics(load_preset(preset), settings)
+        assert ms.split_intervals(atm, n_r) == split, preset
+        assert ms.optically_thick(atm, settings) is thick, preset
+
+
 def test_ground_interval_splits_only_under_a_layer_thinner_than_it():
     """``split_intervals``: some exactly where an exponential layer's scale height H is
     below the lowest r interval's height h₁ (its density then falls by more than e within

@@ -443,7 +443,10 @@ def _run_stages(spec: AtmosphereSpec, settings: BakeSettings, cache: StageCache,
     timings, cached = {}, {}
     n_lam, n_c = len(settings.wavelengths_nm), len(spec.constituents)
     base = precompute.build_optics(spec, settings, optics=())
-    shape, coarse_shape = base.shape, ms.coarse_optics(base, settings).shape
+    shape = base.shape
+    # The coarse grid from the atmosphere with its optics (``atm``, below): an optically
+    # thick one splits its lowest r intervals (multiple_scattering.split_intervals).
+    coarse_shape = lambda: ms.coarse_optics(atm, settings).shape     # noqa: E731
     expected = {
         "transmittance": lambda: {"optical_length": tuple(shape.transmittance[::-1]) + (n_c,)},
         "single_scattering": lambda: {
@@ -451,11 +454,11 @@ def _run_stages(spec: AtmosphereSpec, settings: BakeSettings, cache: StageCache,
             **{f"particle_{i}": tuple(shape.scattering) + (n_lam,)
                for i in range(len(atm.particles))}},
         "coarse_single_scattering": lambda: {
-            "molecular": tuple(coarse_shape.scattering) + (n_lam,),
-            **{f"particle_{i}": tuple(coarse_shape.scattering) + (n_lam,)
+            "molecular": tuple(coarse_shape().scattering) + (n_lam,),
+            **{f"particle_{i}": tuple(coarse_shape().scattering) + (n_lam,)
                for i in range(len(atm.particles))}},
         "multiple_scattering": lambda: {
-            "scattering": (tuple(ms.result_shape(coarse_shape, settings).scattering) + (n_lam,))
+            "scattering": (tuple(ms.result_shape(coarse_shape(), settings).scattering) + (n_lam,))
             if settings.orders >= 2
             else (0,),
             "irradiance": tuple(settings.irradiance_size[::-1]) + (n_lam,),

@@ -117,6 +117,9 @@ def work_units(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
         "assemble": float(fine * groups * n_lam),
     }
     if settings.orders >= 2:
+        # ``base`` has no optics, so an optically thick atmosphere's split of its lowest r
+        # intervals (multiple_scattering.split_intervals' τ rule) is not counted here: the
+        # dust storm's production bake runs ~10 % above this estimate.
         coarse_atm = ms.coarse_optics(base, settings)
         coarse_shape = coarse_atm.shape
         coarse = _texels(coarse_shape.scattering)

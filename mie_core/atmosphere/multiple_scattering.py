@@ -612,6 +612,13 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
                                  cell_w.ravel())
     beta_sca = np.array([o.beta_sca for o in atm.optics])      # (C, L)
     r_irr, mu_s_irr = irradiance_coordinates(shape)
+    # An optically thick atmosphere (a dust storm) takes more steps along the view rays:
+    # its segments are up to several optical depths thick, and the light each order passed
+    # on came out a little low, which compounds over the storm's many orders — against the
+    # Monte Carlo's orders, (orders 6–12) / (orders 1–5) at the storm's zenith under a sun
+    # 60° high (680 nm) −4.4 % with 24 steps, −2.2 % with 48, −2.1 % with 96 (issue 13).
+    steps = settings.multiple_scattering_steps * (THICK_STEPS_FACTOR
+                                                  if optically_thick(atm, settings) else 1)
 
     # Irradiance at the ground that the ground reflects into order n: direct for n = 2.
     def ground_irradiance_direct(mu_s_g):
@@ -751,7 +758,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
                 progress(1.0)
             break
         delta_s = _fill_rows(_integrate_density(atm, J, j_r, t_nodes, *coarse_rows,
-                                                settings.multiple_scattering_steps, rows=rows),
+                                                steps, rows=rows),
                              rows, n_r)
         energies.append(float(np.mean(delta_s @ lum)))
         # The next order reflects this order's irradiance at the ground.
@@ -777,11 +784,23 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         # production): 5 orders + tail within 0.51 % (0.10 % in daylight), 6 orders without
         # it (the former production) within 1.9 %, 4 orders + tail within 3.2 %.
         # In an optically thick atmosphere the whole grid's ratio is itself larger (a dust
-        # storm, τ ≈ 5: 0.6–0.8 in red, where the dust hardly absorbs): the cap is then that
-        # ratio per wavelength, or the orders beyond the fifth, half of the storm's red
-        # zenith sky in the Monte Carlo, would be left out.
-        cap = _tail_cap(_global_ratio(J_last, J_prev))
-        q = np.minimum(J_last / np.maximum(J_prev, 1e-30), cap)
+        # storm, τ ≈ 5: 0.6–0.8 in red, where the dust hardly absorbs; a whole-grid ratio
+        # above THICK_RATIO at some wavelength), and capped at MAX_TAIL_RATIO the orders
+        # beyond the fifth, half of the storm's red zenith sky in the Monte Carlo, would be
+        # left out. There the orders have not reached their limit by the last one either
+        # (the storm's red ratio still rises, 0.73, 0.78, 0.81 … over the orders), and
+        # every texel's light falls towards the same limit ratio (the scattering
+        # operator's dominant eigenvalue): so the whole grid's ratio per wavelength, raised
+        # by its last rise, at every texel (it was each texel's own ratio capped by it).
+        # Against the Monte Carlo (mars-storm, 8 directions, production, 48 steps): all
+        # orders mean 4.0 → 3.4 %, the red zenith under a sun 30° high −7.9 → −5.9 %.
+        ratio = _global_ratio(J_last, J_prev)
+        if np.max(ratio) > THICK_RATIO:
+            rise = (np.maximum(ratio - _global_ratio(j_mean[-2], j_mean[-3]), 0.0)
+                    if len(j_mean) >= 3 else 0.0)
+            q = np.clip(ratio + rise, MAX_TAIL_RATIO, MAX_GLOBAL_TAIL_RATIO).astype(np.float32)
+        else:
+            q = np.minimum(J_last / np.maximum(J_prev, 1e-30), MAX_TAIL_RATIO)
         J_total += J_last * (q / (1.0 - q))
         cap_e = _tail_cap(_global_ratio(e_last, e_prev))
         q_e = np.minimum(e_last / np.maximum(e_prev, 1e-30), cap_e)
@@ -791,8 +810,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     # full grid's (:func:`result_shape`), from J on its own r axis.
     out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
     total_s = _integrate_density(out_atm, J_total, j_r, t_nodes,
-                                 *scattering_coordinates(out_atm.shape),
-                                 settings.multiple_scattering_steps)
+                                 *scattering_coordinates(out_atm.shape), steps)
     return MultipleScatteringResult(out_atm.shape, total_s, total_e, energies, order)
 
 
@@ -1205,7 +1223,11 @@ def split_intervals(atm: AtmosphereOptics, n_r: int) -> int:
     more than a factor e within the lowest one (a haze of scale height 1.2 km under
     Earth's first interval, 0–1.6 km at production; no Martian dust or gas, H ≥ 3.2 km);
     then every interval whose bottom that layer's density still reaches e⁻² of its ground
-    value at (for an exponential: below 2H — Earth's haze: 0–1.6 and 1.6–6.6 km).
+    value at (for an exponential: below 2H — Earth's haze: 0–1.6 and 1.6–6.6 km). Also
+    in an optically thick atmosphere: the lowest intervals up to the last one whose
+    vertical optical depth exceeds :data:`THICK_INTERVAL_TAU` at some wavelength (a dust
+    storm, τ ≈ 5: 1.5, 1.8, 1.1 over its lowest three at production; no other preset has
+    an interval above 0.26 but Earth's fog, whose layer the density rule splits already).
 
     Why: J changes its shape with the altitude within such a layer in a way no
     interpolation between the interval's ends follows — against the order-2 quadrature's
@@ -1217,6 +1239,14 @@ def split_intervals(atm: AtmosphereOptics, n_r: int) -> int:
     1.53 → 1.95 %: its horizon's J errs at the θ' nodes themselves (+4.5 % 13° above the
     horizon away from a sun 60° high), which the interval's interpolation had partly
     offset — and no Martian layer calls for the split.
+
+    Why the thick rule: where an interval is more than about half an optical depth thick
+    the diffuse light changes its shape within it, and each order the iteration passes on
+    lost a few per cent against the Monte Carlo (the storm's orders 4 and 5 at the zenith,
+    sun 60° high: −7 / −3 / −4 % and −12 / −9 / −7 % at 680 / 550 / 440 nm, compounding
+    over its 12 orders); with its lowest three intervals split −2 / +2 / +1 % and
+    −4 / −1 / +1 % (16 r texels instead: −2 / +3 / +2 %, −3 / +1 / +2 %). All orders at
+    the benchmark's 8 quick directions: mean 10.2 → 4.7 %, worst −23.7 → −15.6 % (issue 13).
 
     Parameters
     ----------
@@ -1240,7 +1270,56 @@ def split_intervals(atm: AtmosphereOptics, n_r: int) -> int:
         d = np.ravel(dens(h))
         if d[0] > 0.0 and d[1] < d[0] / np.e:                  # thinner than the lowest interval
             count = max(count, int(np.count_nonzero(d[:-1] >= d[0] / np.e ** 2)))
+    thick = np.nonzero(interval_optical_depths(atm, n_r) > THICK_INTERVAL_TAU)[0]
+    if thick.size:
+        count = max(count, int(thick[-1]) + 1)
     return count
+
+
+#: The vertical optical depth above which an interval of the orders ≥ 2's r axis is split
+#: (:func:`split_intervals`) and the atmosphere counts as optically thick
+#: (:func:`optically_thick`).
+THICK_INTERVAL_TAU = 0.5
+#: How many times the tier's view-ray steps the orders ≥ 2 take in an optically thick
+#: atmosphere (:func:`compute_multiple_scattering`).
+THICK_STEPS_FACTOR = 2
+
+
+def interval_optical_depths(atm: AtmosphereOptics, n_r: int) -> np.ndarray:
+    """The vertical optical depth of each interval of an r axis of ``n_r`` texels uniform
+    in ρ = √(r² − R²) (the orders ≥ 2's grid), at its most opaque wavelength:
+    Σ_c β_ext,c(λ) ∫ ρ_c dh over the interval (the trapezoid rule on 64 heights).
+
+    Parameters
+    ----------
+    atm : AtmosphereOptics
+        The atmosphere (densities, extinction coefficients [1/m] per unit density, radii
+        [m]); without optics (``atm.optics`` empty) every depth is 0.
+    n_r : int
+        Texels of the r axis.
+
+    Returns
+    -------
+    ndarray
+        (n_r − 1,) optical depths [unitless], from the ground up.
+    """
+    if n_r < 2 or not atm.optics:
+        return np.zeros(max(n_r - 1, 0))
+    R0, R1 = atm.shape.bottom_radius, atm.shape.top_radius
+    rho = np.sqrt(R1 * R1 - R0 * R0) * np.arange(n_r) / (n_r - 1)
+    h = np.sqrt(rho * rho + R0 * R0) - R0                      # the texels' altitudes [m]
+    hh = h[:-1, None] + (h[1:] - h[:-1])[:, None] * np.linspace(0.0, 1.0, 64)[None, :]
+    column = np.array([np.trapz(np.broadcast_to(dens(hh), hh.shape), hh, axis=1)
+                       for dens in atm.densities])                       # (C, n_r − 1) [m]
+    return (column.T @ atm.beta_ext).max(axis=1)
+
+
+def optically_thick(atm: AtmosphereOptics, settings) -> bool:
+    """Whether some interval of the orders ≥ 2's r axis (``settings.multiple_scattering_size``)
+    is more than :data:`THICK_INTERVAL_TAU` optical depths thick (:func:`interval_optical_depths`):
+    of the presets the dust storm (τ ≈ 5) and Earth's fog."""
+    n_r = int(settings.multiple_scattering_size[0])
+    return bool(np.any(interval_optical_depths(atm, n_r) > THICK_INTERVAL_TAU))
 
 
 def density_rows(atm: AtmosphereOptics, settings) -> np.ndarray:

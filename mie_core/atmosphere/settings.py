@@ -54,8 +54,8 @@ class BakeSettings:
     split_ground_interval : bool
         Where a constituent's density falls by more than e within the lowest r interval of
         that grid (Earth's haze), also compute the orders ≥ 2 at the midpoints of the lowest
-        intervals that layer lives in
-        (:func:`mie_core.atmosphere.multiple_scattering.split_intervals`).
+        intervals that layer lives in, and of those more than half an optical depth thick
+        (a dust storm) (:func:`mie_core.atmosphere.multiple_scattering.split_intervals`).
     directions : (int, int)
         Sphere quadrature for the scattering density: Gauss-Legendre nodes in μ and even
         steps in azimuth.
