@@ -193,12 +193,17 @@ def test_mars_all_orders_match_the_monte_carlo(all_orders_mars, direction):
     """All orders of the Martian sky (the paper's dust) within 5 % (+ 4σ of the Monte
     Carlo) at the zenith under a high and a low sun and around a setting sun (measured:
     within 1 % at the zenith, −1.6…+3.9 % around the setting sun)."""
-    truth = from_preset("mars-dust", WAVELENGTHS)
-    mc = monte_carlo(truth, *direction, paths=2 ** 15, seed=7)
-    ours = all_orders_mars(*direction)
-    print(direction, "ours/truth − 1 =", np.round(ours / mc.total - 1.0, 4),
-          "σ", np.round(mc.total_se / mc.total, 4))
-    assert np.all(np.abs(ours - mc.total) <= 0.05 * mc.total + 4.0 * mc.total_se), \
+    _check_all_orders("mars-dust", all_orders_mars, direction, 2 ** 15, 0.05, 4.0)
+
+
+def _check_all_orders(preset, sky, direction, paths, tolerance, n_sigma):
+    """``sky`` (all orders) at ``direction`` within ``tolerance`` (relative) + ``n_sigma`` σ
+    of a Monte Carlo of ``paths`` paths per wavelength (seed 7)."""
+    mc = monte_carlo(from_preset(preset, WAVELENGTHS), *direction, paths=paths, seed=7)
+    ours = sky(*direction)
+    print(preset, direction, "all orders: ours/truth − 1 =",
+          np.round(ours / mc.total - 1.0, 4), "σ", np.round(mc.total_se / mc.total, 4))
+    assert np.all(np.abs(ours - mc.total) <= tolerance * mc.total + n_sigma * mc.total_se), \
         (direction, ours, mc.total, mc.total_se)
 
 
@@ -400,14 +405,8 @@ def test_storm_all_orders_at_the_zenith_match_the_monte_carlo(stage_cache, direc
     on lost a few per cent, compounding over the storm's orders, until its thick lowest
     r intervals were split, its view rays took twice the steps and the tail took the
     whole grid's rising ratio (``multiple_scattering.optically_thick``, issue 13)."""
-    all_orders = _sky("mars-storm", stage_cache, None)
-    truth = from_preset("mars-storm", WAVELENGTHS)
-    mc = monte_carlo(truth, *direction, paths=2 ** 16, seed=7)
-    ours = all_orders(*direction)
-    print(direction, "storm, all orders: ours/truth − 1 =", np.round(ours / mc.total - 1.0, 4),
-          "σ", np.round(mc.total_se / mc.total, 4))
-    assert np.all(np.abs(ours - mc.total) <= 0.05 * mc.total + 3.0 * mc.total_se), \
-        (direction, ours, mc.total, mc.total_se)
+    _check_all_orders("mars-storm", _sky("mars-storm", stage_cache, None), direction,
+                      2 ** 16, 0.05, 3.0)
 
 
 def test_fog_tables_are_never_negative(stage_cache):

@@ -1309,9 +1309,10 @@ def interval_optical_depths(atm: AtmosphereOptics, n_r: int) -> np.ndarray:
     rho = np.sqrt(R1 * R1 - R0 * R0) * np.arange(n_r) / (n_r - 1)
     h = np.sqrt(rho * rho + R0 * R0) - R0                      # the texels' altitudes [m]
     hh = h[:-1, None] + (h[1:] - h[:-1])[:, None] * np.linspace(0.0, 1.0, 64)[None, :]
-    column = np.array([np.trapz(np.broadcast_to(dens(hh), hh.shape), hh, axis=1)
-                       for dens in atm.densities])                       # (C, n_r − 1) [m]
-    return (column.T @ atm.beta_ext).max(axis=1)
+    dh = np.diff(hh, axis=1)
+    column = np.array([np.sum(0.5 * (rho[:, 1:] + rho[:, :-1]) * dh, axis=1)
+                       for rho in (np.broadcast_to(dens(hh), hh.shape) for dens in atm.densities)])
+    return (column.T @ atm.beta_ext).max(axis=1)                       # column: (C, n_r − 1) [m]
 
 
 def optically_thick(atm: AtmosphereOptics, settings) -> bool:
