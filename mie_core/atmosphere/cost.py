@@ -117,9 +117,11 @@ def work_units(spec: AtmosphereSpec, settings: BakeSettings) -> dict:
         "assemble": float(fine * groups * n_lam),
     }
     if settings.orders >= 2:
-        # ``base`` has no optics, so an optically thick atmosphere's split of its lowest r
-        # intervals (multiple_scattering.split_intervals' τ rule) is not counted here: the
-        # dust storm's production bake runs ~10 % above this estimate.
+        # ``base`` has no optics, so an optically thick atmosphere's extra work
+        # (multiple_scattering.optically_thick: its thick lowest r intervals split, twice
+        # the view-ray steps) is not counted here: the dust storm's first production bake
+        # runs ~65 % above this estimate (53 s against the 32 s it took before that work);
+        # once it has baked, measured_rates prefers the preset's own rates, which hold it.
         coarse_atm = ms.coarse_optics(base, settings)
         coarse_shape = coarse_atm.shape
         coarse = _texels(coarse_shape.scattering)
