@@ -1310,9 +1310,10 @@ def interval_optical_depths(atm: AtmosphereOptics, n_r: int) -> np.ndarray:
     h = np.sqrt(rho * rho + R0 * R0) - R0                      # the texels' altitudes [m]
     hh = h[:-1, None] + (h[1:] - h[:-1])[:, None] * np.linspace(0.0, 1.0, 64)[None, :]
     dh = np.diff(hh, axis=1)
-    column = np.array([np.sum(0.5 * (rho[:, 1:] + rho[:, :-1]) * dh, axis=1)
-                       for rho in (np.broadcast_to(dens(hh), hh.shape) for dens in atm.densities)])
-    return (column.T @ atm.beta_ext).max(axis=1)                       # column: (C, n_r − 1) [m]
+    density = [np.broadcast_to(dens(hh), hh.shape) for dens in atm.densities]
+    column = np.array([np.sum(0.5 * (d[:, 1:] + d[:, :-1]) * dh, axis=1)
+                       for d in density])                                # (C, n_r − 1) [m]
+    return (column.T @ atm.beta_ext).max(axis=1)
 
 
 def optically_thick(atm: AtmosphereOptics, settings) -> bool:
