@@ -617,8 +617,8 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     # on came out a little low, which compounds over the storm's many orders — against the
     # Monte Carlo's orders, (orders 6–12) / (orders 1–5) at the storm's zenith under a sun
     # 60° high (680 nm) −4.4 % with 24 steps, −2.2 % with 48, −2.1 % with 96 (issue 13).
-    steps = settings.multiple_scattering_steps * (THICK_STEPS_FACTOR
-                                                  if optically_thick(atm, settings) else 1)
+    thick = optically_thick(atm, settings)
+    steps = settings.multiple_scattering_steps * (THICK_STEPS_FACTOR if thick else 1)
 
     # Irradiance at the ground that the ground reflects into order n: direct for n = 2.
     def ground_irradiance_direct(mu_s_g):
@@ -793,14 +793,17 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         # operator's dominant eigenvalue): so the whole grid's ratio per wavelength, raised
         # by its last rise, at every texel (it was each texel's own ratio capped by it).
         # Against the Monte Carlo (mars-storm, 8 directions, production, 48 steps): all
-        # orders mean 4.0 → 3.4 %, the red zenith under a sun 30° high −7.9 → −5.9 %.
+        # orders mean 4.0 → 3.4 %, the red zenith under a sun 30° high −7.9 → −5.9 %. Only
+        # where the atmosphere is optically thick (optically_thick): Earth's 360 nm has a
+        # whole-grid ratio just above THICK_RATIO too (0.50–0.53), and there each texel
+        # keeps its own ratio capped by the whole grid's, as before.
         ratio = _global_ratio(J_last, J_prev)
-        if np.max(ratio) > THICK_RATIO:
+        if thick:
             rise = (np.maximum(ratio - _global_ratio(j_mean[-2], j_mean[-3]), 0.0)
                     if len(j_mean) >= 3 else 0.0)
             q = np.clip(ratio + rise, MAX_TAIL_RATIO, MAX_GLOBAL_TAIL_RATIO).astype(np.float32)
         else:
-            q = np.minimum(J_last / np.maximum(J_prev, 1e-30), MAX_TAIL_RATIO)
+            q = np.minimum(J_last / np.maximum(J_prev, 1e-30), _tail_cap(ratio))
         J_total += J_last * (q / (1.0 - q))
         cap_e = _tail_cap(_global_ratio(e_last, e_prev))
         q_e = np.minimum(e_last / np.maximum(e_prev, 1e-30), cap_e)
