@@ -445,8 +445,13 @@ def _run_stages(spec: AtmosphereSpec, settings: BakeSettings, cache: StageCache,
     base = precompute.build_optics(spec, settings, optics=())
     shape = base.shape
     # The coarse grid from the atmosphere with its optics (``atm``, below): an optically
-    # thick one splits its lowest r intervals (multiple_scattering.split_intervals).
-    coarse_shape = lambda: ms.coarse_optics(atm, settings).shape     # noqa: E731
+    # thick one splits its lowest r intervals (multiple_scattering.split_intervals). Once,
+    # when a stage check first needs it.
+
+    @functools.cache
+    def coarse_shape():
+        return ms.coarse_optics(atm, settings).shape
+
     expected = {
         "transmittance": lambda: {"optical_length": tuple(shape.transmittance[::-1]) + (n_c,)},
         "single_scattering": lambda: {

@@ -1265,9 +1265,7 @@ def split_intervals(atm: AtmosphereOptics, n_r: int) -> int:
     """
     if n_r < 2:
         return 0
-    R0, R1 = atm.shape.bottom_radius, atm.shape.top_radius
-    rho = np.sqrt(R1 * R1 - R0 * R0) * np.arange(n_r) / (n_r - 1)
-    h = np.sqrt(rho * rho + R0 * R0) - R0                      # the texels' altitudes [m]
+    h = _r_axis_altitudes(atm, n_r)
     count = 0
     for dens in atm.densities:
         d = np.ravel(dens(h))
@@ -1277,6 +1275,14 @@ def split_intervals(atm: AtmosphereOptics, n_r: int) -> int:
     if thick.size:
         count = max(count, int(thick[-1]) + 1)
     return count
+
+
+def _r_axis_altitudes(atm: AtmosphereOptics, n_r: int) -> np.ndarray:
+    """The altitudes [m] of the ``n_r`` texels (n_r ≥ 2) of an r axis uniform in
+    ρ = √(r² − R²) from the ground to the top (the orders ≥ 2's grid)."""
+    R0, R1 = atm.shape.bottom_radius, atm.shape.top_radius
+    rho = np.sqrt(R1 * R1 - R0 * R0) * np.arange(n_r) / (n_r - 1)
+    return np.sqrt(rho * rho + R0 * R0) - R0
 
 
 #: The vertical optical depth above which an interval of the orders ≥ 2's r axis is split
@@ -1308,9 +1314,7 @@ def interval_optical_depths(atm: AtmosphereOptics, n_r: int) -> np.ndarray:
     """
     if n_r < 2 or not atm.optics:
         return np.zeros(max(n_r - 1, 0))
-    R0, R1 = atm.shape.bottom_radius, atm.shape.top_radius
-    rho = np.sqrt(R1 * R1 - R0 * R0) * np.arange(n_r) / (n_r - 1)
-    h = np.sqrt(rho * rho + R0 * R0) - R0                      # the texels' altitudes [m]
+    h = _r_axis_altitudes(atm, n_r)
     hh = h[:-1, None] + (h[1:] - h[:-1])[:, None] * np.linspace(0.0, 1.0, 64)[None, :]
     dh = np.diff(hh, axis=1)
     density = [np.broadcast_to(dens(hh), hh.shape) for dens in atm.densities]
