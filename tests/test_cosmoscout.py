@@ -202,9 +202,10 @@ def test_cli_forward_peak_sample_is_the_point_value(tmp_path):
     p0 = 0.5 * (abs(s1[0]) ** 2 + abs(s2[0]) ** 2) / (np.pi * x * x * qsca)
     assert sample[0] == pytest.approx(p0, rel=1e-4)
     # the energy table differs only at 0° (there it holds the lobe's energy, not its height;
-    # elsewhere the extra lobe angles change only the round-off of the angular sums)
+    # elsewhere the extra lobe angles change only the round-off of the angular sums, which
+    # size-distribution tables form in float32: ~1e-7)
     assert abs(energy[0] / p0 - 1) > 1e-3
-    np.testing.assert_allclose(energy[1:], sample[1:], rtol=1e-13, atol=0)
+    np.testing.assert_allclose(energy[1:], sample[1:], rtol=1e-6, atol=0)
 
 
 def test_cli_forward_peak_rejects_other_values(tmp_path):

@@ -158,3 +158,28 @@ def test_angular_functions_shared_between_calls():
             np.testing.assert_array_equal(reused[key], fresh[key])
     with pytest.raises(MieSkyError, match="angular was made for other angles"):
         mie.mie_batch(m, x, th[:-1], amplitudes=True, angular=shared)
+
+
+def test_single_precision_intensity_sums_match_miepython():
+    # size-distribution tables sum the angular functions in float32 (mie_batch with a
+    # single=True AngularFunctions): the weighted intensities of rain drops (x up to 3000,
+    # 3000+ terms, the rainbow's dark band included) stay within 1e-5 of
+    # miepython's float64 amplitudes (independent library; m = n − ik convention), far below
+    # the radius quadrature's 2e-3 tolerance; single spheres' amplitudes refuse such a table
+    import mie_core.optics.mie as mie
+
+    miepython = pytest.importorskip("miepython")
+    th = np.radians(np.linspace(0, 180, 181))
+    x = np.array([700.0, 1500.0, 3000.0])
+    m = np.full(x.size, 1.333 + 1e-8j)
+    w = np.array([[0.5, 0.3, 0.2], [0.0, 1.0, 0.0]])
+    table = mie.AngularFunctions(th, single=True)
+    got = mie.mie_batch(m, x, th, weights=w, angular=table)["intensity_sums"]
+    inten = []
+    for xi in x:
+        s1, s2 = miepython.S1_S2(1.333 - 1e-8j, xi, np.cos(th), norm="wiscombe")
+        inten.append(0.5 * (np.abs(s1) ** 2 + np.abs(s2) ** 2))
+    want = w @ np.array(inten)
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=0)
+    with pytest.raises(MieSkyError, match="amplitudes need float64"):
+        mie.mie_batch(m, x, th, amplitudes=True, angular=table)

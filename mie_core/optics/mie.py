@@ -50,7 +50,14 @@ Numerics (what keeps it exact and stable from x = 1e-6 to 2e4 and m up to 10+10i
   once per call, or once for several calls on the same angles, and shared by all spheres
   (:class:`AngularFunctions`); the spheres go through in groups of similar term count,
   each reduced to its results before the next is made, so memory stays bounded (rain's
-  30 000 drops at 1 270 angles: ~330 MB) whatever the count.
+  30 000 drops at 1 270 angles: ~190 MB) whatever the count.
+- Size-distribution tables (``weights=`` with an ``AngularFunctions(single=True)``, as
+  :mod:`mie_core.optics.particles` makes) form those sums in float32: BLAS runs them 2.5×
+  faster (146 against 58 GFLOP/s on the 2-core VM), and the rounding they add (|S|²
+  within ~4e-6 of miepython's float64 per drop, the presets' phase tables within 7e-7 of
+  the float64 sums) is far below the radius quadrature's tolerance (2e-3 in β, 1e-2 in
+  ∫|ΔP| dΩ). The coefficients, the weighted sum over radii and single spheres' amplitudes
+  stay float64 (8+ digits against Wiscombe's tables and miepython).
 """
 from __future__ import annotations
 
@@ -498,14 +505,21 @@ class AngularFunctions:
     ----------
     theta : array_like, shape (T,)
         Scattering angles [rad] in [0, π].
+    single : bool
+        Keep p_n, q_n in float32 (recurred in float64, rounded once): the angular sums of
+        :func:`mie_batch` then run as float32 BLAS products, 2.5× the float64 throughput.
+        For size-distribution tables only (``weights=``), whose radius quadrature is
+        converged to ~1e-3 while the rounding leaves ~1e-6 (module notes); single spheres'
+        amplitudes need float64 and refuse such a table.
     """
 
-    def __init__(self, theta):
+    def __init__(self, theta, single: bool = False):
         self.theta = _check_theta(theta)
         mu = np.cos(self.theta)
         self.mu = mu
         T = mu.size
-        self.keep_blocks = max(1, _TABLE_BYTES // (16 * _BLOCK * T))
+        self.dtype = np.dtype(np.float32 if single else np.float64)
+        self.keep_blocks = max(1, _TABLE_BYTES // (2 * self.dtype.itemsize * _BLOCK * T))
         self.blocks = []                      # (p, q) of the kept blocks
         self.states = [(np.zeros(T), np.zeros(T))]   # (π_{n0-1}, π_{n0-2}) at block starts
         self.ready = 0                        # blocks computed so far (in order)
@@ -515,16 +529,16 @@ class AngularFunctions:
         n1 = n0 + _BLOCK                      # whole blocks: valid for any term count
         mu = self.mu
         pim1, pim2 = state
-        p = np.empty((n1 - n0, mu.size))
-        q = np.empty((n1 - n0, mu.size))
+        p = np.empty((n1 - n0, mu.size), self.dtype)
+        q = np.empty((n1 - n0, mu.size), self.dtype)
         for i, n in enumerate(range(n0, n1)):
             if n == 1:
                 pi = np.ones_like(mu)
             else:
                 pi = ((2 * n - 1) / (n - 1)) * mu * pim1 - (n / (n - 1)) * pim2
             tau = n * mu * pi - (n + 1) * pim1
-            np.add(pi, tau, out=p[i])
-            np.subtract(pi, tau, out=q[i])
+            p[i] = pi + tau
+            q[i] = pi - tau
             pim2, pim1 = pim1, pi
         return p, q, (pim1, pim2)
 
@@ -545,20 +559,21 @@ class AngularFunctions:
 
 
 def _amplitude_sums(a, b, table: AngularFunctions):
-    """S1 + S2 and S1 − S2 (K, T) complex for one group from its coefficients (N, K)."""
+    """[Re | Im] of S1 + S2 and S1 − S2, each (2K, T) real in the table's precision, for
+    one group from its coefficients (N, K)."""
     N, K = a.shape
     n = np.arange(1, N + 1, dtype=float)[:, None]
     c = (2 * n + 1) / (n * (n + 1))
     # [Re | Im] side by side: one real BLAS product per sum, no complex upcast
-    cp = np.empty((N, 2 * K))
-    cm = np.empty((N, 2 * K))
+    cp = np.empty((N, 2 * K), table.dtype)
+    cm = np.empty((N, 2 * K), table.dtype)
     np.multiply(a.real + b.real, c, out=cp[:, :K])
     np.multiply(a.imag + b.imag, c, out=cp[:, K:])
     np.multiply(a.real - b.real, c, out=cm[:, :K])
     np.multiply(a.imag - b.imag, c, out=cm[:, K:])
     T = table.mu.size
-    sp = np.zeros((2 * K, T))
-    sm = np.zeros((2 * K, T))
+    sp = np.zeros((2 * K, T), table.dtype)
+    sm = np.zeros((2 * K, T), table.dtype)
     for j in range(0, (N + _BLOCK - 1) // _BLOCK):
         p, q = table.block(j)
         n0 = j * _BLOCK
@@ -590,8 +605,9 @@ def mie_batch(m, x, theta=None, weights=None, amplitudes=False, angular=None):
     amplitudes : bool
         With ``theta``: return S1, S2 per sphere.
     angular : AngularFunctions, optional
-        The angular functions at ``theta``, to reuse from an earlier call (made here if
-        None).
+        The angular functions at ``theta``, to reuse from an earlier call (made here, in
+        float64, if None); a ``single=True`` one makes the ``weights`` sums in float32
+        (size-distribution tables) and is refused with ``amplitudes``.
 
     Returns
     -------
@@ -615,6 +631,9 @@ def mie_batch(m, x, theta=None, weights=None, amplitudes=False, angular=None):
             raise MieSkyError("angular was made for other angles than theta")
         else:
             table = angular
+        if amplitudes and table.dtype != np.float64:
+            raise MieSkyError("amplitudes need float64 angular functions: pass an "
+                              "AngularFunctions made with single=False")
         # a group's angular sums (two (2K, T) real arrays) hold at most ~48 MB
         max_k = max(1, 48_000_000 // (32 * T))
         if weights is not None:
@@ -639,8 +658,9 @@ def mie_batch(m, x, theta=None, weights=None, amplitudes=False, angular=None):
         del a, b
         k = idx.size
         if W is not None:
-            inten = sp * sp
-            inten += sm * sm
+            # the sum over radii in float64 (thousands of terms), whatever the sums' precision
+            inten = np.square(sp, dtype=np.float64)
+            inten += np.square(sm, dtype=np.float64)
             # |S+|² + |S-|² = Re² + Im² of both; i = (|S1|² + |S2|²)/2 = (|S+|² + |S-|²)/4
             res["intensity_sums"] += W[:, idx] @ (0.25 * (inten[:k] + inten[k:]))
             del inten

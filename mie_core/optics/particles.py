@@ -218,8 +218,10 @@ class _Accumulator:
                 self.theta_all = np.concatenate([self.theta, sub_th])
                 self.sub = (cells, sub_w)
             self.inten = np.zeros((len(self.modes), L, self.theta_all.size))
-            # the angular functions at theta_all, shared by every level
-            self.angular = AngularFunctions(self.theta_all)
+            # the angular functions at theta_all, shared by every level; in float32, as
+            # the radius quadrature's tolerance (2e-3) is far above their rounding (~1e-6,
+            # mie module notes)
+            self.angular = AngularFunctions(self.theta_all, single=True)
         M = np.repeat(self.m, R)
         nm = len(self.modes)
         # row (mode j, wavelength l) sums p(s) i / k² over that mode's radii at λ_l
