@@ -329,6 +329,22 @@ def test_earth_second_order_at_the_horizon(second_order_earth):
     assert np.all(np.abs(err) < 0.02), (direction, err)
 
 
+def test_earth_second_order_away_from_a_setting_sun(second_order_earth):
+    """Earth's second order 1° above the horizon straight away from a sun 1.2° high within
+    1.25 % of the order-2 quadrature (``earth-clear``). That ray lies on the ν band's edge
+    (the sun's vertical plane), at a θ' from the sun between two of the J lookup's θ'
+    samples 3.8° apart; taken at the nearest one, J was read ~2° of elevation off the
+    horizon, where it changes by 3.5 % a degree: +0.1/+0.7/+1.8 % (R/G/B; earth-haze
+    +1.0/+2.5/+4.0 %); interpolated between the two, −0.9/−0.5/+0.6 % (−1.0/−0.1/+1.1 %)."""
+    from tests.truth.order2_quadrature import order2_cached as order2
+
+    direction = (0.0, 88.8, 89.0, 180.0)
+    truth = from_preset("earth-clear", WAVELENGTHS)
+    err = second_order_earth(*direction) / order2(truth, *direction) - 1.0
+    print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.0125), (direction, err)
+
+
 def test_mars_second_order_takes_the_full_grids_nu_axis(second_order_mars):
     """A full grid finer in ν than the coarse one gets orders ≥ 2 that fine (production:
     the full grid's ν 24, the coarse grid's 16): 10° above the horizon away from a Martian

@@ -968,8 +968,8 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
     so J is first interpolated to each ν texel's θ' (:func:`_log_interpolate_t`, a monotone
     cubic of ln J in t: between the t nodes the dust's J is convex, and a linear
     interpolation overestimated it by up to 13 %). Each texel's ray
-    is marched at the clamped ν outside the band (the edge's direction; J there from the
-    nearest of ``SUB`` θ' samples per ν texel) — or, within ``NOMINAL_NU_WITHIN`` of the
+    is marched at the clamped ν outside the band (the edge's direction; J there linear in
+    ln J between the two of the ``SUB`` θ' samples per ν texel around its θ') — or, within ``NOMINAL_NU_WITHIN`` of the
     sun, at its own ν, where that is no direction but a smooth extension (the sun at angle
     θ' in its own vertical plane, ψ clamped). The first texel beyond each end of the band
     in ν is then refitted so that the filter reads the edge's light on the edge
@@ -1135,7 +1135,15 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
         n_m, n_u = mus_u.shape
         # μ_s and ψ at every sample of every distinct ray: (m, 1, N, S+1).
         nu = nu_u[:, None, :, None]
-        k_nu = np.rint(geo.nu_unit(nu) * (n_theta - 1)).astype(np.intp)
+        # The θ' sample of each ray: a texel's own ν is one of them (SUB per ν texel); an
+        # edge ray's ν (the clamped band edge, any θ') lies between two, and is
+        # interpolated between them below (the nearest one put the Earth's order 2 at the
+        # horizon away from a sun 1.2° high 4 % high at 440 nm: θ' 1.8° off there, where J
+        # changes by 3.5 % per degree of elevation).
+        x_nu = geo.nu_unit(nu) * (n_theta - 1)
+        k_nu = np.floor(x_nu + 1e-6).astype(np.intp)
+        f_nu = x_nu - k_nu
+        between = np.nonzero(f_nu[:, 0, :, 0] > 1e-6)                 # (m, u) of edge rays
         sin_theta = np.sqrt(np.maximum(1.0 - nu * nu, 0.0))
         mu_s = np.clip((r * mus_u[:, None, :, None] + m.d * nu) / m.r, -1.0, 1.0)
         i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, mu_s), n_mu_s), n_mu_s)
@@ -1149,28 +1157,42 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
         cos_psi = NUMPY.div(nu * mu_s - m.mu, sin_theta * sin_s)
         y = np.arccos(np.clip(cos_psi, -1.0, 1.0)) / dpsi - 0.5
         j0 = np.floor(y).astype(np.intp)
-        # The weights repeated over λ: a product with a weight broadcast along the
-        # innermost axis runs numpy's loop 15 values at a time, 2.6× slower than with
-        # a full array; each weight serves several lerps (same values).
-        f_p = np.repeat((y - j0).astype(np.float32)[..., None], n_lambda, axis=-1)
+        f_p = (y - j0).astype(np.float32)
         # The table holds ψ ∈ [0, π] (J even in ψ): the azimuth beyond π is its mirror.
         j1 = (j0 + 1) % n_psi
         j0 %= n_psi
         j0 = np.where(j0 < n_half, j0, n_psi - 1 - j0)
         j1 = np.where(j1 < n_half, j1, n_psi - 1 - j1)
-        fr = np.repeat(f_r.astype(np.float32)[..., None], n_lambda, axis=-1)
+        f_r = f_r.astype(np.float32)
+        f_s = f_s.astype(np.float32)
         up = n_sf * n_theta * n_half                                      # the next r level
-        # This loop is most of the multiple-scattering time: each temporary costs a pass.
-        sides = []
-        for ds in (0, 1):
-            row = ((i_r * n_sf + i_s + ds) * n_theta + k_nu) * n_half
-            lo = lerp_in_place(np.take(flat, row + j0, axis=0),
-                               np.take(flat, row + j1, axis=0), f_p)
-            hi = lerp_in_place(np.take(flat, row + up + j0, axis=0),
-                               np.take(flat, row + up + j1, axis=0), f_p)
-            sides.append(lerp_in_place(lo, hi, fr))
-        value = lerp_in_place(sides[0], sides[1],
-                              np.repeat(f_s.astype(np.float32)[..., None], n_lambda, axis=-1))
+
+        def lookup(i_r, i_s, k_nu, j0, j1, f_p, f_r, f_s):
+            """ln(J/σ_s) at the samples: linear in r, μ_s and ψ at one θ' sample."""
+            # The weights repeated over λ: a product with a weight broadcast along the
+            # innermost axis runs numpy's loop 15 values at a time, 2.6× slower than with
+            # a full array; each weight serves several lerps (same values).
+            f_p, fr, fs = (np.repeat(f[..., None], n_lambda, axis=-1) for f in (f_p, f_r, f_s))
+            # This is most of the multiple-scattering time: each temporary costs a pass.
+            sides = []
+            for ds in (0, 1):
+                row = ((i_r * n_sf + i_s + ds) * n_theta + k_nu) * n_half
+                lo = lerp_in_place(np.take(flat, row + j0, axis=0),
+                                   np.take(flat, row + j1, axis=0), f_p)
+                hi = lerp_in_place(np.take(flat, row + up + j0, axis=0),
+                                   np.take(flat, row + up + j1, axis=0), f_p)
+                sides.append(lerp_in_place(lo, hi, fr))
+            return lerp_in_place(sides[0], sides[1], fs)
+
+        value = lookup(i_r, i_s, k_nu, j0, j1, f_p, f_r, f_s)
+        if between[0].size:
+            # the edge rays also at the next θ' sample, and linear in ln J between the two
+            m_i, u_i = between
+            nxt = lookup(i_r[m_i, 0, 0], i_s[m_i, 0, u_i], k_nu[m_i, 0, u_i] + 1,
+                         j0[m_i, 0, u_i], j1[m_i, 0, u_i], f_p[m_i, 0, u_i], f_r[m_i, 0, 0],
+                         f_s[m_i, 0, u_i])
+            value[m_i, 0, u_i] = lerp_in_place(
+                value[m_i, 0, u_i], nxt, f_nu[m_i, 0, u_i, 0].astype(np.float32)[:, None, None])
         np.exp(value, out=value)                                       # J/σ_s
         sums = (np.einsum("...il,...il->...l", value, ends)
                 + np.einsum("...il,...il->...l", geometric_middles(value, axis=-2), middles))
