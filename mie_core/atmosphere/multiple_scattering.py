@@ -967,11 +967,11 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
     θ' is constant along a ray (the angle between the view and the sun does not change),
     so J is first interpolated to each ν texel's θ' (:func:`_log_interpolate_t`, a monotone
     cubic of ln J in t: between the t nodes the dust's J is convex, and a linear
-    interpolation overestimated it by up to 13 %). Each texel's ray
-    is marched at the clamped ν outside the band (the edge's direction; J there linear in
-    ln J between the two of the ``SUB`` θ' samples per ν texel around its θ') — or, within ``NOMINAL_NU_WITHIN`` of the
-    sun, at its own ν, where that is no direction but a smooth extension (the sun at angle
-    θ' in its own vertical plane, ψ clamped). The first texel beyond each end of the band
+    interpolation overestimated it by up to 13 %). Each texel's ray is marched at the
+    clamped ν outside the band (the edge's direction; J there linear in ln J between the two
+    of the ``SUB`` θ' samples per ν texel around its θ') — or, within ``NOMINAL_NU_WITHIN``
+    of the sun, at its own ν, where that is no direction but a smooth extension (the sun at
+    angle θ' in its own vertical plane, ψ clamped). The first texel beyond each end of the band
     in ν is then refitted so that the filter reads the edge's light on the edge
     (:func:`~mie_core.atmosphere.parametrisation.fit_nu_edge`), and the texels near the
     sun outside the band are replaced by a linear extrapolation along μ from inside it
