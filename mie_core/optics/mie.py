@@ -537,8 +537,8 @@ class AngularFunctions:
             else:
                 pi = ((2 * n - 1) / (n - 1)) * mu * pim1 - (n / (n - 1)) * pim2
             tau = n * mu * pi - (n + 1) * pim1
-            p[i] = pi + tau
-            q[i] = pi - tau
+            np.add(pi, tau, out=p[i])             # rounded once into the table's dtype
+            np.subtract(pi, tau, out=q[i])
             pim2, pim1 = pim1, pi
         return p, q, (pim1, pim2)
 
