@@ -32,17 +32,18 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 WAVELENGTHS = (680.0, 550.0, 440.0)
-# (r texel, μ_s texel, t node, ψ node) of the production tier's coarse grid (8 × 24 μ_s)
-# and quadrature (24 t × 36 ψ): the sun 14.5° and 30.8° high, near it, far from it,
-# above the ground, and a direction along the horizon.
+# (r texel, μ_s texel, t node, ψ node) of the production tier's coarse grid (8 r × 32 μ_s)
+# and quadrature (24 t × 48 ψ): two suns (their elevations are printed), near them, far
+# from them, above the ground, and a direction along the horizon.
 NODES = [(0, 12, 10, 17), (0, 12, 16, 17), (0, 12, 20, 17), (1, 12, 10, 17), (0, 12, 16, 0),
          (0, 12, 16, 9), (0, 16, 3, 17), (0, 16, 5, 17), (0, 16, 8, 17), (0, 16, 8, 9),
          (4, 16, 8, 9), (0, 16, 12, 17)]
 
 
 def captured_density(preset: str, tier: str):
-    """The bake's J₂ (n_r, n_μs, n_t, n_ψ, L) [W·m⁻³·sr⁻¹·nm⁻¹], its t nodes, r [m] and μ_s
-    texels, from a bake with an empty stage cache."""
+    """The bake's J₂ (n_r, n_μs, n_t, ψ ∈ [0, π], L) [W·m⁻³·sr⁻¹·nm⁻¹], its t nodes, the
+    quadrature's azimuth count, r [m] and μ_s texels, from a bake with an empty stage
+    cache."""
     from mie_core.atmosphere import multiple_scattering as ms
     from mie_core.atmosphere.bake import compute_stages
     from mie_core.atmosphere.settings import resolve_settings
@@ -51,11 +52,12 @@ def captured_density(preset: str, tier: str):
     captured = {}
     integrate = ms._integrate_density
 
-    def spy(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps, **kw):
+    def spy(atm, J, j_r, t_nodes, n_psi, r4, mu4, mu_s4, nu4, ground4, steps, **kw):
         if not captured:   # the first call is order 2's; J at its own radii j_r
-            captured.update(J=J.copy(), t=t_nodes.copy(), r=j_r.copy(),
+            captured.update(J=J.copy(), t=t_nodes.copy(), n_psi=n_psi, r=j_r.copy(),
                             mu_s=mu_s4[0, 0, :, 0].copy())
-        return integrate(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps, **kw)
+        return integrate(atm, J, j_r, t_nodes, n_psi, r4, mu4, mu_s4, nu4, ground4, steps,
+                         **kw)
 
     ms._integrate_density = spy
     cache = tempfile.mkdtemp()
@@ -73,14 +75,14 @@ def main(argv=None):
     ap.add_argument("--preset", default="mars-dust")
     ap.add_argument("--tier", default="production")
     args = ap.parse_args(argv)
+    from mie_core.atmosphere.multiple_scattering import theta_of_t
     from tests.truth.atmosphere import from_preset
     from tests.truth.order2_quadrature import SunTable, scattering_density
 
     print(f"bench_density: {args.preset}, {args.tier}; machine: {platform.machine()}, "
           f"Python {platform.python_version()}")
     cap = captured_density(args.preset, args.tier)
-    J, t, rr, mus = cap["J"], cap["t"], cap["r"], cap["mu_s"]
-    n_psi = J.shape[3]
+    J, t, rr, mus, n_psi = cap["J"], cap["t"], cap["r"], cap["mu_s"], cap["n_psi"]
     atm = from_preset(args.preset, WAVELENGTHS)
     table = SunTable(atm)
     print("  h km  sun elev  θ' deg  ψ deg  view elev   ours/truth − 1 (680, 550, 440 nm)")
@@ -88,14 +90,15 @@ def main(argv=None):
         if i_r >= J.shape[0] or i_s >= J.shape[1] or k_t >= J.shape[2] or j_p >= n_psi:
             continue
         theta_s = np.arccos(mus[i_s])
-        theta_p = np.pi * t[k_t] ** 2
+        theta_p = float(theta_of_t(t[k_t]))
         psi = (j_p + 0.5) * 2.0 * np.pi / n_psi
         # The sun-frame axes of multiple_scattering.sun_frame_directions.
         s = np.array([np.sin(theta_s), 0.0, np.cos(theta_s)])
         e1 = np.array([np.cos(theta_s), 0.0, -np.sin(theta_s)])
         v = np.cos(theta_p) * s + np.sin(theta_p) * (np.cos(psi) * e1 + np.sin(psi) * np.cross(s, e1))
         truth, _ = scattering_density(atm, np.array([0.0, 0.0, rr[i_r]]), v, s, table)
-        err = J[i_r, i_s, k_t, j_p] / truth - 1.0
+        # J holds ψ ∈ [0, π]: ψ_j and ψ_{n−1−j} are mirror images
+        err = J[i_r, i_s, k_t, min(j_p, n_psi - 1 - j_p)] / truth - 1.0
         print(f"{(rr[i_r] - atm.bottom_radius) / 1e3:6.2f} {90 - np.degrees(theta_s):9.1f} "
               f"{np.degrees(theta_p):7.1f} {np.degrees(psi):6.1f} "
               f"{90 - np.degrees(np.arccos(v[2])):10.1f}   "

@@ -22,7 +22,9 @@ How the work is shared (what makes it fast in numpy):
   θ'(t) crowded towards the sun at even t nodes, even azimuths ψ about the sun), where the light of the
   previous order has its aureole. The directions are the same in the sun's frame at every
   point, so the phase-function kernel K_c[λ, p, q] = P_c,λ(ω_p·ω_q) w_q is built once per
-  bake and J at all quadrature directions is one matrix product per (r, μ_s). J stays in
+  bake; it is invariant under a rotation about the sun, so J at all quadrature directions
+  is a circular correlation in ψ, done as small products per azimuthal frequency
+  (:func:`phase_kernel_spectra`) for all (r, μ_s) at once. J stays in
   that frame: along the view rays J/σ_s is looked up at (r, μ_s, θ', ψ) (smooth in r
   where J falls like the density; no edge, see :func:`_integrate_density`). Each row of
   K is normalised to sum to 1, so the quadrature
@@ -327,21 +329,30 @@ def _quadrature_theta_count(quad: SphereQuadrature) -> int:
     return int(np.unique(quad.mu).size)
 
 
-def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> list:
-    """K[c, λ, p, q]: the share of light scattered at ω_p that comes from the cell of ω_q.
+def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> list:
+    """The phase kernels of J, as spectra in the azimuth ψ about the sun.
 
-    The phase function *averaged over the quadrature cell* of ω_q (3 × 3 sub-samples)
-    times its solid angle, each row normalised to sum to 1 (see module doc). Averaging over
-    the cell, instead of sampling at its centre, gives a forward peak narrower than a cell its
-    true weight whatever the quadrature's resolution.
+    K_c[λ, p, q] is the share of the light scattered towards ω_p that comes from the cell
+    of ω_q: the phase function *averaged over the quadrature cell* of ω_q (its 3 × 3
+    sub-directions) times its solid angle, each row normalised to sum to 1 (see the module
+    doc). Averaging over the cell, instead of sampling at its centre, gives a forward peak
+    narrower than a cell its true weight whatever the quadrature's resolution.
+
+    The quadrature and its cells (:func:`sun_quadrature`) are invariant under a rotation
+    about the sun by one azimuth step, so for p = (a, j) and q = (b, k) (θ' nodes a, b; ψ
+    indices j, k, mod n_ψ) K[(a, j), (b, k)] = B[a, b, k − j], with B the rows of the
+    first azimuth: J is a circular correlation in ψ, J[a, j] = Σ_b Σ_c B[a, b, c]
+    L[b, j + c], and per frequency m of the discrete Fourier transform in ψ a small
+    product, Ĵ[a, m] = Σ_b conj(B̂[a, b, m]) L̂[b, m] (n_ψ/2 + 1 products of n_t × n_t
+    matrices instead of one of Q × Q: the full kernel was 80 MB for a spectral constituent
+    at the production tier's Q = 1152, and its product 23 ms of each (r, order)'s J).
 
     Parameters
     ----------
     atm : AtmosphereOptics
         The atmosphere's optics (phase functions on the bake's θ grid).
-    quad : SphereQuadrature
-        The quadrature directions: a :func:`sun_quadrature` (its symmetry under a rotation
-        by one azimuth step about the sun is used).
+    directions : (int, int)
+        (n_t, n_ψ) of :func:`sun_quadrature`.
     cells : (ndarray, ndarray)
         Sub-sample vectors (Q, sub², 3) and weights (Q, sub²) of each cell
         (:func:`_sun_cell_subsamples`).
@@ -349,60 +360,45 @@ def phase_kernels(atm: AtmosphereOptics, quad: SphereQuadrature, cells) -> list:
     Returns
     -------
     list
-        K per constituent: (L, Q, Q), or (1, Q, Q) where its phase function is the same
-        at every wavelength (molecules: 15× less memory, 80 MB at the production tier's
-        Q = 1152), or None where it does not scatter (ozone).
+        conj(B̂) per constituent, complex128 (n_ψ//2 + 1, L, n_t, n_t) — (…, 1, n_t, n_t)
+        where its phase function is the same at every wavelength (molecules, a fixed-g
+        Henyey-Greenstein) — or None where it does not scatter (ozone).
     """
+    n_t, n_psi = directions
+    quad = sun_quadrature(n_t, n_psi)
     vec = quad.vectors
     sub, sub_w = cells
     sub_w = sub_w.astype(np.float32)
-    n = vec.shape[0]
-    n_theta = atm.optics[0].theta.size  # every constituent shares the bake's θ grid
-    n_lambda = atm.optics[0].phase.shape[0]
-    # Constituents that do not scatter need no kernel; a phase function that is the same at
-    # every wavelength (molecules, a fixed-g Henyey-Greenstein) is evaluated once.
+    n_q = vec.shape[0]
+    n_grid = atm.optics[0].theta.size  # every constituent shares the bake's θ grid
     tables = [None if not np.any(o.beta_sca > 0) else
               (o.phase[:1] if np.allclose(o.phase, o.phase[:1]) else o.phase).astype(np.float32)
               for o in atm.optics]
-    # The quadrature and its cells are invariant under a rotation about the sun by one
-    # azimuth step (sun_quadrature's ψ are even), so K[(a, j), (b, k)] = K[(a, 0), (b, k − j)]
-    # (a, b: θ' nodes; j, k: ψ indices, mod n_ψ): compute the rows of the first azimuth and
-    # rotate them (n_ψ times less work; the kernels were 1.5 s of a production bake).
-    n_psi = n // _quadrature_theta_count(quad)
-    first = np.arange(0, n, n_psi)                                   # rows (a, 0)
-    base = [None if t is None else np.zeros((t.shape[0], first.size, n), np.float32)
-            for t in tables]
-    rows = max(1, 2_000_000 // (n * sub.shape[1]))
-    for i in range(0, first.size, rows):
+    first = np.arange(0, n_q, n_psi)                                 # the rows (a, 0)
+    base = [None if t is None else np.zeros((t.shape[0], n_t, n_q), np.float32) for t in tables]
+    rows = max(1, 2_000_000 // (n_q * sub.shape[1]))
+    for i in range(0, n_t, rows):
         # Where each (p, sub-sample of q) angle falls on the θ grid: shared by all constituents.
         cos = np.clip(np.einsum("pk,qsk->pqs", vec[first[i:i + rows]], sub), -1.0, 1.0)
-        t = np.arccos(cos) * ((n_theta - 1) / np.pi)
-        i0 = np.minimum(t.astype(np.intp), n_theta - 2)
+        t = np.arccos(cos) * ((n_grid - 1) / np.pi)
+        i0 = np.minimum(t.astype(np.intp), n_grid - 2)
         w = (t - i0).astype(np.float32)
         for c, table in enumerate(tables):
             if table is None:
                 continue
             p = np.take(table, i0, axis=1) * (1 - w) + np.take(table, i0 + 1, axis=1) * w
             base[c][:, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
-    a, j = np.divmod(np.arange(n), n_psi)                            # row p = (a, j)
-    b, k = np.divmod(np.arange(n), n_psi)                            # column q = (b, k)
-    cols = b[None, :] * n_psi + (k[None, :] - j[:, None]) % n_psi     # (Q, Q)
-    kernels = []
-    for c, b_c in enumerate(base):
+    spectra = []
+    for b_c in base:
         if b_c is None:
-            kernels.append(None)
+            spectra.append(None)
             continue
-        k_c = np.empty((b_c.shape[0], n, n), np.float32)               # 4 bytes: Q² is large
-        for p0 in range(0, n, n_psi):
-            # By blocks of rows: the fancy-indexed block is not C-ordered, and the J
-            # product needs a contiguous kernel (BLAS: 13× faster than a strided loop).
-            k_c[:, p0:p0 + n_psi] = b_c[:, a[p0:p0 + n_psi, None], cols[p0:p0 + n_psi]]
-        base[c] = None
-        norm = k_c.sum(axis=-1, keepdims=True)
-        # In place (rows that sum to 0 are 0 already): no second copy of a large array.
-        np.divide(k_c, norm, out=k_c, where=norm > 0)
-        kernels.append(k_c)
-    return kernels
+        b_c = b_c.astype(np.float64)
+        norm = b_c.sum(axis=-1, keepdims=True)
+        np.divide(b_c, norm, out=b_c, where=norm > 0)
+        hat = np.fft.rfft(b_c.reshape(b_c.shape[0], n_t, n_t, n_psi), axis=-1)  # (L, a, b, m)
+        spectra.append(np.ascontiguousarray(np.conj(hat).transpose(3, 0, 1, 2)))
+    return spectra
 
 
 # --- radiance of an order at arbitrary rays ----------------------------------------------
@@ -602,9 +598,11 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     # J is gathered and interpolated on a quadrature centred on the sun (see
     # :func:`sun_quadrature`), and the irradiance integrated on the same directions.
     quad = sun_quadrature(*settings.directions)
-    t_nodes, _ = _sun_t_nodes(settings.directions[0])
+    n_t, n_psi = settings.directions
+    n_half = n_psi // 2 + n_psi % 2          # J is even in ψ: kept at ψ ∈ [0, π] only
+    t_nodes, _ = _sun_t_nodes(n_t)
     cell_vec, cell_w = _sun_cell_subsamples(*settings.directions)
-    kernels = phase_kernels(atm, quad, (cell_vec, cell_w))  # C × (L, Q, Q)
+    spectra = phase_kernel_spectra(atm, settings.directions, (cell_vec, cell_w))
     far_from_sun = (quad.mu < np.cos(CELL_MEAN_FROM_SUN))[None, :]  # cells whose light is a mean
     # The cells' sub-directions as sun-frame directions (cos θ', ψ), for sun_frame_directions.
     cell_dirs = SphereQuadrature(cell_vec[..., 2].ravel(),
@@ -625,8 +623,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
         return direct_irradiance(atm, optical_length, np.full_like(mu_s_g, R0), mu_s_g)
 
     ground_irradiance = ground_irradiance_direct
-    J_total = np.zeros((n_j, mu_s_axis.size) + tuple(settings.directions) + (n_lambda,),
-                       np.float32)
+    J_total = np.zeros((n_j, mu_s_axis.size, n_t, n_half, n_lambda), np.float32)
     total_e = np.zeros(r_irr.shape + (n_lambda,))
     single_energy = float(np.mean(single_coarse[0] @ lum))
     energies = []
@@ -638,8 +635,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     while order < n_orders:
         order += 1
         # 1. scattering density J_n at J's r levels and the coarse μ_s texels.
-        J = np.zeros((n_j, mu_s_axis.size) + tuple(settings.directions) + (n_lambda,),
-                     np.float32)
+        J = np.zeros((n_j, mu_s_axis.size, n_t, n_half, n_lambda), np.float32)
         def density(i, prev=prev, ground_irradiance=ground_irradiance):
             # J at the r level i, one per thread (lookups and BLAS release the GIL).
             r = j_r[i]
@@ -690,31 +686,18 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             incident[s_near, q_pad[s_near, m_near]] = cell_light[s_near, m_near]
             h = r - R0
             coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
-            # J at the quadrature directions: Σ_c coef_c(λ) Σ_q K_c[λ,p,q] L_q(λ), one
-            # matrix product (BLAS) per constituent: a kernel the same at every wavelength
-            # (molecules) as one product over all (μ_s, λ) columns, a spectral one batched
-            # over λ. Summing the kernels first (L × Q × Q, 80 MB at production) cost more
-            # in fresh pages than the products: J 1.6 → 7.8 s of the bake at Q = 1152.
-            # Both operands contiguous: numpy hands a contiguous stack to BLAS, a strided
-            # one to its own loop (30× slower here).
-            coef = coef.astype(np.float32)
-            n_s, n_q = incident.shape[:2]
-            j_quad = np.zeros((n_s, n_q, n_lambda), np.float32)               # (S, Q, L)
-            by_column = by_lambda = None
-            for c, k_c in enumerate(kernels):
-                if k_c is None or not np.any(coef[c]):
-                    continue
-                if k_c.shape[0] == 1:
-                    if by_column is None:                                          # (Q, S·L)
-                        by_column = np.ascontiguousarray(
-                            incident.transpose(1, 0, 2), np.float32).reshape(n_q, -1)
-                    part = (k_c[0] @ by_column).reshape(n_q, n_s, n_lambda).transpose(1, 0, 2)
-                else:
-                    if by_lambda is None:                                          # (L, Q, S)
-                        by_lambda = np.ascontiguousarray(incident.transpose(2, 1, 0), np.float32)
-                    part = np.matmul(k_c, by_lambda).transpose(2, 1, 0)
-                j_quad += part * coef[c]
-            J[i] = j_quad.reshape(J.shape[1:])
+            # J at the quadrature directions: Σ_c coef_c(λ) Σ_b conj(B̂_c[a, b, m]) L̂[b, m]
+            # per azimuthal frequency m (phase_kernel_spectra), one batched product over
+            # (m, λ) per constituent, then back to ψ ∈ [0, π]. In float64: the transform's
+            # round-off is relative to a ψ ring's largest value.
+            l_hat = np.fft.rfft(incident.reshape(n_s, n_t, n_psi, n_lambda), axis=2)
+            l_hat = np.ascontiguousarray(l_hat.transpose(2, 3, 1, 0))       # (m, L, n_t, S)
+            j_hat = 0.0
+            for c, b_hat in enumerate(spectra):
+                if b_hat is not None and np.any(coef[c]):
+                    j_hat = j_hat + np.matmul(b_hat, l_hat) * coef[c][None, :, None, None]
+            if np.ndim(j_hat):
+                J[i] = np.fft.irfft(j_hat, n=n_psi, axis=0)[:n_half].transpose(3, 2, 0, 1)
 
         run_chunks(density, range(n_j))
         J_total += J
@@ -757,7 +740,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             if progress is not None:
                 progress(1.0)
             break
-        delta_s = _fill_rows(_integrate_density(atm, J, j_r, t_nodes, *coarse_rows,
+        delta_s = _fill_rows(_integrate_density(atm, J, j_r, t_nodes, n_psi, *coarse_rows,
                                                 steps, rows=rows),
                              rows, n_r)
         energies.append(float(np.mean(delta_s @ lum)))
@@ -812,7 +795,7 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     # linear): done once, for the observers of the result grid, whose r and ν axes are the
     # full grid's (:func:`result_shape`), from J on its own r axis.
     out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
-    total_s = _integrate_density(out_atm, J_total, j_r, t_nodes,
+    total_s = _integrate_density(out_atm, J_total, j_r, t_nodes, n_psi,
                                  *scattering_coordinates(out_atm.shape), steps)
     return MultipleScatteringResult(out_atm.shape, total_s, total_e, energies, order)
 
@@ -906,7 +889,7 @@ def compute_hillaire(atm: AtmosphereOptics, optical_length, single_coarse, setti
     # Isotropic: one value per (r, μ_s), the sun's frame with one node in t and in ψ.
     J = (sigma[:, None, :] * psi)[:, :, None, None, :]
     out_atm = dataclasses.replace(atm, shape=result_shape(shape, settings))
-    total_s = _integrate_density(out_atm, J, r_axis, np.zeros(1),
+    total_s = _integrate_density(out_atm, J, r_axis, np.zeros(1), 1,
                                  *scattering_coordinates(out_atm.shape),
                                  steps)
     # Ground and sky irradiance: hemisphere of single + multiple scattering.
@@ -951,7 +934,8 @@ CELL_MEAN_FROM_SUN = np.radians(20.0)
 SUB = 4   # θ' samples per ν texel of the J lookup (:func:`_integrate_density`)
 
 
-def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps, rows=None):
+def _integrate_density(atm, J, j_r, t_nodes, n_psi, r4, mu4, mu_s4, nu4, ground4, steps,
+                       rows=None):
     """ΔS_n at every coarse texel: ∫ T(observer → x) J(x) ds along the view ray, segment by
     segment with the energy-conserving factor of :func:`mie_core.atmosphere.precompute.segment_transmittance`.
 
@@ -996,13 +980,17 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
     atm : AtmosphereOptics
         On the coarse grid.
     J : ndarray
-        (n_j, n_μs, n_t, n_ψ, L) scattering density [W·m⁻³·sr⁻¹·nm⁻¹] in the sun's frame,
-        on the μ_s texels of ``atm``'s grid.
+        (n_j, n_μs, n_t, n_ψ//2 + n_ψ%2, L) scattering density [W·m⁻³·sr⁻¹·nm⁻¹] in the
+        sun's frame, on the μ_s texels of ``atm``'s grid, at the azimuths ψ ∈ [0, π] of
+        :func:`sun_quadrature` (J is even in ψ).
     j_r : ndarray
         (n_j,) increasing radii [m] of J's first axis (:func:`density_rows`), from the
         ground to the top: J's own r axis, not necessarily the observers' (``r4``).
     t_nodes : ndarray
-        (n_t,) increasing t = √(θ'/π) of J's third axis (held constant beyond the ends).
+        (n_t,) increasing t (:func:`t_of_theta`) of J's third axis (held constant beyond
+        the ends).
+    n_psi : int
+        The quadrature's azimuths ψ in all (J holds the first half).
     r4, mu4, mu_s4, nu4, ground4 : ndarray
         The observers' texels (:func:`~mie_core.atmosphere.parametrisation.scattering_coordinates`
         of ``atm``'s grid, or its r rows ``rows``).
@@ -1022,7 +1010,7 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
 
     shape = atm.shape
     n_r, n_mu, n_mu_s, n_nu = r4.shape
-    _, _, n_t, n_psi, n_lambda = J.shape
+    n_lambda = J.shape[-1]
     beta_sca = np.array([o.beta_sca for o in atm.optics])             # (C, L)
 
     # J at the θ' of each ν texel and of SUB − 1 more between two (_log_interpolate_t), per
@@ -1054,6 +1042,8 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
     # Only the azimuths ψ ∈ [0, π] about the sun: J is even in ψ (the sun's vertical plane is
     # a mirror, sun_quadrature's ψ_i and ψ_{n−1−i} are mirror images), half the table.
     n_half = n_psi // 2 + n_psi % 2
+    if J.shape[3] != n_half:
+        raise ValueError(f"J holds {J.shape[3]} azimuths; ψ ∈ [0, π] of {n_psi} are {n_half}")
     n_j = j_r.size
     refine = _r_refinement(n_j, n_j * n_sf * n_theta * n_half * n_lambda)
     n_rf = (n_j - 1) * refine + 1
@@ -1070,7 +1060,7 @@ def _integrate_density(atm, J, j_r, t_nodes, r4, mu4, mu_s4, nu4, ground4, steps
     log_ratio = np.empty((n_j, n_sf, n_theta, n_half, n_lambda), np.float32)
 
     def level(i):
-        part = _log_interpolate_t(J[i, :, :, :n_half], t_nodes, t_theta) - log_sig[i]
+        part = _log_interpolate_t(J[i], t_nodes, t_theta) - log_sig[i]
         np.maximum(part, np.log(TINY_RADIANCE), out=part)
         log_ratio[i] = (part if n_sf == n_mu_s
                         else pchip(np.arange(n_mu_s, dtype=float), part, x_s_fine))
