@@ -931,6 +931,7 @@ TINY_RADIANCE = 1e-30   # floor of J/σ_s before its logarithm (no light: the ni
 #: at twice the cost; every cell 0.95 / 4.56 with the Martian twilight 1.6 → 3.2 % mean.
 CELL_MEAN_NEAR_HORIZON = 0.26
 CELL_MEAN_FROM_SUN = np.radians(20.0)
+RAY_BLOCK_VALUES = 200_000   # values per array of a block of rays in _integrate_density
 SUB = 4   # θ' samples per ν texel of the J lookup (:func:`_integrate_density`)
 
 
@@ -1039,6 +1040,7 @@ def _integrate_density(atm, J, j_r, t_nodes, n_psi, r4, mu4, mu_s4, nu4, ground4
     mu_s_axis = mu_s4[0, 0, :, 0]                         # (n_μs,)
     x_s_fine = _mu_s_levels(mu_s_axis)                    # coarse texel index of each level
     n_sf = x_s_fine.size
+    level_map = _mu_s_level_map(shape, x_s_fine)
     # Only the azimuths ψ ∈ [0, π] about the sun: J is even in ψ (the sun's vertical plane is
     # a mirror, sun_quadrature's ψ_i and ψ_{n−1−i} are mirror images), half the table.
     n_half = n_psi // 2 + n_psi % 2
@@ -1123,38 +1125,7 @@ def _integrate_density(atm, J, j_r, t_nodes, n_psi, r4, mu4, mu_s4, nu4, ground4
         # angle from it, each texel keeps its own ν: nu_rays).
         rays, mus_u, nu_u = distinct_rays(nu_rays[k, js], mu_s_axis)
         n_m, n_u = mus_u.shape
-        # μ_s and ψ at every sample of every distinct ray: (m, 1, N, S+1).
-        nu = nu_u[:, None, :, None]
-        # The θ' sample of each ray: a texel's own ν is one of them (SUB per ν texel); an
-        # edge ray's ν (the clamped band edge, any θ') lies between two, and is
-        # interpolated between them below (the nearest one put the Earth's order 2 at the
-        # horizon away from a sun 1.2° high 4 % high at 440 nm: θ' 1.8° off there, where J
-        # changes by 3.5 % per degree of elevation).
-        x_nu = geo.nu_unit(nu) * (n_theta - 1)
-        k_nu = np.floor(x_nu + 1e-6).astype(np.intp)
-        f_nu = x_nu - k_nu
-        between = np.nonzero(f_nu[:, 0, :, 0] > 1e-6)                 # (m, u) of edge rays
-        sin_theta = np.sqrt(np.maximum(1.0 - nu * nu, 0.0))
-        mu_s = np.clip((r * mus_u[:, None, :, None] + m.d * nu) / m.r, -1.0, 1.0)
-        i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, mu_s), n_mu_s), n_mu_s)
-        if n_sf > n_mu_s:                                 # the refined μ_s level
-            x_sf = np.interp(i_s + f_s, x_s_fine, np.arange(n_sf, dtype=float))
-            i_s = np.minimum(np.floor(x_sf), n_sf - 2).astype(np.intp)
-            f_s = x_sf - i_s
-        # The azimuth about the sun (sun_frame_directions: μ = cos θ' μ_s − sin θ' cos ψ
-        # sin θ_s); J is even in ψ (the sun's vertical plane is a mirror), so ψ ∈ [0, π].
-        sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
-        cos_psi = NUMPY.div(nu * mu_s - m.mu, sin_theta * sin_s)
-        y = np.arccos(np.clip(cos_psi, -1.0, 1.0)) / dpsi - 0.5
-        j0 = np.floor(y).astype(np.intp)
-        f_p = (y - j0).astype(np.float32)
-        # The table holds ψ ∈ [0, π] (J even in ψ): the azimuth beyond π is its mirror.
-        j1 = (j0 + 1) % n_psi
-        j0 %= n_psi
-        j0 = np.where(j0 < n_half, j0, n_psi - 1 - j0)
-        j1 = np.where(j1 < n_half, j1, n_psi - 1 - j1)
         f_r = f_r.astype(np.float32)
-        f_s = f_s.astype(np.float32)
         up = n_sf * n_theta * n_half                                      # the next r level
 
         def lookup(i_r, i_s, k_nu, j0, j1, f_p, f_r, f_s):
@@ -1165,27 +1136,72 @@ def _integrate_density(atm, J, j_r, t_nodes, n_psi, r4, mu4, mu_s4, nu4, ground4
             f_p, fr, fs = (np.repeat(f[..., None], n_lambda, axis=-1) for f in (f_p, f_r, f_s))
             # This is most of the multiple-scattering time: each temporary costs a pass.
             sides = []
-            for ds in (0, 1):
-                row = ((i_r * n_sf + i_s + ds) * n_theta + k_nu) * n_half
-                lo = lerp_in_place(np.take(flat, row + j0, axis=0),
-                                   np.take(flat, row + j1, axis=0), f_p)
-                hi = lerp_in_place(np.take(flat, row + up + j0, axis=0),
-                                   np.take(flat, row + up + j1, axis=0), f_p)
+            row = ((i_r * n_sf + i_s) * n_theta + k_nu) * n_half
+            a0, a1 = row + j0, row + j1
+            for ds in (0, n_theta * n_half):                            # μ_s level, next
+                lo = lerp_in_place(np.take(flat, a0 + ds, axis=0),
+                                   np.take(flat, a1 + ds, axis=0), f_p)
+                hi = lerp_in_place(np.take(flat, a0 + (ds + up), axis=0),
+                                   np.take(flat, a1 + (ds + up), axis=0), f_p)
                 sides.append(lerp_in_place(lo, hi, fr))
             return lerp_in_place(sides[0], sides[1], fs)
 
-        value = lookup(i_r, i_s, k_nu, j0, j1, f_p, f_r, f_s)
-        if between[0].size:
-            # the edge rays also at the next θ' sample, and linear in ln J between the two
-            m_i, u_i = between
-            nxt = lookup(i_r[m_i, 0, 0], i_s[m_i, 0, u_i], k_nu[m_i, 0, u_i] + 1,
-                         j0[m_i, 0, u_i], j1[m_i, 0, u_i], f_p[m_i, 0, u_i], f_r[m_i, 0, 0],
-                         f_s[m_i, 0, u_i])
-            value[m_i, 0, u_i] = lerp_in_place(
-                value[m_i, 0, u_i], nxt, f_nu[m_i, 0, u_i, 0].astype(np.float32)[:, None, None])
-        np.exp(value, out=value)                                       # J/σ_s
-        sums = (np.einsum("...il,...il->...l", value, ends)
-                + np.einsum("...il,...il->...l", geometric_middles(value, axis=-2), middles))
+        # The rays in blocks of about RAY_BLOCK_VALUES values per array: the lookup's
+        # temporaries (8 gathers and 7 blends of each sample's L values) then stay in the
+        # cache; over the whole chunk (~1e6 values each) they streamed through memory.
+        sums = np.empty((n_m, 1, n_u, n_lambda), np.float32)
+        block = max(1, RAY_BLOCK_VALUES // (n_m * n_samples * n_lambda))
+        for u0 in range(0, n_u, block):
+            us = slice(u0, min(u0 + block, n_u))
+            # μ_s and ψ at every sample of every distinct ray of the block: (m, 1, N, S+1).
+            nu = nu_u[:, None, us, None]
+            # The θ' sample of each ray: a texel's own ν is one of them (SUB per ν
+            # texel); an edge ray's ν (the clamped band edge, any θ') lies between two,
+            # and is interpolated between them below (the nearest one put the Earth's
+            # order 2 at the horizon away from a sun 1.2° high 4 % high at 440 nm: θ'
+            # 1.8° off there, where J changes by 3.5 % per degree of elevation).
+            x_nu = geo.nu_unit(nu) * (n_theta - 1)
+            k_nu = np.floor(x_nu + 1e-6).astype(np.intp)
+            f_nu = x_nu - k_nu
+            between = np.nonzero(f_nu[:, 0, :, 0] > 1e-6)           # (m, u) of edge rays
+            sin_theta = np.sqrt(np.maximum(1.0 - nu * nu, 0.0))
+            mu_s = np.clip((r * mus_u[:, None, us, None] + m.d * nu) / m.r, -1.0, 1.0)
+            # The μ_s level (refined where the sun is low) from the sun's zenith angle, on
+            # which the axis's mapping is smooth (_mu_s_level_map).
+            x = np.arccos(mu_s) * (MU_S_LEVEL_MAP_NODES / np.pi)
+            k_s = np.minimum(x.astype(np.intp), MU_S_LEVEL_MAP_NODES - 1)
+            x -= k_s
+            x_sf = level_map[k_s]
+            x_sf += x * (level_map[k_s + 1] - x_sf)
+            i_s = np.minimum(x_sf.astype(np.intp), n_sf - 2)
+            f_s = x_sf - i_s
+            # The azimuth about the sun (sun_frame_directions: μ = cos θ' μ_s − sin θ'
+            # cos ψ sin θ_s); J is even in ψ (the sun's vertical plane is a mirror), so
+            # ψ ∈ [0, π].
+            sin_s = np.sqrt(np.maximum(1.0 - mu_s * mu_s, 0.0))
+            cos_psi = NUMPY.div(nu * mu_s - m.mu, sin_theta * sin_s)
+            y = np.arccos(np.clip(cos_psi, -1.0, 1.0)) / dpsi - 0.5
+            j0 = np.floor(y).astype(np.intp)
+            f_p = (y - j0).astype(np.float32)
+            # The table holds ψ ∈ [0, π] (J even in ψ): the azimuth beyond either end is
+            # its mirror, the end's own (y ∈ [−½, n_half − ½]; with n_ψ odd the last
+            # azimuth is π itself, where the weight beyond it is 0).
+            j1 = np.minimum(j0 + 1, n_half - 1)
+            np.maximum(j0, 0, out=j0)
+            f_s = f_s.astype(np.float32)
+            value = lookup(i_r, i_s, k_nu, j0, j1, f_p, f_r, f_s)
+            if between[0].size:
+                # the edge rays also at the next θ' sample, and linear in ln J between
+                m_i, u_i = between
+                nxt = lookup(i_r[m_i, 0, 0], i_s[m_i, 0, u_i], k_nu[m_i, 0, u_i] + 1,
+                             j0[m_i, 0, u_i], j1[m_i, 0, u_i], f_p[m_i, 0, u_i],
+                             f_r[m_i, 0, 0], f_s[m_i, 0, u_i])
+                f = f_nu[m_i, 0, u_i, 0].astype(np.float32)[:, None, None]
+                value[m_i, 0, u_i] = lerp_in_place(value[m_i, 0, u_i], nxt, f)
+            np.exp(value, out=value)                                   # J/σ_s
+            sums[:, :, us] = (np.einsum("...il,...il->...l", value, ends)
+                              + np.einsum("...il,...il->...l",
+                                          geometric_middles(value, axis=-2), middles))
         out[k, js] = np.take(sums.reshape(n_m * n_u, n_lambda),
                              (rays + n_u * np.arange(n_m)[:, None]).ravel(),
                              axis=0).reshape(n_m, n_mu_s, n_nu, n_lambda)
@@ -1219,6 +1235,29 @@ def _mu_s_levels(mu_s_axis: np.ndarray) -> np.ndarray:
     k = int(np.count_nonzero(mu_s_axis[1:] < MU_S_REFINE_BELOW))   # intervals refined
     return np.concatenate([np.arange(k * MU_S_REFINE) / MU_S_REFINE,
                            np.arange(k, n, dtype=float)])
+
+
+MU_S_LEVEL_MAP_NODES = 65536  # even intervals of θ_s in [0, π] of _mu_s_level_map's table
+
+
+def _mu_s_level_map(shape: TableShape, x_s_fine: np.ndarray) -> np.ndarray:
+    """The J table's μ_s level (fractional index into the levels ``x_s_fine``) at
+    MU_S_LEVEL_MAP_NODES + 1 even nodes of the sun's zenith angle θ_s in [0, π], for a
+    linear interpolation at a sample's θ_s.
+
+    The level of a sample's μ_s is the composite of the axis mapping
+    (:func:`~mie_core.atmosphere.parametrisation.mu_s_unit`), the texel filter and the
+    refined levels: ~25 array operations per sample, of which the view-ray integral has
+    ~10⁷ per call; from even nodes it is an index, two gathers and a blend (and np.interp's
+    binary search over uneven nodes was as slow as the composite). In θ_s the composite is
+    smooth but for kinks (the horizon, where the day term starts; the axis's lowest sun;
+    the coarse texels, where the refined levels change their density): within a node
+    interval (4.8e-5 rad) of a kink the level is off by at most 3.4e-4 (tested), a weight
+    of J between two levels 1–2° of the sun apart; elsewhere by ~1e-8."""
+    theta = np.linspace(0.0, np.pi, MU_S_LEVEL_MAP_NODES + 1)
+    n_mu_s = shape.scattering[2]
+    i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, np.cos(theta)), n_mu_s), n_mu_s)
+    return np.interp(i_s + f_s, x_s_fine, np.arange(x_s_fine.size, dtype=float))
 
 
 def _r_refinement(n_r: int, size: int) -> int:
