@@ -579,3 +579,39 @@ def test_extra_orders_only_while_the_order_ratio_still_grows():
     assert not ms._still_thickening(thin)
     assert ms._still_thickening(orders([0.55, 0.2]))
     assert not ms._still_thickening(orders([0.45, 0.2]))
+
+
+@pytest.mark.parametrize("preset", ["earth-clear", "mars-dust"])
+@pytest.mark.parametrize("tier", ["preview", "production"])
+def test_j_lookups_mu_s_level_map_matches_the_composite_mapping(preset, tier):
+    """The view-ray integral of orders ≥ 2 reads each sample's μ_s level of its J table
+    from even nodes of the sun's zenith angle (``multiple_scattering._mu_s_level_map``), in
+    place of the composite it tabulates: the axis mapping (``parametrisation.mu_s_unit``),
+    the texel filter and the refined levels (``_mu_s_levels``). On the coarse grid (whose
+    μ_s axis the orders ≥ 2 and their result share), at 400 000 suns from the zenith to
+    the nadir and at the texels themselves: within 4e-4 of a level everywhere (the kinks
+    of the composite fall between nodes 4.8e-5 rad apart; measured 3.4e-4) and within 2e-7
+    for 99 % of them (measured 8e-8)."""
+    from mie_core.atmosphere import multiple_scattering as ms
+    from mie_core.lut.texture import axis_index
+
+    settings = resolve_settings(tier)
+    full = precompute.build_optics(load_preset(preset), settings, optics=()).shape
+    coarse = dataclasses.replace(full, scattering=tuple(settings.multiple_scattering_size),
+                                 rho_range=None, mu_s_start=0.0, mu_s_horizon_weight=0.0)
+    n_nodes = ms.MU_S_LEVEL_MAP_NODES
+    for shape in (coarse, ms.result_shape(coarse, settings)):
+        n = shape.scattering[2]
+        mu_s_axis = geo.scattering_coordinates(shape)[2][0, 0, :, 0]
+        levels = ms._mu_s_levels(mu_s_axis)
+        table = ms._mu_s_level_map(shape, levels)
+        mu_s = np.concatenate([np.cos(np.linspace(0.0, np.pi, 400_001)), mu_s_axis])
+        i_s, f_s = axis_index(geo.tex_coord(geo.mu_s_unit(shape, mu_s), n), n)
+        exact = np.interp(i_s + f_s, levels, np.arange(levels.size, dtype=float))
+        x = np.arccos(mu_s) * (n_nodes / np.pi)
+        k = np.minimum(x.astype(np.intp), n_nodes - 1)
+        ours = table[k] + (x - k) * (table[k + 1] - table[k])
+        err = np.abs(ours - exact)
+        print(preset, tier, shape.scattering, "max", err.max(), "99 %", np.quantile(err, 0.99))
+        assert err.max() < 4e-4
+        assert np.quantile(err, 0.99) < 2e-7
