@@ -12,10 +12,12 @@ with the truth's J₂ = Σ_c β_sca,c ρ_c ∫ P_c(v·ω) L₁*(x, ω) dω at th
 direction (``tests/truth/order2_quadrature``: its angular quadrature graded around the view
 and the sun and split at the horizon, L₁* by direct integrals along each ray, ground
 reflection included). Prints ours/truth − 1 per wavelength (680, 550, 440 nm); a table,
-not a test. Measured 2026-12-21 (mars-dust, production): within −2.3…+2.6 % at the nodes
-checked, except near-horizontal directions at the ground (elevation 0.3°: −5/−9/−15 %),
-where the ground/sky discontinuity of L₁* falls inside cells of the sun-centred
-quadrature, under the dust's forward peak.
+not a test. Measured 2026-12-21 (mars-dust, production, the quadrature of then): within
+−2.3…+2.6 % at the nodes checked, except near-horizontal directions at the ground
+(elevation 0.3°: −5/−9/−15 %), where the ground/sky discontinuity of L₁* falls inside
+cells of the sun-centred quadrature, under the dust's forward peak. 2026-12-25 (24 t ×
+48 ψ, coarse μ_s 32; other nodes): −1.1…+3.8 %, the largest 11.8° from a sun 14.2° high
+(440 nm), 3.9° above the horizon +0.1 % at the ground and +2.9 % at 27.8 km.
 """
 from __future__ import annotations
 
