@@ -32,7 +32,9 @@ How the work is shared (what makes it fast in numpy):
   quadrature spacing: the unresolved part of the peak stays in its own direction, which is
   what the δ-M method of Wiscombe (1977) does on purpose. The light L_q of a cell is
   its node's, but near the horizon (where it changes much within a cell) the mean over the
-  cell's 3 × 3 sub-directions (:data:`CELL_MEAN_NEAR_HORIZON`).
+  cell's 3 × 3 sub-directions (:data:`CELL_MEAN_NEAR_HORIZON`), and for forward-peaked
+  particles those sub-directions' light enters J one by one (a second correlation in ψ,
+  :func:`phase_kernel_spectra`).
 - All wavelengths go through every step at once (the last array axis).
 
 Units: radiance W·m⁻²·sr⁻¹·nm⁻¹, irradiance W·m⁻²·nm⁻¹, lengths m.
@@ -329,7 +331,13 @@ def _quadrature_theta_count(quad: SphereQuadrature) -> int:
     return int(np.unique(quad.mu).size)
 
 
-def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> list:
+#: A constituent's J takes the near-horizon cells' sub-directions one by one
+#: (:func:`phase_kernel_spectra`) where its phase function at 0° is more than this times its
+#: value at 90°.
+SUB_CORRECTION_PEAK = 4.0
+
+
+def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> tuple:
     """The phase kernels of J, as spectra in the azimuth ψ about the sun.
 
     K_c[λ, p, q] is the share of the light scattered towards ω_p that comes from the cell
@@ -357,12 +365,22 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> list:
         Sub-sample vectors (Q, sub², 3) and weights (Q, sub²) of each cell
         (:func:`_sun_cell_subsamples`).
 
+    The same for the kernel's rows *before* the sum over a cell's sub-directions s,
+    B[a, b, c, s] (rotation-invariant too): J's correction for the cells whose light varies
+    much within them (the near-horizon cells, :data:`CELL_MEAN_NEAR_HORIZON`), Σ_{b,s}
+    conj(B̂[a, b, m, s]) δL̂[b, m, s] with δL the sub-directions' light minus the cell's mean
+    — the sub-directions' own light under the phase function, where the cell's mean alone
+    at its node smeared the horizon's step over the cell (13.6° in θ' at production).
+
     Returns
     -------
-    list
+    spectra : list
         conj(B̂) per constituent, complex128 (n_ψ//2 + 1, L, n_t, n_t) — (…, 1, n_t, n_t)
         where its phase function is the same at every wavelength (molecules, a fixed-g
         Henyey-Greenstein) — or None where it does not scatter (ozone).
+    sub_spectra : list
+        conj(B̂[a, b, m, s]) per constituent as complex64 (n_ψ//2 + 1, L, n_t, n_t · n_sub)
+        for forward-peaked ones (:data:`SUB_CORRECTION_PEAK`), else None.
     """
     n_t, n_psi = directions
     quad = sun_quadrature(n_t, n_psi)
@@ -374,9 +392,15 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> list:
     tables = [None if not np.any(o.beta_sca > 0) else
               (o.phase[:1] if np.allclose(o.phase, o.phase[:1]) else o.phase).astype(np.float32)
               for o in atm.optics]
+    # Forward-peaked: the phase function at 0° more than SUB_CORRECTION_PEAK times its value
+    # at 90° at some wavelength (haze, dust; not the molecules' Rayleigh phase, ratio 2).
+    peaked = [t is not None and bool(np.any(t[:, 0] > SUB_CORRECTION_PEAK * t[:, (n_grid - 1) // 2]))
+              for t in tables]
     first = np.arange(0, n_q, n_psi)                                 # the rows (a, 0)
-    base = [None if t is None else np.zeros((t.shape[0], n_t, n_q), np.float32) for t in tables]
-    rows = max(1, 2_000_000 // (n_q * sub.shape[1]))
+    n_sub = sub.shape[1]
+    base = [None if t is None else np.zeros((t.shape[0], n_t, n_q, n_sub), np.float32)
+            for t in tables]
+    rows = max(1, 2_000_000 // (n_q * n_sub))
     for i in range(0, n_t, rows):
         # Where each (p, sub-sample of q) angle falls on the θ grid: shared by all constituents.
         cos = np.clip(np.einsum("pk,qsk->pqs", vec[first[i:i + rows]], sub), -1.0, 1.0)
@@ -387,18 +411,26 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> list:
             if table is None:
                 continue
             p = np.take(table, i0, axis=1) * (1 - w) + np.take(table, i0 + 1, axis=1) * w
-            base[c][:, i:i + rows] = (p * sub_w).sum(axis=-1) * quad.weight[None, None, :]
-    spectra = []
+            base[c][:, i:i + rows] = p * sub_w * quad.weight[None, None, :, None]
+    spectra, sub_spectra = [], []
     for b_c in base:
         if b_c is None:
             spectra.append(None)
+            sub_spectra.append(None)
             continue
         b_c = b_c.astype(np.float64)
-        norm = b_c.sum(axis=-1, keepdims=True)
+        norm = b_c.sum(axis=(-1, -2))[..., None, None]
         np.divide(b_c, norm, out=b_c, where=norm > 0)
-        hat = np.fft.rfft(b_c.reshape(b_c.shape[0], n_t, n_t, n_psi), axis=-1)  # (L, a, b, m)
+        b5 = b_c.reshape(b_c.shape[0], n_t, n_t, n_psi, n_sub)
+        hat = np.fft.rfft(b5.sum(axis=-1), axis=-1)  # (L, a, b, m)
         spectra.append(np.ascontiguousarray(np.conj(hat).transpose(3, 0, 1, 2)))
-    return spectra
+        if not peaked[len(sub_spectra)]:
+            sub_spectra.append(None)
+            continue
+        hs = np.fft.rfft(b5, axis=3)                               # (L, a, b, m, s)
+        sub_spectra.append(np.ascontiguousarray(np.conj(hs).transpose(3, 0, 1, 2, 4)).reshape(
+            hs.shape[3], hs.shape[0], n_t, n_t * n_sub).astype(np.complex64))
+    return spectra, sub_spectra
 
 
 # --- radiance of an order at arbitrary rays ----------------------------------------------
@@ -602,7 +634,13 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
     n_half = n_psi // 2 + n_psi % 2          # J is even in ψ: kept at ψ ∈ [0, π] only
     t_nodes, _ = _sun_t_nodes(n_t)
     cell_vec, cell_w = _sun_cell_subsamples(*settings.directions)
-    spectra = phase_kernel_spectra(atm, settings.directions, (cell_vec, cell_w))
+    spectra, sub_spectra = phase_kernel_spectra(atm, settings.directions, (cell_vec, cell_w))
+    # The DFT over ψ of the near cells' deviations (below) as one float32 product: numpy's
+    # rfft works in float64 and on a strided axis.
+    n_freq = n_psi // 2 + 1
+    ang = 2.0 * np.pi * np.outer(np.arange(n_freq), np.arange(n_psi)) / n_psi
+    dft = np.concatenate([np.cos(ang), -np.sin(ang)]).astype(np.float32)
+    correct = any(s is not None for s in sub_spectra)
     far_from_sun = (quad.mu < np.cos(CELL_MEAN_FROM_SUN))[None, :]  # cells whose light is a mean
     # The cells' sub-directions as sun-frame directions (cos θ', ψ), for sun_frame_directions.
     cell_dirs = SphereQuadrature(cell_vec[..., 2].ravel(),
@@ -684,6 +722,27 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
                                    light[:, n_q:].reshape(n_s, n_m, n_sub, n_lambda))
             s_near, m_near = np.nonzero(slot)
             incident[s_near, q_pad[s_near, m_near]] = cell_light[s_near, m_near]
+            # The near cells' sub-directions, one by one, for the forward-peaked
+            # constituents (phase_kernel_spectra's sub_spectra): their light minus the
+            # cell's mean, (ψ, S, n_t, sub, L), transformed over ψ. The cell's mean alone at
+            # its node smeared the horizon's step over the cell, and each order's light near
+            # the horizon came out low and fed the next order (earth-haze, 440 nm, antisolar
+            # 80°: orders 2–5 −1.9, −4.3, −5.1, −6.6 % against the Monte Carlo's orders).
+            # All orders, daytime mean / max: mars-dust 0.64 / 3.67 → 0.56 / 2.59 %,
+            # earth-haze 0.25 / 1.18 → 0.23 / 1.10 %.
+            d_hat = None
+            if correct and s_near.size:
+                sub_light = light[:, n_q:].reshape(n_s, n_m, n_sub, n_lambda)
+                dev = np.zeros((n_psi, n_s, n_t, n_sub, n_lambda), np.float32)
+                q_b, q_k = np.divmod(q_pad[s_near, m_near], n_psi)
+                dev[q_k, s_near, q_b] = (sub_light[s_near, m_near]
+                                         - cell_light[s_near, m_near][:, None, :])
+                f = (dft @ dev.reshape(n_psi, -1)).reshape(2, n_freq, n_s, n_t, n_sub, n_lambda)
+                del dev
+                d_hat = np.empty((n_freq, n_lambda, n_t, n_sub, n_s), np.complex64)
+                d_hat.real = f[0].transpose(0, 4, 2, 3, 1)
+                d_hat.imag = f[1].transpose(0, 4, 2, 3, 1)
+                d_hat = d_hat.reshape(n_freq, n_lambda, n_t * n_sub, n_s)
             h = r - R0
             coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
             # J at the quadrature directions: Σ_c coef_c(λ) Σ_b conj(B̂_c[a, b, m]) L̂[b, m]
@@ -695,7 +754,10 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             j_hat = 0.0
             for c, b_hat in enumerate(spectra):
                 if b_hat is not None and np.any(coef[c]):
-                    j_hat = j_hat + np.matmul(b_hat, l_hat) * coef[c][None, :, None, None]
+                    part = np.matmul(b_hat, l_hat)
+                    if d_hat is not None and sub_spectra[c] is not None:
+                        part = part + np.matmul(sub_spectra[c], d_hat)
+                    j_hat = j_hat + part * coef[c][None, :, None, None]
             if np.ndim(j_hat):
                 J[i] = np.fft.irfft(j_hat, n=n_psi, axis=0)[:n_half].transpose(3, 2, 0, 1)
 
