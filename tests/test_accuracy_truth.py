@@ -362,6 +362,22 @@ def test_mars_second_order_takes_the_full_grids_nu_axis(second_order_mars):
     assert np.all(np.abs(err) < 0.05), (direction, err)
 
 
+def test_mars_second_order_at_the_horizon_away_from_the_sun(second_order_mars):
+    """The Martian second order 1° above the horizon straight away from a sun 15° high
+    within 3 % of the order-2 quadrature. The light there is the dust's forward scattering
+    of the light near the horizon, whose step (bright sky, dark ground) J's quadrature cells
+    (13.6° in θ') carried only as their sub-directions' mean at the node: −3.7 / −4.2 /
+    −3.0 % (R/G/B); with those sub-directions entering J one by one for the dust
+    (``multiple_scattering.phase_kernel_spectra``'s ``sub_spectra``) −2.0 / −2.3 / −1.2 %."""
+    from tests.truth.order2_quadrature import order2_cached as order2
+
+    direction = (0.0, 75.0, 89.0, 180.0)
+    truth = from_preset("mars-dust", WAVELENGTHS)
+    err = second_order_mars(*direction) / order2(truth, *direction) - 1.0
+    print(direction, "order 2: ours/truth − 1 =", np.round(err, 4))
+    assert np.all(np.abs(err) < 0.03), (direction, err)
+
+
 def test_mars_twilight_second_order_towards_the_sun(second_order_mars):
     """The Martian twilight's second order 1° above the horizon towards a sun 1° below it
     within 7 % of the order-2 quadrature: it falls ever faster as the sun sinks, and the

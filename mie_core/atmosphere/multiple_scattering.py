@@ -379,8 +379,9 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> tuple:
         where its phase function is the same at every wavelength (molecules, a fixed-g
         Henyey-Greenstein) — or None where it does not scatter (ozone).
     sub_spectra : list
-        conj(B̂[a, b, m, s]) per constituent as complex64 (n_ψ//2 + 1, L, n_t, n_t · n_sub)
-        for forward-peaked ones (:data:`SUB_CORRECTION_PEAK`), else None.
+        conj(B̂[a, b, m, s]) per constituent as its real and imaginary parts, float32
+        (n_ψ//2 + 1, L, n_t, n_t · n_sub) each, for forward-peaked ones
+        (:data:`SUB_CORRECTION_PEAK`), else None.
     """
     n_t, n_psi = directions
     quad = sun_quadrature(n_t, n_psi)
@@ -427,9 +428,10 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> tuple:
         if not peaked[len(sub_spectra)]:
             sub_spectra.append(None)
             continue
-        hs = np.fft.rfft(b5, axis=3)                               # (L, a, b, m, s)
-        sub_spectra.append(np.ascontiguousarray(np.conj(hs).transpose(3, 0, 1, 2, 4)).reshape(
-            hs.shape[3], hs.shape[0], n_t, n_t * n_sub).astype(np.complex64))
+        hs = np.conj(np.fft.rfft(b5, axis=3)).transpose(3, 0, 1, 2, 4).reshape(
+            n_psi // 2 + 1, b5.shape[0], n_t, n_t * n_sub)               # (m, L, a, (b, s))
+        sub_spectra.append((np.ascontiguousarray(hs.real, np.float32),
+                            np.ascontiguousarray(hs.imag, np.float32)))
     return spectra, sub_spectra
 
 
@@ -733,16 +735,16 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             d_hat = None
             if correct and s_near.size:
                 sub_light = light[:, n_q:].reshape(n_s, n_m, n_sub, n_lambda)
-                dev = np.zeros((n_psi, n_s, n_t, n_sub, n_lambda), np.float32)
+                # (ψ, L, n_t, sub, S): after the DFT over ψ (one float32 product) already the
+                # (m, L, (b, s), S) operand of the products, with no transpose.
+                dev = np.zeros((n_psi, n_lambda, n_t, n_sub, n_s), np.float32)
                 q_b, q_k = np.divmod(q_pad[s_near, m_near], n_psi)
-                dev[q_k, s_near, q_b] = (sub_light[s_near, m_near]
-                                         - cell_light[s_near, m_near][:, None, :])
-                f = (dft @ dev.reshape(n_psi, -1)).reshape(2, n_freq, n_s, n_t, n_sub, n_lambda)
+                dev[q_k, :, q_b, :, s_near] = (sub_light[s_near, m_near]
+                                               - cell_light[s_near, m_near][:, None, :]
+                                               ).transpose(0, 2, 1)
+                d_hat = (dft @ dev.reshape(n_psi, -1)).reshape(
+                    2, n_freq, n_lambda, n_t * n_sub, n_s)                 # real, imaginary
                 del dev
-                d_hat = np.empty((n_freq, n_lambda, n_t, n_sub, n_s), np.complex64)
-                d_hat.real = f[0].transpose(0, 4, 2, 3, 1)
-                d_hat.imag = f[1].transpose(0, 4, 2, 3, 1)
-                d_hat = d_hat.reshape(n_freq, n_lambda, n_t * n_sub, n_s)
             h = r - R0
             coef = np.array([dens(h) for dens in atm.densities])[:, None] * beta_sca  # (C, L)
             # J at the quadrature directions: Σ_c coef_c(λ) Σ_b conj(B̂_c[a, b, m]) L̂[b, m]
@@ -756,7 +758,10 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
                 if b_hat is not None and np.any(coef[c]):
                     part = np.matmul(b_hat, l_hat)
                     if d_hat is not None and sub_spectra[c] is not None:
-                        part = part + np.matmul(sub_spectra[c], d_hat)
+                        # conj(B̂) δL̂ in real arithmetic (float32: a correction of a few %)
+                        c_re, c_im = sub_spectra[c]
+                        part = part + ((c_re @ d_hat[0] - c_im @ d_hat[1])
+                                       + 1j * (c_re @ d_hat[1] + c_im @ d_hat[0]))
                     j_hat = j_hat + part * coef[c][None, :, None, None]
             if np.ndim(j_hat):
                 J[i] = np.fft.irfft(j_hat, n=n_psi, axis=0)[:n_half].transpose(3, 2, 0, 1)
