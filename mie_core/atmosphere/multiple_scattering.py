@@ -325,12 +325,6 @@ def sun_frame_directions(quad: SphereQuadrature, mu_s):
     return np.clip(mu, -1.0, 1.0), np.broadcast_to(quad.mu[None, :], mu.shape)
 
 
-def _quadrature_theta_count(quad: SphereQuadrature) -> int:
-    """The number of θ' nodes of a :func:`sun_quadrature` (its ``mu`` repeats each cos θ'
-    over the azimuths)."""
-    return int(np.unique(quad.mu).size)
-
-
 #: A constituent's J takes the near-horizon cells' sub-directions one by one
 #: (:func:`phase_kernel_spectra`) where its phase function at 0° is more than this times its
 #: value at 90°.
@@ -355,6 +349,13 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> tuple:
     matrices instead of one of Q × Q: the full kernel was 80 MB for a spectral constituent
     at the production tier's Q = 1152, and its product 23 ms of each (r, order)'s J).
 
+    The same for the kernel's rows *before* the sum over a cell's sub-directions s,
+    B[a, b, c, s] (rotation-invariant too): J's correction for the cells whose light varies
+    much within them (the near-horizon cells, :data:`CELL_MEAN_NEAR_HORIZON`), Σ_{b,s}
+    conj(B̂[a, b, m, s]) δL̂[b, m, s] with δL the sub-directions' light minus the cell's mean
+    — the sub-directions' own light under the phase function, where the cell's mean alone
+    at its node smeared the horizon's step over the cell (13.6° in θ' at production).
+
     Parameters
     ----------
     atm : AtmosphereOptics
@@ -364,13 +365,6 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> tuple:
     cells : (ndarray, ndarray)
         Sub-sample vectors (Q, sub², 3) and weights (Q, sub²) of each cell
         (:func:`_sun_cell_subsamples`).
-
-    The same for the kernel's rows *before* the sum over a cell's sub-directions s,
-    B[a, b, c, s] (rotation-invariant too): J's correction for the cells whose light varies
-    much within them (the near-horizon cells, :data:`CELL_MEAN_NEAR_HORIZON`), Σ_{b,s}
-    conj(B̂[a, b, m, s]) δL̂[b, m, s] with δL the sub-directions' light minus the cell's mean
-    — the sub-directions' own light under the phase function, where the cell's mean alone
-    at its node smeared the horizon's step over the cell (13.6° in θ' at production).
 
     Returns
     -------
@@ -414,7 +408,7 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> tuple:
             p = np.take(table, i0, axis=1) * (1 - w) + np.take(table, i0 + 1, axis=1) * w
             base[c][:, i:i + rows] = p * sub_w * quad.weight[None, None, :, None]
     spectra, sub_spectra = [], []
-    for b_c in base:
+    for b_c, peaked_c in zip(base, peaked):
         if b_c is None:
             spectra.append(None)
             sub_spectra.append(None)
@@ -425,7 +419,7 @@ def phase_kernel_spectra(atm: AtmosphereOptics, directions, cells) -> tuple:
         b5 = b_c.reshape(b_c.shape[0], n_t, n_t, n_psi, n_sub)
         hat = np.fft.rfft(b5.sum(axis=-1), axis=-1)  # (L, a, b, m)
         spectra.append(np.ascontiguousarray(np.conj(hat).transpose(3, 0, 1, 2)))
-        if not peaked[len(sub_spectra)]:
+        if not peaked_c:
             sub_spectra.append(None)
             continue
         hs = np.conj(np.fft.rfft(b5, axis=3)).transpose(3, 0, 1, 2, 4).reshape(
@@ -720,13 +714,13 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             light = order_radiance_directions(prev, np.full(n_s, r), mu_s_axis, mu_all, nu_all)
             add_ground(light, mu_all, np.broadcast_to(mu_s_axis[:, None], mu_all.shape), nu_all)
             incident = light[:, :n_q]
-            cell_light = np.einsum("smk,smkl->sml", cell_w[q_pad],
-                                   light[:, n_q:].reshape(n_s, n_m, n_sub, n_lambda))
+            sub_light = light[:, n_q:].reshape(n_s, n_m, n_sub, n_lambda)
+            cell_light = np.einsum("smk,smkl->sml", cell_w[q_pad], sub_light)
             s_near, m_near = np.nonzero(slot)
             incident[s_near, q_pad[s_near, m_near]] = cell_light[s_near, m_near]
             # The near cells' sub-directions, one by one, for the forward-peaked
             # constituents (phase_kernel_spectra's sub_spectra): their light minus the
-            # cell's mean, (ψ, S, n_t, sub, L), transformed over ψ. The cell's mean alone at
+            # cell's mean, transformed over ψ. The cell's mean alone at
             # its node smeared the horizon's step over the cell, and each order's light near
             # the horizon came out low and fed the next order (earth-haze, 440 nm, antisolar
             # 80°: orders 2–5 −1.9, −4.3, −5.1, −6.6 % against the Monte Carlo's orders).
@@ -734,7 +728,6 @@ def compute_multiple_scattering(atm: AtmosphereOptics, optical_length, single_co
             # earth-haze 0.25 / 1.18 → 0.23 / 1.10 %.
             d_hat = None
             if correct and s_near.size:
-                sub_light = light[:, n_q:].reshape(n_s, n_m, n_sub, n_lambda)
                 # (ψ, L, n_t, sub, S): after the DFT over ψ (one float32 product) already the
                 # (m, L, (b, s), S) operand of the products, with no transpose.
                 dev = np.zeros((n_psi, n_lambda, n_t, n_sub, n_s), np.float32)
